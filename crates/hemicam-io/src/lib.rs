@@ -1,0 +1,45 @@
+//! File formats for hemicam: atomic writes, plots of the design (paper Figs. 6–7),
+//! glTF 2.0 (`.glb`) and STL export of the rig.
+//!
+//! # Conventions
+//! Everything written goes to a temporary file beside its destination and is renamed
+//! into place once complete, so an interrupted run never leaves a half-written file.
+//! glTF is Y-up and in metres: a rig point (X, Y, Z) in mm becomes (X, Z, −Y)/1000.
+#![deny(missing_docs)]
+
+pub mod atomic;
+pub mod glb;
+pub mod plot;
+pub mod rig_model;
+pub mod stl;
+
+use std::path::PathBuf;
+
+/// Errors of the io crate.
+#[derive(Debug, thiserror::Error)]
+pub enum IoError {
+    /// A file could not be read or written.
+    #[error("{}: {source}", path.display())]
+    File {
+        /// The file.
+        path: PathBuf,
+        /// The cause.
+        source: std::io::Error,
+    },
+    /// A plot could not be drawn.
+    #[error("{}: cannot draw the plot: {message}", path.display())]
+    Plot {
+        /// The file being drawn.
+        path: PathBuf,
+        /// The cause.
+        message: String,
+    },
+    /// An image could not be encoded or decoded.
+    #[error("{}: {message}", path.display())]
+    Image {
+        /// The file.
+        path: PathBuf,
+        /// The cause.
+        message: String,
+    },
+}

@@ -1,0 +1,446 @@
+//! `hemicam rig`: build a rig from a design, show it, export it as glTF / STL.
+
+use std::path::PathBuf;
+
+use anyhow::{bail, Context, Result};
+use clap::{Args, Subcommand, ValueEnum};
+use hemicam_core::design;
+use hemicam_core::geometry::rotation_angle_between;
+use hemicam_core::rig::{CameraRole, EdgeSide, RigDesign, RigSpec};
+use hemicam_core::{rig_file, Rig};
+use serde_json::{json, Value};
+
+use crate::files::{print_json, read_rig, write_rig};
+
+#[derive(Args)]
+#[command(args_conflicts_with_subcommands = true, allow_negative_numbers = true)]
+/// Without a subcommand: build a rig (the prototype by default) and write its file.
+pub struct RigArgs {
+    #[command(subcommand)]
+    command: Option<RigCommand>,
+    #[command(flatten)]
+    build: BuildArgs,
+}
+
+#[derive(Clone, Copy, ValueEnum)]
+enum Preset {
+    /// The paper's prototype (§6.1): N = 6 prism, tilt 42.5°, 4 mm / 3.5 mm lenses.
+    Prototype,
+}
+
+#[derive(Args)]
+struct BuildArgs {
+    /// Start from a preset (the default when --faces is not given).
+    #[arg(long, value_enum, conflicts_with = "faces")]
+    preset: Option<Preset>,
+    /// Number of mirror faces of a new design.
+    #[arg(long, value_parser = clap::value_parser!(u32).range(3..=64))]
+    faces: Option<u32>,
+    /// Tilt θ of the side cameras (degrees).
+    #[arg(long, requires = "faces", conflicts_with = "optimal")]
+    tilt_deg: Option<f64>,
+    /// Take the optimal tilt of paper §2 for the sensor's aspect ratio.
+    #[arg(long, requires = "faces")]
+    optimal: bool,
+    /// Side cameras' vertical FOV φ (degrees; default from eq. 1 with φ_c = φ).
+    #[arg(long, requires = "faces")]
+    side_vfov_deg: Option<f64>,
+    /// Centre camera's vertical FOV φ_c (degrees; default from eq. 1).
+    #[arg(long, requires = "faces")]
+    centre_vfov_deg: Option<f64>,
+    /// Mirror slope ψ (degrees; default 90, a prism, where eq. 2 allows it).
+    #[arg(long)]
+    slope_deg: Option<f64>,
+    /// Distance from the axis to each face at O's height (mm).
+    #[arg(long, conflicts_with = "width_mm")]
+    apothem_mm: Option<f64>,
+    /// Width across flats at O's height (mm), twice the apothem.
+    #[arg(long)]
+    width_mm: Option<f64>,
+    /// Sensor size in pixels, WIDTHxHEIGHT.
+    #[arg(long, value_parser = parse_size)]
+    sensor: Option<(u32, u32)>,
+    /// Pixel pitch (µm).
+    #[arg(long)]
+    pixel_pitch_um: Option<f64>,
+    /// Side lens focal length (mm; default: the sensor's height spans φ).
+    #[arg(long)]
+    side_focal_mm: Option<f64>,
+    /// Centre lens focal length (mm; default: the sensor's height spans φ_c).
+    #[arg(long)]
+    centre_focal_mm: Option<f64>,
+    /// f-number of every lens.
+    #[arg(long)]
+    f_number: Option<f64>,
+    /// Focus distance (mm).
+    #[arg(long)]
+    focus_mm: Option<f64>,
+    /// Width of the flat transitions at the top edges (mm).
+    #[arg(long)]
+    transition_mm: Option<f64>,
+    /// Wall thickness of the hollow body (mm).
+    #[arg(long)]
+    wall_mm: Option<f64>,
+    /// Elevation of the mirrors' bottom edges (degrees; default θ − φ/2, the side cells'
+    /// lower boundary).
+    #[arg(long)]
+    mirror_bottom_elevation_deg: Option<f64>,
+    /// Name written into the rig file.
+    #[arg(long)]
+    name: Option<String>,
+    /// Output rig file (default: standard output).
+    #[arg(long)]
+    out: Option<PathBuf>,
+}
+
+#[derive(Subcommand)]
+enum RigCommand {
+    /// Summarise a rig: field of view, each camera's pose and the mirror edges it sees.
+    Show {
+        /// The rig file.
+        file: PathBuf,
+        /// Print JSON.
+        #[arg(long)]
+        json: bool,
+    },
+    /// Export a rig as a 3-D model: glTF of prism and camera frusta, STL of the prism.
+    Export {
+        /// The rig file.
+        file: PathBuf,
+        /// glTF binary output (.glb): prism, physical and virtual camera frusta.
+        #[arg(long)]
+        gltf: Option<PathBuf>,
+        /// STL output of the prism body alone (mm).
+        #[arg(long)]
+        stl: Option<PathBuf>,
+    },
+}
+
+fn parse_size(s: &str) -> Result<(u32, u32), String> {
+    let (w, h) = s
+        .split_once(['x', 'X'])
+        .ok_or_else(|| format!("{s:?} is not WIDTHxHEIGHT"))?;
+    let w: u32 = w
+        .parse()
+        .map_err(|_| format!("{w:?} is not a width in pixels"))?;
+    let h: u32 = h
+        .parse()
+        .map_err(|_| format!("{h:?} is not a height in pixels"))?;
+    if w == 0 || h == 0 {
+        return Err("a sensor needs at least one pixel".into());
+    }
+    Ok((w, h))
+}
+
+pub fn run(args: RigArgs) -> Result<()> {
+    match args.command {
+        Some(RigCommand::Show { file, json }) => show(&read_rig(&file)?, json),
+        Some(RigCommand::Export { file, gltf, stl }) => {
+            if gltf.is_none() && stl.is_none() {
+                bail!("rig export: give --gltf FILE.glb and/or --stl FILE.stl");
+            }
+            let rig = read_rig(&file)?;
+            if let Some(path) = gltf {
+                hemicam_io::atomic::write_atomic(&path, &hemicam_io::rig_model::rig_glb(&rig))?;
+                println!(
+                    "wrote {} (prism, 7 camera frusta and their virtual cameras at O)",
+                    path.display()
+                );
+            }
+            if let Some(path) = stl {
+                hemicam_io::atomic::write_atomic(&path, &hemicam_io::rig_model::prism_stl(&rig))?;
+                println!("wrote {} (prism body, mm)", path.display());
+            }
+            Ok(())
+        }
+        None => build(args.build),
+    }
+}
+
+fn positive(name: &str, v: Option<f64>) -> Result<Option<f64>> {
+    match v {
+        Some(x) if !(x.is_finite() && x > 0.0) => {
+            bail!("{name} must be a positive number, got {x}")
+        }
+        other => Ok(other),
+    }
+}
+
+fn build(a: BuildArgs) -> Result<()> {
+    let mut spec = match a.faces {
+        None => RigSpec::prototype(),
+        Some(faces) => {
+            let (w, h) = a.sensor.unwrap_or((640, 480));
+            let aspect = h as f64 / w as f64;
+            let tilt = match (a.tilt_deg, a.optimal) {
+                (Some(t), _) => t,
+                (None, true) => design::optimal(faces, aspect)
+                    .map_err(|why| anyhow::anyhow!("--optimal: no optimal {faces}-face design for a {w}x{h} sensor: {why}"))?
+                    .tilt
+                    .to_degrees(),
+                (None, false) => bail!("--faces {faces}: give the side cameras' tilt with --tilt-deg or take the optimum with --optimal"),
+            };
+            let (side, centre) = match (a.side_vfov_deg, a.centre_vfov_deg) {
+                (Some(s), Some(c)) => (s, c),
+                (Some(s), None) => (s, 180.0 - 2.0 * tilt - s),
+                (None, Some(c)) => (180.0 - 2.0 * tilt - c, c),
+                (None, None) => (90.0 - tilt, 90.0 - tilt),
+            };
+            if !(side > 0.0 && side < 180.0 && centre > 0.0 && centre < 180.0) {
+                bail!("tilt {tilt}° leaves a side FOV of {side:.2}° and a centre FOV of {centre:.2}°: both must lie in 0…180°");
+            }
+            let (lo, hi) = design::slope_interval(tilt.to_radians(), side.to_radians());
+            let (lo, hi) = (lo.to_degrees(), hi.to_degrees());
+            if lo >= hi {
+                bail!("tilt {tilt}° with a side FOV of {side:.2}° has no feasible mirror slope: eq. (2) needs {lo:.2}° < ψ < {hi:.2}°");
+            }
+            let slope = a.slope_deg.unwrap_or(if lo < 90.0 && 90.0 < hi {
+                90.0
+            } else {
+                0.5 * (lo + hi)
+            });
+            if !(slope > lo && slope < hi) {
+                bail!("--slope-deg {slope}: eq. (2) allows only {lo:.2}° < ψ < {hi:.2}° for this design");
+            }
+            let mut spec = RigSpec::for_design(RigDesign {
+                faces,
+                tilt_deg: tilt,
+                side_vfov_deg: side,
+                centre_vfov_deg: centre,
+            });
+            spec.slope_deg = slope;
+            spec.width = w;
+            spec.height = h;
+            spec
+        }
+    };
+    if a.faces.is_none() {
+        if let Some(s) = a.slope_deg {
+            spec.slope_deg = s;
+        }
+        if let Some((w, h)) = a.sensor {
+            spec.width = w;
+            spec.height = h;
+        }
+    }
+    if let Some(r) = positive("--apothem-mm", a.apothem_mm)? {
+        spec.apothem_mm = r;
+    }
+    if let Some(w) = positive("--width-mm", a.width_mm)? {
+        spec.apothem_mm = 0.5 * w;
+    }
+    if let Some(p) = positive("--pixel-pitch-um", a.pixel_pitch_um)? {
+        spec.pixel_pitch_mm = p * 1e-3;
+    }
+    if let Some(f) = positive("--side-focal-mm", a.side_focal_mm)? {
+        spec.side_focal_mm = Some(f);
+    }
+    if let Some(f) = positive("--centre-focal-mm", a.centre_focal_mm)? {
+        spec.centre_focal_mm = Some(f);
+    }
+    if let Some(n) = positive("--f-number", a.f_number)? {
+        spec.f_number = n;
+    }
+    if let Some(f) = positive("--focus-mm", a.focus_mm)? {
+        spec.focus_mm = f;
+    }
+    if let Some(t) = a.transition_mm {
+        if !(t.is_finite() && t >= 0.0) {
+            bail!("--transition-mm must be zero or positive, got {t}");
+        }
+        spec.transition_mm = t;
+    }
+    if let Some(w) = positive("--wall-mm", a.wall_mm)? {
+        spec.wall_mm = w;
+    }
+    if let Some(e) = a.mirror_bottom_elevation_deg {
+        spec.mirror_bottom_elevation_deg = Some(e);
+    }
+    if let Some(n) = a.name {
+        spec.name = n;
+    }
+    let rig = spec
+        .build()
+        .context("the rig these options describe is not valid")?;
+    match a.out {
+        Some(path) => {
+            write_rig(&path, &rig)?;
+            eprintln!(
+                "wrote {}: {} faces, 360° × {:.1}°, {} cameras",
+                path.display(),
+                rig.faces(),
+                rig.design.total_vfov_deg(),
+                rig.cameras.len()
+            );
+        }
+        None => print!("{}", rig_file::rig_to_toml(&rig)),
+    }
+    Ok(())
+}
+
+fn edge_name(side: EdgeSide) -> &'static str {
+    match side {
+        EdgeSide::Top => "top",
+        EdgeSide::Bottom => "bottom",
+        EdgeSide::Left => "left",
+        EdgeSide::Right => "right",
+    }
+}
+
+/// Azimuth and elevation of a direction (degrees).
+fn az_el(v: &nalgebra::Vector3<f64>) -> (f64, f64) {
+    let mut az = v.y.atan2(v.x).to_degrees().rem_euclid(360.0);
+    if az > 360.0 - 1e-9 {
+        az = 0.0; // −0.0000…1° is 0°, not 360°
+    }
+    let el = v.z.atan2((v.x * v.x + v.y * v.y).sqrt()).to_degrees();
+    (az, el)
+}
+
+fn rig_summary(rig: &Rig) -> Value {
+    let k0 = &rig.cameras[0].intrinsics;
+    let g = rig.design.evaluate(k0.height as f64 / k0.width as f64);
+    let cameras: Vec<Value> = rig
+        .cameras
+        .iter()
+        .enumerate()
+        .map(|(i, c)| {
+            let pose = c.rig_from_cam;
+            let ideal = rig.ideal_pose(i);
+            let virt = rig.virtual_pose(i);
+            let (az, el) = az_el(&pose.axis(2));
+            let (vaz, vel) = az_el(&virt.axis(2));
+            let p = pose.origin();
+            json!({
+                "name": c.name,
+                "role": match c.role { CameraRole::Centre => "centre", CameraRole::Side { .. } => "side" },
+                "face": match c.role { CameraRole::Centre => Value::Null, CameraRole::Side { face } => json!(face) },
+                "size": [c.intrinsics.width, c.intrinsics.height],
+                "focal_mm": c.focal_mm(),
+                "focal_px": c.intrinsics.fx,
+                "f_number": c.f_number(),
+                "hfov_deg": c.intrinsics.hfov().to_degrees(),
+                "vfov_deg": c.intrinsics.vfov().to_degrees(),
+                "position_mm": [p.x, p.y, p.z],
+                "axis_azimuth_deg": az,
+                "axis_elevation_deg": el,
+                "virtual_position_mm": [virt.translation.x, virt.translation.y, virt.translation.z],
+                "virtual_axis_azimuth_deg": vaz,
+                "virtual_axis_elevation_deg": vel,
+                "offset_from_ideal_mm": (pose.translation - ideal.translation).norm(),
+                "rotation_from_ideal_deg": rotation_angle_between(&pose.rotation, &ideal.rotation).to_degrees(),
+                "visible_edges": rig.visible_edges(i).iter().map(|e| match c.role {
+                    CameraRole::Centre => format!("face {} top", e.face),
+                    CameraRole::Side { .. } => edge_name(e.side).to_string(),
+                }).collect::<Vec<_>>(),
+                "alpha_map": c.alpha_map,
+            })
+        })
+        .collect();
+    let p = &rig.prism;
+    json!({
+        "format": rig_file::FORMAT,
+        "name": rig.name,
+        "faces": rig.faces(),
+        "fov_deg": [360.0, rig.design.total_vfov_deg()],
+        "design": {
+            "tilt_deg": rig.design.tilt_deg,
+            "side_vfov_deg": rig.design.side_vfov_deg,
+            "centre_vfov_deg": rig.design.centre_vfov_deg,
+            "utilization": g.utilization,
+            "contiguity_gap_deg": g.contiguity_gap.to_degrees(),
+            "resolution_ratio": g.resolution_ratio,
+        },
+        "prism": {
+            "slope_deg": p.slope_deg,
+            "across_flats_mm": 2.0 * p.apothem_mm,
+            "height_mm": p.mirror_top_mm - p.body_bottom_mm,
+            "mirror_bottom_mm": p.mirror_bottom_mm,
+            "mirror_top_mm": p.mirror_top_mm,
+            "transition_mm": p.transition_mm,
+            "wall_mm": p.wall_mm,
+        },
+        "cameras": cameras,
+    })
+}
+
+fn show(rig: &Rig, as_json: bool) -> Result<()> {
+    let s = rig_summary(rig);
+    if as_json {
+        return print_json(&s);
+    }
+    let d = &s["design"];
+    let p = &s["prism"];
+    println!(
+        "rig {:?}: {} faces, field of view 360° × {:.1}°",
+        rig.name,
+        rig.faces(),
+        rig.design.total_vfov_deg()
+    );
+    println!(
+        "design: tilt {:.3}°, side FOV {:.3}°, centre FOV {:.3}°, utilisation {:.1}%, side/centre resolution {:.3}",
+        rig.design.tilt_deg,
+        rig.design.side_vfov_deg,
+        rig.design.centre_vfov_deg,
+        100.0 * d["utilization"].as_f64().unwrap_or(f64::NAN),
+        d["resolution_ratio"].as_f64().unwrap_or(f64::NAN)
+    );
+    println!(
+        "prism: slope {:.2}°, {:.2} mm across flats, {:.2} mm tall, mirror from {:.2} to {:.2} mm above O, {:.2} mm flat transitions",
+        rig.prism.slope_deg,
+        p["across_flats_mm"].as_f64().unwrap_or(f64::NAN),
+        p["height_mm"].as_f64().unwrap_or(f64::NAN),
+        rig.prism.mirror_bottom_mm,
+        rig.prism.mirror_top_mm,
+        rig.prism.transition_mm
+    );
+    println!(
+        "{:<5} {:<7} {:>7} {:>6} {:>15} {:>28} {:>17} {:>16}  edges seen",
+        "cam",
+        "role",
+        "f (mm)",
+        "f/#",
+        "FOV h×v (°)",
+        "position (mm)",
+        "axis az/el (°)",
+        "off ideal"
+    );
+    for c in s["cameras"].as_array().into_iter().flatten() {
+        let f = |k: &str| c[k].as_f64().unwrap_or(f64::NAN);
+        let pos: Vec<f64> = c["position_mm"]
+            .as_array()
+            .into_iter()
+            .flatten()
+            .filter_map(Value::as_f64)
+            .collect();
+        let role = match c["face"].as_u64() {
+            Some(face) => format!("face {face}"),
+            None => "centre".into(),
+        };
+        let edges: Vec<&str> = c["visible_edges"]
+            .as_array()
+            .into_iter()
+            .flatten()
+            .filter_map(Value::as_str)
+            .collect();
+        println!(
+            "{:<5} {:<7} {:>7.2} {:>6.2} {:>7.1} × {:<5.1} {:>9.2} {:>8.2} {:>8.2}  {:>7.2} / {:<6.2} {:>5.3}mm {:>5.3}°  {}",
+            c["name"].as_str().unwrap_or("?"),
+            role,
+            f("focal_mm"),
+            f("f_number"),
+            f("hfov_deg"),
+            f("vfov_deg"),
+            pos.first().copied().unwrap_or(f64::NAN),
+            pos.get(1).copied().unwrap_or(f64::NAN),
+            pos.get(2).copied().unwrap_or(f64::NAN),
+            f("axis_azimuth_deg"),
+            f("axis_elevation_deg"),
+            f("offset_from_ideal_mm"),
+            f("rotation_from_ideal_deg"),
+            edges.join(", ")
+        );
+    }
+    println!("virtual cameras (the side cameras reflected in their faces): at O, axes at elevation {:.2}°, azimuths k·{:.1}°", rig.design.tilt_deg, 360.0 / rig.faces() as f64);
+    Ok(())
+}

@@ -1,0 +1,33 @@
+//! Reading and writing the files the CLI deals with, with errors that name them.
+
+use std::io::Write;
+use std::path::Path;
+
+use anyhow::{Context, Result};
+use hemicam_core::{rig_file, Rig};
+
+/// Reads and validates a rig file; errors name the file and the field.
+pub fn read_rig(path: &Path) -> Result<Rig> {
+    let text = std::fs::read_to_string(path).with_context(|| format!("{}", path.display()))?;
+    rig_file::rig_from_toml(&text).with_context(|| format!("{}", path.display()))
+}
+
+/// Writes a rig file atomically.
+pub fn write_rig(path: &Path, rig: &Rig) -> Result<()> {
+    hemicam_io::atomic::write_atomic(path, rig_file::rig_to_toml(rig).as_bytes())?;
+    Ok(())
+}
+
+/// Creates an output folder (and its parents), naming it on error.
+pub fn ensure_dir(dir: &Path) -> Result<()> {
+    std::fs::create_dir_all(dir)
+        .with_context(|| format!("{}: cannot create the folder", dir.display()))
+}
+
+/// Prints a JSON value to stdout, pretty.
+pub fn print_json(value: &serde_json::Value) -> Result<()> {
+    let mut out = std::io::stdout().lock();
+    serde_json::to_writer_pretty(&mut out, value)?;
+    writeln!(out)?;
+    Ok(())
+}

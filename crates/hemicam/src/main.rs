@@ -1,0 +1,81 @@
+//! `hemicam`: the command-line tool of the HEM hemispherical camera.
+
+mod cmd_design;
+mod cmd_rig;
+mod files;
+
+use std::process::ExitCode;
+
+use clap::{Parser, Subcommand};
+
+/// Software for the HEM hemispherical imaging camera (Gao, Hua & Ahuja, CVIU 2010):
+/// seven cameras and a mirror prism sharing one viewpoint, 360° × 140°.
+#[derive(Parser)]
+#[command(name = "hemicam", version, about, long_about = None, propagate_version = true)]
+struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Subcommand)]
+enum Command {
+    /// Optimal and general designs of an N-face camera (paper §2), and their plots.
+    Design(cmd_design::DesignArgs),
+    /// Build, inspect and export rigs (the prism and its cameras).
+    Rig(Box<cmd_rig::RigArgs>),
+}
+
+fn main() -> ExitCode {
+    let cli = match Cli::try_parse() {
+        Ok(cli) => cli,
+        Err(e) => return clap_error(e),
+    };
+    let result = match cli.command {
+        Command::Design(args) => cmd_design::run(args),
+        Command::Rig(args) => cmd_rig::run(*args),
+    };
+    match result {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            if is_broken_pipe(&e) {
+                return ExitCode::SUCCESS;
+            }
+            // One line: the chain of causes, outermost first.
+            let msg: Vec<String> = e.chain().map(|c| c.to_string()).collect();
+            eprintln!("hemicam: error: {}", msg.join(": ").replace('\n', " "));
+            ExitCode::FAILURE
+        }
+    }
+}
+
+fn is_broken_pipe(e: &anyhow::Error) -> bool {
+    e.chain().any(|c| {
+        c.downcast_ref::<std::io::Error>()
+            .is_some_and(|io| io.kind() == std::io::ErrorKind::BrokenPipe)
+    })
+}
+
+/// Help and version go to stdout as clap formats them; argument errors become one line.
+fn clap_error(e: clap::Error) -> ExitCode {
+    use clap::error::ErrorKind;
+    match e.kind() {
+        ErrorKind::DisplayHelp | ErrorKind::DisplayVersion => {
+            let _ = e.print();
+            ExitCode::SUCCESS
+        }
+        ErrorKind::DisplayHelpOnMissingArgumentOrSubcommand => {
+            let _ = e.print();
+            ExitCode::from(2)
+        }
+        _ => {
+            let text = e.to_string();
+            let first = text
+                .lines()
+                .next()
+                .unwrap_or("invalid arguments")
+                .trim_start_matches("error: ");
+            eprintln!("hemicam: error: {first} (see --help)");
+            ExitCode::from(2)
+        }
+    }
+}
