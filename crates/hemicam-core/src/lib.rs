@@ -23,6 +23,7 @@
 pub mod camera;
 pub mod design;
 pub mod geometry;
+pub mod image;
 pub mod rig;
 pub mod rig_file;
 

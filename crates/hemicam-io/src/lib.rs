@@ -9,6 +9,7 @@
 
 pub mod atomic;
 pub mod glb;
+pub mod images;
 pub mod plot;
 pub mod rig_model;
 pub mod stl;

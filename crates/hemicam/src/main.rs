@@ -1,8 +1,12 @@
 //! `hemicam`: the command-line tool of the HEM hemispherical camera.
 
+mod cmd_bench;
 mod cmd_design;
 mod cmd_rig;
+mod cmd_simulate;
 mod files;
+mod outdir;
+mod progress;
 
 use std::process::ExitCode;
 
@@ -23,6 +27,10 @@ enum Command {
     Design(cmd_design::DesignArgs),
     /// Build, inspect and export rigs (the prism and its cameras).
     Rig(Box<cmd_rig::RigArgs>),
+    /// Ray-trace what every camera of a rig records, with the ground truth beside it.
+    Simulate(Box<cmd_simulate::SimulateArgs>),
+    /// Benchmarks at the real sizes (7 × 640 × 480).
+    Bench(cmd_bench::BenchArgs),
 }
 
 fn main() -> ExitCode {
@@ -33,6 +41,8 @@ fn main() -> ExitCode {
     let result = match cli.command {
         Command::Design(args) => cmd_design::run(args),
         Command::Rig(args) => cmd_rig::run(*args),
+        Command::Simulate(args) => cmd_simulate::run(*args),
+        Command::Bench(args) => cmd_bench::run(args),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

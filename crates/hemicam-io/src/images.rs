@@ -1,0 +1,247 @@
+//! Reading and writing images: 8-bit sRGB PNG / JPEG and linear float EXR / HDR.
+//!
+//! In memory every image is linear radiance ([`Image<Rgb>`]): 8-bit files are decoded
+//! from sRGB, float files are taken as they are (negative values, which lossy EXR
+//! compression leaves, clamped to 0).
+
+use std::io::Cursor;
+use std::path::Path;
+
+use hemicam_core::image::{linear_from_srgb8_table, srgb8_from_linear, Image, Rgb};
+use image::{DynamicImage, ImageFormat};
+
+use crate::atomic::write_atomic;
+use crate::IoError;
+
+fn image_err(path: &Path, message: impl ToString) -> IoError {
+    IoError::Image {
+        path: path.to_path_buf(),
+        message: message.to_string(),
+    }
+}
+
+/// Reads an image file as linear RGB. EXR and HDR are linear already; PNG and JPEG
+/// are decoded from sRGB.
+pub fn read_linear(path: &Path) -> Result<Image<Rgb>, IoError> {
+    let bytes = crate::atomic::read(path)?;
+    let format = ImageFormat::from_path(path)
+        .or_else(|_| image::guess_format(&bytes))
+        .map_err(|_| image_err(path, "unsupported image format (use EXR, HDR, PNG or JPEG)"))?;
+    if !matches!(
+        format,
+        ImageFormat::OpenExr | ImageFormat::Hdr | ImageFormat::Png | ImageFormat::Jpeg
+    ) {
+        return Err(image_err(
+            path,
+            format!("unsupported image format {format:?} (use EXR, HDR, PNG or JPEG)"),
+        ));
+    }
+    let img = image::load_from_memory_with_format(&bytes, format)
+        .map_err(|e| image_err(path, format!("cannot decode: {e}")))?;
+    Ok(linear_from_dynamic(img))
+}
+
+fn linear_from_dynamic(img: DynamicImage) -> Image<Rgb> {
+    let (w, h) = (img.width(), img.height());
+    match img {
+        DynamicImage::ImageRgb32F(_) | DynamicImage::ImageRgba32F(_) => {
+            let f = img.into_rgb32f();
+            Image {
+                width: w,
+                height: h,
+                data: f
+                    .pixels()
+                    .map(|p| [p[0].max(0.0), p[1].max(0.0), p[2].max(0.0)])
+                    .collect(),
+            }
+        }
+        DynamicImage::ImageLuma16(_)
+        | DynamicImage::ImageLumaA16(_)
+        | DynamicImage::ImageRgb16(_)
+        | DynamicImage::ImageRgba16(_) => {
+            let f = img.into_rgb32f();
+            let lin = |v: f32| hemicam_core::image::linear_from_srgb(v);
+            Image {
+                width: w,
+                height: h,
+                data: f
+                    .pixels()
+                    .map(|p| [lin(p[0]), lin(p[1]), lin(p[2])])
+                    .collect(),
+            }
+        }
+        other => {
+            let table = linear_from_srgb8_table();
+            let rgb = other.into_rgb8();
+            Image {
+                width: w,
+                height: h,
+                data: rgb
+                    .pixels()
+                    .map(|p| {
+                        [
+                            table[p[0] as usize],
+                            table[p[1] as usize],
+                            table[p[2] as usize],
+                        ]
+                    })
+                    .collect(),
+            }
+        }
+    }
+}
+
+/// Reads an 8-bit image as RGB bytes, as stored (no colour conversion).
+pub fn read_rgb8(path: &Path) -> Result<Image<[u8; 3]>, IoError> {
+    let bytes = crate::atomic::read(path)?;
+    let img = image::load_from_memory(&bytes)
+        .map_err(|e| image_err(path, format!("cannot decode: {e}")))?;
+    let rgb = img.into_rgb8();
+    Ok(Image {
+        width: rgb.width(),
+        height: rgb.height(),
+        data: rgb.pixels().map(|p| p.0).collect(),
+    })
+}
+
+/// Reads an image as 8-bit grey (luma of the stored values).
+pub fn read_gray8(path: &Path) -> Result<Image<u8>, IoError> {
+    let bytes = crate::atomic::read(path)?;
+    let img = image::load_from_memory(&bytes)
+        .map_err(|e| image_err(path, format!("cannot decode: {e}")))?;
+    let g = img.into_luma8();
+    Ok(Image {
+        width: g.width(),
+        height: g.height(),
+        data: g.into_raw(),
+    })
+}
+
+/// PNG bytes of linear radiance: exposure-free clamp to 0…1, then sRGB.
+pub fn png_from_linear(img: &Image<Rgb>) -> Result<Vec<u8>, String> {
+    let bytes: Vec<u8> = img
+        .data
+        .iter()
+        .flat_map(|c| {
+            [
+                srgb8_from_linear(c[0]),
+                srgb8_from_linear(c[1]),
+                srgb8_from_linear(c[2]),
+            ]
+        })
+        .collect();
+    crate::plot::png_from_rgb(&bytes, img.width, img.height)
+}
+
+/// Writes linear radiance as an 8-bit sRGB PNG, atomically.
+pub fn write_png(path: &Path, img: &Image<Rgb>) -> Result<(), IoError> {
+    let png = png_from_linear(img).map_err(|e| image_err(path, e))?;
+    write_atomic(path, &png)
+}
+
+/// Writes 8-bit RGB as PNG, atomically.
+pub fn write_png_rgb8(path: &Path, img: &Image<[u8; 3]>) -> Result<(), IoError> {
+    let bytes: Vec<u8> = img.data.iter().flatten().copied().collect();
+    let png =
+        crate::plot::png_from_rgb(&bytes, img.width, img.height).map_err(|e| image_err(path, e))?;
+    write_atomic(path, &png)
+}
+
+/// EXR bytes of linear RGB (32-bit float).
+pub fn exr_from_linear(img: &Image<Rgb>) -> Result<Vec<u8>, String> {
+    let flat: Vec<f32> = img.data.iter().flatten().copied().collect();
+    let buf =
+        image::Rgb32FImage::from_raw(img.width, img.height, flat).ok_or("image size mismatch")?;
+    let mut out = Cursor::new(Vec::new());
+    DynamicImage::ImageRgb32F(buf)
+        .write_to(&mut out, ImageFormat::OpenExr)
+        .map_err(|e| e.to_string())?;
+    Ok(out.into_inner())
+}
+
+/// Writes linear RGB as a float EXR, atomically.
+pub fn write_exr(path: &Path, img: &Image<Rgb>) -> Result<(), IoError> {
+    let bytes = exr_from_linear(img).map_err(|e| image_err(path, e))?;
+    write_atomic(path, &bytes)
+}
+
+/// Writes a one-channel float map (α) as a grey float EXR, atomically.
+pub fn write_exr_gray(path: &Path, img: &Image<f32>) -> Result<(), IoError> {
+    write_exr(path, &img.map(|v| [v, v, v]))
+}
+
+/// Reads a grey float EXR (its first channel).
+pub fn read_exr_gray(path: &Path) -> Result<Image<f32>, IoError> {
+    Ok(read_linear(path)?.map(|c| c[0]))
+}
+
+/// A grid of images, each scaled down by an integer `shrink` (box filter), `cols` per
+/// row, on a dark background: for looking at the seven views at once.
+pub fn contact_sheet(images: &[&Image<Rgb>], cols: usize, shrink: u32) -> Image<Rgb> {
+    let shrink = shrink.max(1);
+    let cell_w = images.iter().map(|i| i.width / shrink).max().unwrap_or(1);
+    let cell_h = images.iter().map(|i| i.height / shrink).max().unwrap_or(1);
+    let rows = images.len().div_ceil(cols.max(1));
+    let mut out = Image::filled(cell_w * cols as u32, cell_h * rows as u32, [0.02f32; 3]);
+    for (n, img) in images.iter().enumerate() {
+        let (ox, oy) = ((n % cols) as u32 * cell_w, (n / cols) as u32 * cell_h);
+        for y in 0..img.height / shrink {
+            for x in 0..img.width / shrink {
+                let mut acc = [0.0f32; 3];
+                for dy in 0..shrink {
+                    for dx in 0..shrink {
+                        let c = img.get(x * shrink + dx, y * shrink + dy);
+                        for k in 0..3 {
+                            acc[k] += c[k];
+                        }
+                    }
+                }
+                let inv = 1.0 / (shrink * shrink) as f32;
+                out.set(ox + x, oy + y, [acc[0] * inv, acc[1] * inv, acc[2] * inv]);
+            }
+        }
+    }
+    out
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn exr_and_png_round_trip() {
+        let dir = tempfile::tempdir().unwrap();
+        let img = Image {
+            width: 3,
+            height: 2,
+            data: vec![
+                [0.0, 0.5, 1.0],
+                [2.0, 3.5, 0.25],
+                [0.1, 0.2, 0.3],
+                [1.0; 3],
+                [0.0; 3],
+                [7.0, 8.0, 9.0],
+            ],
+        };
+        let p = dir.path().join("a.exr");
+        write_exr(&p, &img).unwrap();
+        assert_eq!(read_linear(&p).unwrap(), img);
+        let p = dir.path().join("a.png");
+        write_png(&p, &img).unwrap();
+        let back = read_linear(&p).unwrap();
+        for (a, b) in back.data.iter().zip(&img.data) {
+            for k in 0..3 {
+                assert!((a[k] - b[k].min(1.0)).abs() < 0.01, "{a:?} vs {b:?}");
+            }
+        }
+        let e = read_linear(&dir.path().join("missing.exr"))
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("missing.exr"));
+        std::fs::write(dir.path().join("bad.png"), b"not a png").unwrap();
+        let e = read_linear(&dir.path().join("bad.png"))
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("bad.png") && e.contains("decode"), "{e}");
+    }
+}

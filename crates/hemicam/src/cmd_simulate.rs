@@ -1,0 +1,433 @@
+//! `hemicam simulate`: ray-traced images of every camera of a rig, with ground truth.
+
+use std::path::{Path, PathBuf};
+use std::sync::Arc;
+use std::time::Instant;
+
+use anyhow::{bail, Context, Result};
+use clap::Args;
+use hemicam_core::rig_file;
+use hemicam_core::Rig;
+use hemicam_sim::board::Board;
+use hemicam_sim::perturb::{perturb, Perturbation};
+use hemicam_sim::render::{render_bare, render_camera_with_progress, truth_panorama};
+use hemicam_sim::scene::{self, Environment, Illumination, Scene};
+use hemicam_sim::{Noise, RenderSettings, World};
+use serde_json::json;
+
+use crate::files::{print_json, read_rig};
+use crate::outdir::OutputDir;
+use crate::progress::Progress;
+
+#[derive(Args)]
+#[command(allow_negative_numbers = true)]
+pub struct SimulateArgs {
+    /// The rig to render.
+    #[arg(long)]
+    rig: PathBuf,
+    /// builtin:lobby (default), builtin:mirror-light, builtin:alpha-mirror,
+    /// builtin:alpha-direct, builtin:checkerboard, an environment map (EXR, HDR, PNG,
+    /// JPEG; zenith +Z) or a TOML scene file.
+    #[arg(long, default_value = "builtin:lobby")]
+    scene: String,
+    /// Output folder: camK.png, truth.exr, alpha/camK.exr, rig-actual.toml.
+    #[arg(long)]
+    out: PathBuf,
+    /// Samples per pixel (aperture × pixel area).
+    #[arg(long, default_value_t = 64)]
+    samples: u32,
+    /// Seed of every random number (aperture samples, noise, perturbation).
+    #[arg(long, default_value_t = 0)]
+    seed: u64,
+    /// Pinhole cameras instead of the rig's thin lenses.
+    #[arg(long)]
+    pinhole: bool,
+    /// Radiance multiplier before the sensor.
+    #[arg(long, default_value_t = 1.0)]
+    exposure: f32,
+    /// Natural cos⁴ vignetting.
+    #[arg(long)]
+    vignetting: bool,
+    /// Sensor noise (shot + read), seeded.
+    #[arg(long)]
+    noise: bool,
+    /// Full-scale signal in electrons for --noise.
+    #[arg(long, default_value_t = 10_000.0)]
+    full_well_e: f32,
+    /// Read noise in electrons for --noise.
+    #[arg(long, default_value_t = 12.0)]
+    read_noise_e: f32,
+    /// Misplace every camera by a random rotation up to this angle (degrees).
+    #[arg(long, default_value_t = 0.0)]
+    perturb_rot_deg: f64,
+    /// Misplace every camera by a random displacement up to this length (mm).
+    #[arg(long, default_value_t = 0.0)]
+    perturb_mm: f64,
+    /// Render a sequence of this many frames: camK/000000.png …
+    #[arg(long)]
+    frames: Option<u32>,
+    /// Frames per second of a sequence.
+    #[arg(long, default_value_t = 30.0)]
+    fps: f64,
+    /// Only these cameras (comma-separated indices; default all).
+    #[arg(long, value_delimiter = ',')]
+    cameras: Option<Vec<usize>>,
+    /// Width of the truth panorama (its height is half).
+    #[arg(long, default_value_t = 2048)]
+    truth_width: u32,
+    /// Skip the truth panorama.
+    #[arg(long)]
+    no_truth: bool,
+    /// Also write each camera's linear radiance as camK.exr.
+    #[arg(long)]
+    exr: bool,
+    /// builtin:checkerboard: the camera whose intrinsics render the board.
+    #[arg(long, default_value_t = 1)]
+    camera: usize,
+    /// builtin:checkerboard: inner corners, COLSxROWS.
+    #[arg(long, default_value = "9x6")]
+    board: String,
+    /// builtin:checkerboard: square size (mm).
+    #[arg(long, default_value_t = 25.0)]
+    square_mm: f64,
+    /// builtin:checkerboard: number of views.
+    #[arg(long, default_value_t = 12)]
+    views: usize,
+    /// Print a JSON summary.
+    #[arg(long)]
+    json: bool,
+}
+
+/// What `--scene` names.
+pub enum SceneSpec {
+    World(World),
+    Checkerboard,
+}
+
+/// Resolves `--scene`: a built-in, an environment map or a scene file.
+pub fn load_scene(spec: &str) -> Result<SceneSpec> {
+    let level = 1.0;
+    Ok(match spec {
+        "builtin:lobby" => SceneSpec::World(World::Scene(scene::lobby())),
+        "builtin:mirror-light" => SceneSpec::World(World::Calibration(Illumination::MirrorLight { level: 0.9 })),
+        "builtin:alpha-mirror" => SceneSpec::World(World::Calibration(Illumination::AlphaMirror { level })),
+        "builtin:alpha-direct" => SceneSpec::World(World::Calibration(Illumination::AlphaDirect { level })),
+        "builtin:checkerboard" => SceneSpec::Checkerboard,
+        s if s.starts_with("builtin:") => bail!(
+            "--scene {s}: unknown built-in scene (builtin:lobby, builtin:mirror-light, builtin:alpha-mirror, builtin:alpha-direct, builtin:checkerboard)"
+        ),
+        path => {
+            let p = Path::new(path);
+            if !p.exists() {
+                bail!("{path}: scene file not found");
+            }
+            let ext = p.extension().and_then(|e| e.to_str()).unwrap_or("").to_ascii_lowercase();
+            if ext == "toml" {
+                let text = std::fs::read_to_string(p).with_context(|| path.to_string())?;
+                let base = p.parent().unwrap_or(Path::new(".")).to_path_buf();
+                let scene = scene::scene_from_toml(&text, |rel| {
+                    hemicam_io::images::read_linear(&base.join(rel)).map_err(|e| e.to_string())
+                })
+                .with_context(|| path.to_string())?;
+                SceneSpec::World(World::Scene(scene))
+            } else {
+                let image = hemicam_io::images::read_linear(p)?;
+                SceneSpec::World(World::Scene(Scene {
+                    objects: Vec::new(),
+                    environment: Some(Environment {
+                        image: Arc::new(image),
+                        intensity: 1.0,
+                    }),
+                    background: [0.0; 3],
+                }))
+            }
+        }
+    })
+}
+
+fn parse_board(s: &str, square_mm: f64) -> Result<Board> {
+    let (c, r) = s
+        .split_once(['x', 'X'])
+        .with_context(|| format!("--board {s}: expected COLSxROWS, e.g. 9x6"))?;
+    let (cols, rows): (u32, u32) = (
+        c.parse()
+            .with_context(|| format!("--board {s}: {c:?} is not a number"))?,
+        r.parse()
+            .with_context(|| format!("--board {s}: {r:?} is not a number"))?,
+    );
+    if cols < 2 || rows < 2 {
+        bail!("--board {s}: needs at least 2 × 2 inner corners");
+    }
+    if !(square_mm.is_finite() && square_mm > 0.0) {
+        bail!("--square-mm must be positive, got {square_mm}");
+    }
+    Ok(Board {
+        cols,
+        rows,
+        square_mm,
+    })
+}
+
+pub fn run(a: SimulateArgs) -> Result<()> {
+    // Everything is checked before any rendering starts.
+    if a.samples == 0 {
+        bail!("--samples must be at least 1");
+    }
+    if !(a.exposure.is_finite() && a.exposure > 0.0) {
+        bail!("--exposure must be positive, got {}", a.exposure);
+    }
+    for (name, v) in [
+        ("--perturb-rot-deg", a.perturb_rot_deg),
+        ("--perturb-mm", a.perturb_mm),
+    ] {
+        if !(v.is_finite() && v >= 0.0) {
+            bail!("{name} must be zero or positive, got {v}");
+        }
+    }
+    if a.perturb_rot_deg > 30.0 {
+        bail!(
+            "--perturb-rot-deg {}: more than 30° is not a misplaced camera but another design",
+            a.perturb_rot_deg
+        );
+    }
+    if a.frames == Some(0) {
+        bail!("--frames must be at least 1");
+    }
+    if !(a.fps.is_finite() && a.fps > 0.0) {
+        bail!("--fps must be positive");
+    }
+    if !a.no_truth && (a.truth_width < 8 || a.truth_width > 16384) {
+        bail!("--truth-width must be 8…16384, got {}", a.truth_width);
+    }
+    let ideal = read_rig(&a.rig)?;
+    let scene = load_scene(&a.scene)?;
+    let cameras: Vec<usize> = match &a.cameras {
+        Some(list) => {
+            for &k in list {
+                if k >= ideal.cameras.len() {
+                    bail!(
+                        "--cameras: camera {k} does not exist (the rig has cam0…cam{})",
+                        ideal.cameras.len() - 1
+                    );
+                }
+            }
+            list.clone()
+        }
+        None => (0..ideal.cameras.len()).collect(),
+    };
+    let rig = if a.perturb_rot_deg > 0.0 || a.perturb_mm > 0.0 {
+        perturb(
+            &ideal,
+            &Perturbation {
+                rot_deg: a.perturb_rot_deg,
+                mm: a.perturb_mm,
+                seed: a.seed,
+            },
+        )
+    } else {
+        ideal.clone()
+    };
+    let settings = RenderSettings {
+        samples: a.samples,
+        seed: a.seed,
+        thin_lens: !a.pinhole,
+        exposure: a.exposure,
+        vignetting: a.vignetting,
+        noise: a.noise.then_some(Noise {
+            full_well_e: a.full_well_e,
+            read_noise_e: a.read_noise_e,
+        }),
+        with_prism: true,
+    };
+    let out = OutputDir::create(&a.out)?;
+    let started = Instant::now();
+    let summary = match scene {
+        SceneSpec::Checkerboard => {
+            let board = parse_board(&a.board, a.square_mm)?;
+            if a.camera >= rig.cameras.len() {
+                bail!(
+                    "--camera {}: the rig has cam0…cam{}",
+                    a.camera,
+                    rig.cameras.len() - 1
+                );
+            }
+            if a.views < 1 {
+                bail!("--views must be at least 1");
+            }
+            render_checkerboards(&rig, &a, &board, &settings, &out)?
+        }
+        SceneSpec::World(world) => render_world(&rig, &world, &a, &cameras, &settings, &out)?,
+    };
+    hemicam_io::atomic::write_atomic(
+        &out.path("rig-actual.toml")?,
+        rig_file::rig_to_toml(&rig).as_bytes(),
+    )?;
+    let seconds = started.elapsed().as_secs_f64();
+    let dir = out.commit()?;
+    let rays = summary.0;
+    if a.json {
+        print_json(&json!({
+            "out": dir,
+            "scene": a.scene,
+            "cameras": cameras,
+            "samples": a.samples,
+            "camera_rays": rays,
+            "seconds": seconds,
+            "camera_rays_per_s": rays as f64 / seconds,
+            "perturbed": a.perturb_rot_deg > 0.0 || a.perturb_mm > 0.0,
+            "files": summary.1,
+        }))?;
+    } else {
+        eprintln!(
+            "wrote {} ({} files, {:.1} M camera rays in {:.1} s, {:.1} M rays/s)",
+            dir.display(),
+            summary.1.len(),
+            rays as f64 * 1e-6,
+            seconds,
+            rays as f64 * 1e-6 / seconds
+        );
+    }
+    Ok(())
+}
+
+type Summary = (u64, Vec<String>);
+
+fn render_world(
+    rig: &Rig,
+    world: &World,
+    a: &SimulateArgs,
+    cameras: &[usize],
+    settings: &RenderSettings,
+    out: &OutputDir,
+) -> Result<Summary> {
+    let frames = a.frames.unwrap_or(1);
+    let sequence = a.frames.is_some();
+    let rows: u64 = cameras
+        .iter()
+        .map(|&k| rig.cameras[k].intrinsics.height as u64)
+        .sum();
+    let progress = Progress::new(
+        rows * frames as u64,
+        if sequence {
+            "rendering frames"
+        } else {
+            "rendering"
+        },
+    );
+    let mut files = Vec::new();
+    let mut rays = 0u64;
+    for frame in 0..frames {
+        let t = frame as f64 / a.fps;
+        let world_t = match world {
+            World::Scene(s) if sequence => World::Scene(s.at_time(t)),
+            other => other.clone(),
+        };
+        let frame_settings = RenderSettings {
+            seed: settings.seed.wrapping_add(frame as u64 * 0x1000_0000),
+            ..settings.clone()
+        };
+        for &k in cameras {
+            let cam = &rig.cameras[k];
+            let img = render_camera_with_progress(rig, k, &world_t, &frame_settings, &|n| {
+                progress.inc(n as u64)
+            });
+            rays += cam.intrinsics.width as u64
+                * cam.intrinsics.height as u64
+                * settings.samples as u64;
+            let stem = if sequence {
+                format!("{}/{frame:06}", cam.name)
+            } else {
+                cam.name.clone()
+            };
+            let png = format!("{stem}.png");
+            hemicam_io::images::write_png(&out.path(&png)?, &img.image)?;
+            files.push(png);
+            if a.exr {
+                let exr = format!("{stem}.exr");
+                hemicam_io::images::write_exr(&out.path(&exr)?, &img.image)?;
+                files.push(exr);
+            }
+            if frame == 0 {
+                let alpha = format!("alpha/{}.exr", cam.name);
+                hemicam_io::images::write_exr_gray(&out.path(&alpha)?, &img.alpha)?;
+                files.push(alpha);
+            }
+        }
+        if let (World::Scene(s), false) = (&world_t, a.no_truth) {
+            let truth = truth_panorama(s, a.truth_width, 2);
+            let name = if sequence {
+                format!("truth/{frame:06}.exr")
+            } else {
+                "truth.exr".to_string()
+            };
+            hemicam_io::images::write_exr(&out.path(&name)?, &truth)?;
+            files.push(name);
+        }
+    }
+    progress.finish();
+    Ok((rays, files))
+}
+
+fn render_checkerboards(
+    rig: &Rig,
+    a: &SimulateArgs,
+    board: &Board,
+    settings: &RenderSettings,
+    out: &OutputDir,
+) -> Result<Summary> {
+    let cam = &rig.cameras[a.camera];
+    let k = cam.intrinsics;
+    let poses = board.random_poses(&k, a.views, a.seed);
+    if poses.len() < a.views {
+        bail!(
+            "only {} of {} checkerboard poses keep the whole {}x{} board inside {}'s image: use a smaller board or fewer views",
+            poses.len(),
+            a.views,
+            board.cols,
+            board.rows,
+            cam.name
+        );
+    }
+    let progress = Progress::new(poses.len() as u64, "rendering checkerboards");
+    let mut files = Vec::new();
+    let mut views = Vec::new();
+    for (i, pose) in poses.iter().enumerate() {
+        let scene = board.scene(pose);
+        let s = RenderSettings {
+            seed: settings.seed.wrapping_add(i as u64),
+            ..settings.clone()
+        };
+        let img = render_bare(&k, hemicam_core::Pose::identity(), &scene, &s);
+        let name = format!("board_{i:02}.png");
+        hemicam_io::images::write_png(&out.path(&name)?, &img)?;
+        let corners: Vec<[f64; 2]> = board
+            .corners()
+            .iter()
+            .filter_map(|p| k.project(&pose.transform_point(p).coords))
+            .map(|px| [px.x, px.y])
+            .collect();
+        let m = pose.rotation.matrix();
+        views.push(json!({
+            "image": name,
+            "cam_from_board": {
+                "rotation": [[m[(0,0)], m[(0,1)], m[(0,2)]], [m[(1,0)], m[(1,1)], m[(1,2)]], [m[(2,0)], m[(2,1)], m[(2,2)]]],
+                "translation_mm": [pose.translation.x, pose.translation.y, pose.translation.z],
+            },
+            "corners_px": corners,
+        }));
+        files.push(name);
+        progress.inc(1);
+    }
+    progress.finish();
+    let truth = json!({
+        "camera": cam.name,
+        "board": {"cols": board.cols, "rows": board.rows, "square_mm": board.square_mm},
+        "intrinsics": {"width": k.width, "height": k.height, "fx": k.fx, "fy": k.fy, "cx": k.cx, "cy": k.cy, "dist": k.dist.to_array()},
+        "views": views,
+    });
+    let body = serde_json::to_vec_pretty(&truth)?;
+    hemicam_io::atomic::write_atomic(&out.path("board-truth.json")?, &body)?;
+    files.push("board-truth.json".into());
+    let rays = poses.len() as u64 * k.width as u64 * k.height as u64 * settings.samples as u64;
+    Ok((rays, files))
+}
