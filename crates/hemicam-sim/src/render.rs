@@ -86,6 +86,8 @@ struct Undistort {
     w: usize,
     grid: Vec<Vector2<f64>>,
     k: Intrinsics,
+    inv_fx: f64,
+    inv_fy: f64,
     identity: bool,
 }
 
@@ -110,6 +112,8 @@ impl Undistort {
             w,
             grid,
             k: *k,
+            inv_fx: 1.0 / k.fx,
+            inv_fy: 1.0 / k.fy,
             identity,
         }
     }
@@ -117,7 +121,7 @@ impl Undistort {
     #[inline]
     fn at(&self, x: f64, y: f64) -> Vector2<f64> {
         if self.identity {
-            return Vector2::new((x - self.k.cx) / self.k.fx, (y - self.k.cy) / self.k.fy);
+            return Vector2::new((x - self.k.cx) * self.inv_fx, (y - self.k.cy) * self.inv_fy);
         }
         let gx = (x + 1.0).clamp(0.0, (self.w - 2) as f64);
         let gy = (y + 1.0).clamp(0.0, (self.grid.len() / self.w - 2) as f64);
@@ -291,6 +295,7 @@ fn render_with(
     let gen = RayGen::new(cam, settings.thin_lens);
     let samples = settings.samples.max(1);
     let strata = (samples as f64).sqrt().ceil() as u32;
+    let inv_strata = 1.0 / strata as f64;
     let reflectance = tracer.map(|t| t.reflectance).unwrap_or(1.0);
     let world = world.prepare();
     let mut pixels = vec![[0.0f32; 3]; (w * h) as usize];
@@ -306,11 +311,16 @@ fn render_with(
                 let mut sum = [0.0f64; 3];
                 let mut own = 0u32;
                 let mut cos4 = 0.0;
-                for s in 0..samples {
+                let (mut sx, mut sy) = (0u32, 0u32);
+                for _ in 0..samples {
                     // Stratified aperture position, jittered pixel position.
-                    let (sx, sy) = (s % strata, s / strata % strata);
-                    let lu = (sx as f64 + rng.uniform()) / strata as f64;
-                    let lv = (sy as f64 + rng.uniform()) / strata as f64;
+                    let lu = (sx as f64 + rng.uniform()) * inv_strata;
+                    let lv = (sy as f64 + rng.uniform()) * inv_strata;
+                    sx += 1;
+                    if sx == strata {
+                        sx = 0;
+                        sy = if sy + 1 == strata { 0 } else { sy + 1 };
+                    }
                     let (jx, jy) = if samples == 1 {
                         (0.0, 0.0)
                     } else {

@@ -62,9 +62,17 @@ impl Rng {
 /// sin and cos of |x| ≤ π/4 by their Taylor series (errors below 4·10⁻⁷ and 3·10⁻⁸).
 #[inline]
 fn sincos_quarter(x: f64) -> (f64, f64) {
+    // Horner form with multiplications only (x / 6.0 would be a division).
+    const S3: f64 = -1.0 / 6.0;
+    const S5: f64 = 1.0 / 120.0;
+    const S7: f64 = -1.0 / 5040.0;
+    const C2: f64 = -0.5;
+    const C4: f64 = 1.0 / 24.0;
+    const C6: f64 = -1.0 / 720.0;
+    const C8: f64 = 1.0 / 40320.0;
     let x2 = x * x;
-    let s = x * (1.0 - x2 / 6.0 * (1.0 - x2 / 20.0 * (1.0 - x2 / 42.0)));
-    let c = 1.0 - x2 / 2.0 * (1.0 - x2 / 12.0 * (1.0 - x2 / 30.0 * (1.0 - x2 / 56.0)));
+    let s = x * (1.0 + x2 * (S3 + x2 * (S5 + x2 * S7)));
+    let c = 1.0 + x2 * (C2 + x2 * (C4 + x2 * (C6 + x2 * C8)));
     (s, c)
 }
 

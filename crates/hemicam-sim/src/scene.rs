@@ -438,9 +438,33 @@ impl Scene {
 #[derive(Clone, Debug)]
 pub struct PreparedScene<'a> {
     scene: &'a Scene,
+    axis_rects: Vec<AxisRect>,
     rects: Vec<PreparedRect>,
     boxes: Vec<(Point3<f64>, Point3<f64>, usize)>,
     spheres: Vec<(Point3<f64>, f64, usize)>,
+}
+
+/// A rectangle whose normal and edges lie along the axes: tested with the ray's
+/// reciprocal direction, no dot products and no division.
+#[derive(Clone, Copy, Debug)]
+struct AxisRect {
+    axis: usize,
+    plane: f64,
+    /// Axis and sign of u, and of v.
+    u_axis: usize,
+    u_sign: f64,
+    v_axis: usize,
+    v_sign: f64,
+    origin: Point3<f64>,
+    size: [f64; 2],
+    object: usize,
+}
+
+fn axis_of(v: &Vector3<f64>) -> Option<(usize, f64)> {
+    (0..3).find_map(|k| {
+        let others_zero = (0..3).filter(|&j| j != k).all(|j| v[j] == 0.0);
+        (others_zero && v[k].abs() == 1.0).then_some((k, v[k]))
+    })
 }
 
 #[derive(Clone, Copy, Debug)]
@@ -458,12 +482,29 @@ impl Scene {
     /// Flattens the scene for ray queries.
     pub fn prepare(&self) -> PreparedScene<'_> {
         let mut rects = Vec::new();
+        let mut axis_rects = Vec::new();
         let mut boxes = Vec::new();
         let mut spheres = Vec::new();
         for (i, o) in self.objects.iter().enumerate() {
             match &o.shape {
                 Shape::Rect { origin, u, v, size } => {
                     let n = v.cross(u);
+                    if let (Some((axis, _)), Some((u_axis, u_sign)), Some((v_axis, v_sign))) =
+                        (axis_of(&n), axis_of(u), axis_of(v))
+                    {
+                        axis_rects.push(AxisRect {
+                            axis,
+                            plane: origin[axis],
+                            u_axis,
+                            u_sign,
+                            v_axis,
+                            v_sign,
+                            origin: *origin,
+                            size: *size,
+                            object: i,
+                        });
+                        continue;
+                    }
                     rects.push(PreparedRect {
                         origin: *origin,
                         u: *u,
@@ -480,6 +521,7 @@ impl Scene {
         }
         PreparedScene {
             scene: self,
+            axis_rects,
             rects,
             boxes,
             spheres,
@@ -494,6 +536,19 @@ impl PreparedScene<'_> {
         let mut best_t = f64::INFINITY;
         // (object, u, v) of the nearest hit so far.
         let mut best: Option<(usize, f64, f64)> = None;
+        let inv_d = [1.0 / d.x, 1.0 / d.y, 1.0 / d.z];
+        for r in &self.axis_rects {
+            let t = (r.plane - o[r.axis]) * inv_d[r.axis];
+            if !(t > 1e-9 && t < best_t) {
+                continue;
+            }
+            let a = (o[r.u_axis] + d[r.u_axis] * t - r.origin[r.u_axis]) * r.u_sign;
+            let b = (o[r.v_axis] + d[r.v_axis] * t - r.origin[r.v_axis]) * r.v_sign;
+            if a >= 0.0 && a <= r.size[0] && b >= 0.0 && b <= r.size[1] {
+                best_t = t;
+                best = Some((r.object, a, b));
+            }
+        }
         for r in &self.rects {
             let denom = r.n.dot(d);
             if denom.abs() < 1e-12 {
@@ -515,7 +570,7 @@ impl PreparedScene<'_> {
             let mut t1 = f64::INFINITY;
             let mut axis = 0usize;
             for k in 0..3 {
-                let inv = 1.0 / d[k];
+                let inv = inv_d[k];
                 let (mut a, mut b) = ((min[k] - o[k]) * inv, (max[k] - o[k]) * inv);
                 if a > b {
                     std::mem::swap(&mut a, &mut b);

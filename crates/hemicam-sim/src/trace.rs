@@ -97,59 +97,56 @@ impl PrismTracer {
     }
 
     /// The first thing a ray meets.
+    ///
+    /// Clipping against the N + 2 half-spaces keeps the entry and exit parameters as
+    /// fractions `num / den` with `den > 0` and compares them by cross-multiplication,
+    /// so a ray costs one division instead of N + 2.
     pub fn intersect(&self, o: &Point3<f64>, d: &Vector3<f64>) -> Hit {
-        // Clip against the outer hull.
-        let mut t_in = f64::NEG_INFINITY;
-        let mut t_out = f64::INFINITY;
+        // t_in = in_num / in_den (largest entering t), t_out = out_num / out_den.
+        let (mut in_num, mut in_den) = (-1.0f64, 0.0f64); // −∞
+        let (mut out_num, mut out_den) = (1.0f64, 0.0f64); // +∞
         let mut entry: i64 = -1; // face index, or −2 top, −3 bottom
-        for (k, (n, off)) in self.normals.iter().zip(&self.offsets).enumerate() {
-            let s = n.dot(&o.coords) - off;
-            let den = n.dot(d);
-            if den.abs() < 1e-300 {
-                if s > 0.0 {
-                    return Hit::Escape {
-                        through_opening: false,
-                    };
-                }
-                continue;
-            }
-            let t = -s / den;
+        let escape = Hit::Escape {
+            through_opening: false,
+        };
+        let mut clip = |s: f64, den: f64, id: i64| -> bool {
+            // Half-space s + t·den ≤ 0.
             if den < 0.0 {
-                if t > t_in {
-                    t_in = t;
-                    entry = k as i64;
+                // Entering at t = s / (−den).
+                let (num, dd) = (s, -den);
+                if num * in_den > in_num * dd {
+                    in_num = num;
+                    in_den = dd;
+                    entry = id;
                 }
-            } else if t < t_out {
-                t_out = t;
+            } else if den > 0.0 {
+                let (num, dd) = (-s, den);
+                if num * out_den < out_num * dd {
+                    out_num = num;
+                    out_den = dd;
+                }
+            } else if s > 0.0 {
+                return false;
+            }
+            true
+        };
+        for (k, (n, off)) in self.normals.iter().zip(&self.offsets).enumerate() {
+            if !clip(n.dot(&o.coords) - off, n.dot(d), k as i64) {
+                return escape;
             }
         }
-        // Top: z ≤ top; bottom: z ≥ bottom.
-        if d.z.abs() > 1e-300 {
-            let tt = (self.top - o.z) / d.z;
-            let tb = (self.bottom - o.z) / d.z;
-            if d.z > 0.0 {
-                if tb > t_in {
-                    t_in = tb;
-                    entry = -3;
-                }
-                t_out = t_out.min(tt);
-            } else {
-                if tt > t_in {
-                    t_in = tt;
-                    entry = -2;
-                }
-                t_out = t_out.min(tb);
-            }
-        } else if o.z > self.top || o.z < self.bottom {
-            return Hit::Escape {
-                through_opening: false,
-            };
+        if !clip(o.z - self.top, d.z, -2) || !clip(self.bottom - o.z, -d.z, -3) {
+            return escape;
         }
-        if t_in > t_out || t_out <= EPS {
-            return Hit::Escape {
-                through_opening: false,
-            };
+        // Empty (t_in > t_out) or behind the origin (t_out ≤ ε).
+        if in_num * out_den > out_num * in_den || out_num <= EPS * out_den {
+            return escape;
         }
+        let t_in = if in_den > 0.0 {
+            in_num / in_den
+        } else {
+            f64::NEG_INFINITY
+        };
         if t_in <= EPS {
             // The ray starts inside the hull: in the hollow inside (the centre camera).
             return self.inside(o, d, 0.0);

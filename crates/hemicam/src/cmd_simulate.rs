@@ -316,10 +316,12 @@ fn render_world(
     );
     let mut files = Vec::new();
     let mut rays = 0u64;
+    let mut first_frame = Vec::new();
     for frame in 0..frames {
         let t = frame as f64 / a.fps;
         let world_t = match world {
-            World::Scene(s) if sequence => World::Scene(s.at_time(t)),
+            // Orbiting objects stand where their orbit puts them at t (0 for one frame).
+            World::Scene(s) => World::Scene(s.at_time(t)),
             other => other.clone(),
         };
         let frame_settings = RenderSettings {
@@ -351,6 +353,15 @@ fn render_world(
                 let alpha = format!("alpha/{}.exr", cam.name);
                 hemicam_io::images::write_exr_gray(&out.path(&alpha)?, &img.alpha)?;
                 files.push(alpha);
+                // A preview to look at: α = 1 white, 0 black (linear, not sRGB).
+                let preview = format!("alpha/{}.png", cam.name);
+                let grey = img.alpha.map(|a| {
+                    let v = (a.clamp(0.0, 1.0) * 255.0 + 0.5) as u8;
+                    [v; 3]
+                });
+                hemicam_io::images::write_png_rgb8(&out.path(&preview)?, &grey)?;
+                files.push(preview);
+                first_frame.push(img.image);
             }
         }
         if let (World::Scene(s), false) = (&world_t, a.no_truth) {
@@ -365,6 +376,14 @@ fn render_world(
         }
     }
     progress.finish();
+    // All views at half size on one sheet, four per row (cam0 top left), as in the
+    // reference figure.
+    if first_frame.len() > 1 {
+        let refs: Vec<&_> = first_frame.iter().collect();
+        let sheet = hemicam_io::images::contact_sheet(&refs, 4, 2);
+        hemicam_io::images::write_png(&out.path("sheet.png")?, &sheet)?;
+        files.push("sheet.png".into());
+    }
     Ok((rays, files))
 }
 
