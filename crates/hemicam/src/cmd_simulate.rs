@@ -90,9 +90,14 @@ pub struct SimulateArgs {
     /// builtin:checkerboard: square size (mm).
     #[arg(long, default_value_t = 25.0)]
     square_mm: f64,
-    /// builtin:checkerboard: number of views.
+    /// builtin:checkerboard: number of views (random poses).
     #[arg(long, default_value_t = 12)]
     views: usize,
+    /// builtin:checkerboard: given poses instead of random ones, a JSON file with
+    /// `{"views": [{"cam_from_board": {"rotation": [[…]…], "translation_mm": […]}}…]}`
+    /// (the layout of `board-truth.json`).
+    #[arg(long)]
+    poses: Option<PathBuf>,
     /// Print a JSON summary.
     #[arg(long)]
     json: bool,
@@ -396,8 +401,11 @@ fn render_checkerboards(
 ) -> Result<Summary> {
     let cam = &rig.cameras[a.camera];
     let k = cam.intrinsics;
-    let poses = board.random_poses(&k, a.views, a.seed);
-    if poses.len() < a.views {
+    let poses = match &a.poses {
+        Some(path) => read_poses(path)?,
+        None => board.random_poses(&k, a.views, a.seed),
+    };
+    if a.poses.is_none() && poses.len() < a.views {
         bail!(
             "only {} of {} checkerboard poses keep the whole {}x{} board inside {}'s image: use a smaller board or fewer views",
             poses.len(),
@@ -449,4 +457,58 @@ fn render_checkerboards(
     files.push("board-truth.json".into());
     let rays = poses.len() as u64 * k.width as u64 * k.height as u64 * settings.samples as u64;
     Ok((rays, files))
+}
+
+/// Board poses from a JSON file (the layout of `board-truth.json`).
+fn read_poses(path: &Path) -> Result<Vec<hemicam_core::Pose>> {
+    let text = std::fs::read_to_string(path).with_context(|| path.display().to_string())?;
+    let v: serde_json::Value =
+        serde_json::from_str(&text).with_context(|| format!("{}: not JSON", path.display()))?;
+    let views = v["views"]
+        .as_array()
+        .with_context(|| format!("{}: no \"views\" array", path.display()))?;
+    if views.is_empty() {
+        bail!("{}: \"views\" is empty", path.display());
+    }
+    views
+        .iter()
+        .enumerate()
+        .map(|(i, view)| {
+            let p = &view["cam_from_board"];
+            let num = |x: &serde_json::Value, what: &str| {
+                x.as_f64().filter(|f| f.is_finite()).with_context(|| {
+                    format!(
+                        "{}: views[{i}].cam_from_board.{what} must be finite numbers",
+                        path.display()
+                    )
+                })
+            };
+            let mut m = nalgebra::Matrix3::zeros();
+            for r in 0..3 {
+                for c in 0..3 {
+                    m[(r, c)] = num(&p["rotation"][r][c], "rotation")?;
+                }
+            }
+            if (m.transpose() * m - nalgebra::Matrix3::identity())
+                .abs()
+                .max()
+                > 1e-6
+                || m.determinant() < 0.0
+            {
+                bail!(
+                    "{}: views[{i}].cam_from_board.rotation is not a rotation",
+                    path.display()
+                );
+            }
+            let t = nalgebra::Vector3::new(
+                num(&p["translation_mm"][0], "translation_mm")?,
+                num(&p["translation_mm"][1], "translation_mm")?,
+                num(&p["translation_mm"][2], "translation_mm")?,
+            );
+            Ok(hemicam_core::Pose {
+                rotation: nalgebra::Rotation3::from_matrix_unchecked(m),
+                translation: t,
+            })
+        })
+        .collect()
 }

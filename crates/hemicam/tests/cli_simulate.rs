@@ -156,6 +156,29 @@ fn sequences_move_and_checkerboards_come_with_their_truth() {
         54
     );
     assert!(d.join("boards/board_02.png").exists());
+    // Given poses reproduce the same views.
+    ok(&hemicam(
+        &[
+            "simulate",
+            "--rig",
+            "rig.toml",
+            "--scene",
+            "builtin:checkerboard",
+            "--camera",
+            "1",
+            "--poses",
+            "boards/board-truth.json",
+            "--samples",
+            "4",
+            "--out",
+            "again",
+        ],
+        d,
+    ));
+    assert_eq!(
+        std::fs::read(d.join("boards/board_01.png")).unwrap(),
+        std::fs::read(d.join("again/board_01.png")).unwrap()
+    );
     for scene in ["builtin:mirror-light", "builtin:alpha-direct"] {
         ok(&hemicam(
             &[
