@@ -1,6 +1,7 @@
 //! `hemicam`: the command-line tool of the HEM hemispherical camera.
 
 mod cmd_bench;
+mod cmd_calibrate;
 mod cmd_design;
 mod cmd_rig;
 mod cmd_simulate;
@@ -29,6 +30,8 @@ enum Command {
     Rig(Box<cmd_rig::RigArgs>),
     /// Ray-trace what every camera of a rig records, with the ground truth beside it.
     Simulate(Box<cmd_simulate::SimulateArgs>),
+    /// Calibrate cameras: intrinsics from checkerboards.
+    Calibrate(cmd_calibrate::CalibrateArgs),
     /// Benchmarks at the real sizes (7 × 640 × 480).
     Bench(cmd_bench::BenchArgs),
 }
@@ -42,6 +45,7 @@ fn main() -> ExitCode {
         Command::Design(args) => cmd_design::run(args),
         Command::Rig(args) => cmd_rig::run(*args),
         Command::Simulate(args) => cmd_simulate::run(*args),
+        Command::Calibrate(args) => cmd_calibrate::run(args),
         Command::Bench(args) => cmd_bench::run(args),
     };
     match result {

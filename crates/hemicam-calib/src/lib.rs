@@ -1,0 +1,34 @@
+//! Calibration of the HEM camera.
+//!
+//! - [`intrinsics`]: each camera's intrinsics from checkerboard views (Zhang's method,
+//!   which the paper cites in §3), with OpenCV's model and objective.
+//! - [`corners`]: checkerboard corner detection with sub-pixel refinement.
+//!
+//! # Conventions
+//! As in `hemicam-core`: OpenCV camera frames and distortion model, pixel centres at
+//! integer coordinates, millimetres and radians. Calibration meets stitching only
+//! through the [`hemicam_core::Rig`] it writes.
+#![deny(missing_docs)]
+
+pub mod corners;
+pub mod intrinsics;
+pub mod lm;
+
+/// Errors of calibration.
+#[derive(Debug, thiserror::Error)]
+pub enum CalibError {
+    /// A checkerboard could not be found or does not fit.
+    #[error("{0}")]
+    Board(String),
+    /// Not enough usable input.
+    #[error("only {usable} usable board views, at least {needed} are needed")]
+    TooFewViews {
+        /// Views that could be used.
+        usable: usize,
+        /// Views needed.
+        needed: usize,
+    },
+    /// The problem does not determine the answer well enough to report one.
+    #[error("poorly conditioned: {0}")]
+    IllConditioned(String),
+}

@@ -1,0 +1,121 @@
+//! `hemicam calibrate intrinsics` on the real photographs, and its errors.
+
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output};
+
+fn hemicam(args: &[&str], dir: &Path) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_hemicam"))
+        .args(args)
+        .current_dir(dir)
+        .output()
+        .expect("hemicam runs")
+}
+
+fn data() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("../../data/chessboard")
+}
+
+fn fails(out: &Output, needles: &[&str]) {
+    assert!(!out.status.success(), "expected failure");
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(
+        err.lines().filter(|l| !l.trim().is_empty()).count(),
+        1,
+        "not one line: {err:?}"
+    );
+    for n in needles {
+        assert!(err.contains(n), "error {err:?} does not mention {n:?}");
+    }
+}
+
+#[test]
+fn calibrates_the_real_photos_and_refuses_bad_input() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    let glob = format!("{}/*.jpg", data().display());
+    let out = hemicam(
+        &[
+            "calibrate",
+            "intrinsics",
+            "--images",
+            &glob,
+            "--board",
+            "9x6",
+            "--square-mm",
+            "25",
+            "--json",
+            "--out",
+            "cam.toml",
+        ],
+        d,
+    );
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    assert_eq!(v["views_used"], 13);
+    assert!(v["rms_px"].as_f64().unwrap() <= 0.42);
+    for key in ["fx", "fy", "cx", "cy"] {
+        assert!(v[key].as_f64().unwrap().is_finite());
+    }
+    assert_eq!(v["dist"].as_array().unwrap().len(), 5);
+    let toml = std::fs::read_to_string(d.join("cam.toml")).unwrap();
+    assert!(toml.contains("format = \"hemicam-intrinsics/1\""));
+
+    fails(
+        &hemicam(&["calibrate", "intrinsics", "--images", "nothing/*.jpg"], d),
+        &["nothing"],
+    );
+    fails(
+        &hemicam(
+            &[
+                "calibrate",
+                "intrinsics",
+                "--images",
+                &format!("{}/*.png", data().display()),
+            ],
+            d,
+        ),
+        &["no file matches"],
+    );
+    // Too few views with a board: three photos and a wrong board size.
+    std::fs::create_dir(d.join("few")).unwrap();
+    for f in ["left01.jpg", "left02.jpg"] {
+        std::fs::copy(data().join(f), d.join("few").join(f)).unwrap();
+    }
+    fails(
+        &hemicam(&["calibrate", "intrinsics", "--images", "few"], d),
+        &["usable board views"],
+    );
+    fails(
+        &hemicam(
+            &[
+                "calibrate",
+                "intrinsics",
+                "--images",
+                &glob,
+                "--board",
+                "12x9",
+            ],
+            d,
+        ),
+        &["usable board views"],
+    );
+    // An unreadable image and one of another size are named.
+    std::fs::write(d.join("few/left03.jpg"), b"broken").unwrap();
+    fails(
+        &hemicam(&["calibrate", "intrinsics", "--images", "few"], d),
+        &["left03.jpg"],
+    );
+    std::fs::remove_file(d.join("few/left03.jpg")).unwrap();
+    image::RgbImage::new(320, 240)
+        .save(d.join("few/small.png"))
+        .unwrap();
+    fails(
+        &hemicam(&["calibrate", "intrinsics", "--images", "few"], d),
+        &["small.png", "320×240"],
+    );
+    assert!(!d.join("few/cam.toml").exists());
+}
