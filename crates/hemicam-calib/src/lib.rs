@@ -13,6 +13,7 @@
 pub mod corners;
 pub mod intrinsics;
 pub mod lm;
+pub mod mixing;
 
 /// Errors of calibration.
 #[derive(Debug, thiserror::Error)]

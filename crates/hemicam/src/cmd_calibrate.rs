@@ -21,6 +21,33 @@ pub struct CalibrateArgs {
 enum CalibrateWhat {
     /// A camera's intrinsics (fx, fy, cx, cy, k1 k2 p1 p2 k3) from checkerboard photos.
     Intrinsics(IntrinsicsArgs),
+    /// A camera's per-pixel mixing ratio α (paper §5) from controlled illumination.
+    Mixing(MixingArgs),
+}
+
+#[derive(Args)]
+struct MixingArgs {
+    /// The rig the camera belongs to.
+    #[arg(long)]
+    rig: PathBuf,
+    /// Camera index (0 = centre camera).
+    #[arg(long)]
+    camera: usize,
+    /// Frame lit only via the camera's own mirror face (builtin:alpha-mirror).
+    #[arg(long)]
+    mirror_lit: PathBuf,
+    /// Frame lit only not via it (builtin:alpha-direct).
+    #[arg(long)]
+    direct_lit: Option<PathBuf>,
+    /// Dark frame (lens capped or lights off).
+    #[arg(long)]
+    dark: Option<PathBuf>,
+    /// Output α map (float EXR).
+    #[arg(long)]
+    out: PathBuf,
+    /// Print JSON.
+    #[arg(long)]
+    json: bool,
 }
 
 #[derive(Args)]
@@ -115,7 +142,64 @@ fn parse_board(s: &str, square_mm: f64) -> Result<Board> {
 pub fn run(a: CalibrateArgs) -> Result<()> {
     match a.what {
         CalibrateWhat::Intrinsics(args) => intrinsics(args),
+        CalibrateWhat::Mixing(args) => mixing(args),
     }
+}
+
+fn mixing(a: MixingArgs) -> Result<()> {
+    let rig = crate::files::read_rig(&a.rig)?;
+    let cam = rig.cameras.get(a.camera).with_context(|| {
+        format!(
+            "--camera {}: the rig has cam0…cam{}",
+            a.camera,
+            rig.cameras.len() - 1
+        )
+    })?;
+    let k = cam.intrinsics;
+    let load = |p: &Path| -> Result<hemicam_core::image::Image<[f32; 3]>> {
+        let img = hemicam_io::images::read_linear(p)?;
+        if (img.width, img.height) != (k.width, k.height) {
+            bail!(
+                "{}: is {}×{}, but {} is {}×{}",
+                p.display(),
+                img.width,
+                img.height,
+                cam.name,
+                k.width,
+                k.height
+            );
+        }
+        Ok(img)
+    };
+    let lit = load(&a.mirror_lit)?;
+    let direct = a.direct_lit.as_deref().map(load).transpose()?;
+    let dark = a.dark.as_deref().map(load).transpose()?;
+    let map = hemicam_calib::mixing::estimate_alpha(&lit, direct.as_ref(), dark.as_ref())
+        .with_context(|| format!("{}", cam.name))?;
+    hemicam_io::images::write_exr_gray(&a.out, &map.alpha)?;
+    let band = map
+        .alpha
+        .data
+        .iter()
+        .filter(|&&v| v > 0.02 && v < 0.98)
+        .count();
+    if a.json {
+        return print_json(
+            &json!({"camera": cam.name, "out": a.out, "band_pixels": band,
+            "mirror_level": map.mirror_level, "direct_level": map.direct_level}),
+        );
+    }
+    println!(
+        "{}: α map written to {} ({} pixels in mixing bands; mirror level {:.4}{})",
+        cam.name,
+        a.out.display(),
+        band,
+        map.mirror_level,
+        map.direct_level
+            .map(|l| format!(", direct level {l:.4}"))
+            .unwrap_or_else(|| ", no direct light".into())
+    );
+    Ok(())
 }
 
 fn intrinsics(a: IntrinsicsArgs) -> Result<()> {
