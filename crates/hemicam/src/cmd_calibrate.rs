@@ -175,7 +175,7 @@ fn mixing(a: MixingArgs) -> Result<()> {
     let direct = a.direct_lit.as_deref().map(load).transpose()?;
     let dark = a.dark.as_deref().map(load).transpose()?;
     let map = hemicam_calib::mixing::estimate_alpha(&lit, direct.as_ref(), dark.as_ref())
-        .with_context(|| format!("{}", cam.name))?;
+        .with_context(|| cam.name.clone())?;
     hemicam_io::images::write_exr_gray(&a.out, &map.alpha)?;
     let band = map
         .alpha
