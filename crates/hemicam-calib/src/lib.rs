@@ -3,6 +3,8 @@
 //! - [`intrinsics`]: each camera's intrinsics from checkerboard views (Zhang's method,
 //!   which the paper cites in §3), with OpenCV's model and objective.
 //! - [`corners`]: checkerboard corner detection with sub-pixel refinement.
+//! - [`placement`]: each camera's pose from the images of its mirror edges (§3).
+//! - [`mixing`]: per-pixel mixing ratios from controlled illumination (§5).
 //!
 //! # Conventions
 //! As in `hemicam-core`: OpenCV camera frames and distortion model, pixel centres at
@@ -11,9 +13,11 @@
 #![deny(missing_docs)]
 
 pub mod corners;
+pub mod edges;
 pub mod intrinsics;
 pub mod lm;
 pub mod mixing;
+pub mod placement;
 
 /// Errors of calibration.
 #[derive(Debug, thiserror::Error)]
@@ -27,6 +31,16 @@ pub enum CalibError {
         /// Views that could be used.
         usable: usize,
         /// Views needed.
+        needed: usize,
+    },
+    /// Too few mirror edges were found in a camera's image.
+    #[error("{camera}: found {found} usable mirror edges, at least {needed} are needed")]
+    TooFewEdges {
+        /// Camera name.
+        camera: String,
+        /// Edges fitted.
+        found: usize,
+        /// Edges needed.
         needed: usize,
     },
     /// The problem does not determine the answer well enough to report one.

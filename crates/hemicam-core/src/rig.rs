@@ -180,6 +180,14 @@ impl Prism {
         ]
     }
 
+    /// The edge of the top opening above face k, which bounds the centre camera's view:
+    /// the inner edge of the flat transition (the mirror's top edge when there is none).
+    pub fn opening_edge(&self, face: u32) -> (Point3<f64>, Point3<f64>) {
+        let k = face as i64;
+        let (a, z) = (self.inner_top_apothem(), self.mirror_top_mm);
+        (self.corner(k, a, z), self.corner(k - 1, a, z))
+    }
+
     /// Apothem of the inner opening at the top, inside the flat transitions (mm).
     pub fn inner_top_apothem(&self) -> f64 {
         self.apothem_at(self.mirror_top_mm) - self.transition_mm
@@ -494,6 +502,16 @@ impl Rig {
                 })
             })
             .collect()
+    }
+
+    /// The 3-D segment of the edge camera `index` sees as `edge`: for the centre camera
+    /// the edge of the top opening (inside the flat transition), for a side camera the
+    /// mirror's own edge.
+    pub fn seen_edge_segment(&self, index: usize, edge: MirrorEdge) -> (Point3<f64>, Point3<f64>) {
+        match (self.cameras.get(index).map(|c| c.role), edge.side) {
+            (Some(CameraRole::Centre), EdgeSide::Top) => self.prism.opening_edge(edge.face),
+            _ => self.edge_segment(edge),
+        }
     }
 
     /// The 3-D segment of a mirror edge (mm).

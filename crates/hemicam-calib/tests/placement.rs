@@ -1,0 +1,69 @@
+//! Placement from mirror-light images of perturbed rigs, against the rig rendered.
+
+use hemicam_calib::placement::{estimate_placement, report};
+use hemicam_core::image::Image;
+use hemicam_core::RigSpec;
+use hemicam_sim::perturb::{perturb, Perturbation};
+use hemicam_sim::scene::Illumination;
+use hemicam_sim::{render_camera, Noise, RenderSettings, World};
+
+fn median(mut v: Vec<f64>) -> f64 {
+    v.sort_by(|a, b| a.total_cmp(b));
+    v[v.len() / 2]
+}
+
+#[test]
+fn perturbed_rigs_are_recovered_from_their_mirror_edges() {
+    let ideal = RigSpec::prototype().build().unwrap();
+    let world = World::Calibration(Illumination::MirrorLight { level: 0.9 });
+    let rigs: usize = std::env::var("HEMICAM_PLACEMENT_RIGS")
+        .ok()
+        .and_then(|s| s.parse().ok())
+        .unwrap_or(20);
+    for index in [1usize, 0] {
+        let (mut rot, mut pos) = (Vec::new(), Vec::new());
+        for seed in 0..rigs as u64 {
+            let actual = perturb(
+                &ideal,
+                &Perturbation {
+                    rot_deg: 1.0,
+                    mm: 2.0,
+                    seed: 100 + seed,
+                },
+            );
+            let settings = RenderSettings {
+                samples: 16,
+                noise: Some(Noise::default()),
+                seed,
+                ..Default::default()
+            };
+            let r = render_camera(&actual, index, &world, &settings);
+            let gray = Image {
+                width: r.image.width,
+                height: r.image.height,
+                data: r.image.data.iter().map(|c| c[1]).collect(),
+            };
+            let est = estimate_placement(&ideal, index, &gray)
+                .unwrap_or_else(|e| panic!("rig {seed}: {e}"));
+            let truth = actual.cameras[index].rig_from_cam;
+            rot.push(
+                (truth.rotation.inverse() * est.rig_from_cam.rotation)
+                    .angle()
+                    .to_degrees(),
+            );
+            pos.push((truth.translation - est.rig_from_cam.translation).norm());
+            let rep = report(&ideal, index, &est.rig_from_cam);
+            assert!(
+                rep.rotation_error_deg <= 1.2,
+                "rig {seed}: reported {:?}",
+                rep
+            );
+        }
+        let (mr, mp) = (median(rot.clone()), median(pos.clone()));
+        let max_r = rot.iter().copied().fold(0.0, f64::max);
+        let max_p = pos.iter().copied().fold(0.0, f64::max);
+        println!("cam{index}: {rigs} rigs, rotation error median {mr:.4}° max {max_r:.4}°, position error median {mp:.4} mm max {max_p:.4} mm");
+        assert!(mr <= 0.05, "cam{index}: median rotation error {mr}°");
+        assert!(mp <= 0.1, "cam{index}: median position error {mp} mm");
+    }
+}
