@@ -67,3 +67,53 @@ fn perturbed_rigs_are_recovered_from_their_mirror_edges() {
         assert!(mp <= 0.1, "cam{index}: median position error {mp} mm");
     }
 }
+
+/// The paper's procedure (Table 1): measure, move the camera by the reported offset,
+/// measure again. The offset must shrink to the measurement's own error.
+#[test]
+fn the_placement_loop_brings_the_camera_into_place() {
+    let ideal = RigSpec::prototype().build().unwrap();
+    let mut actual = perturb(
+        &ideal,
+        &Perturbation {
+            rot_deg: 0.3,
+            mm: 2.0,
+            seed: 77,
+        },
+    );
+    let world = World::Calibration(Illumination::MirrorLight { level: 0.9 });
+    let index = 2;
+    let mut offsets = Vec::new();
+    for round in 0..3u64 {
+        let settings = RenderSettings {
+            samples: 16,
+            noise: Some(Noise::default()),
+            seed: round,
+            ..Default::default()
+        };
+        let r = render_camera(&actual, index, &world, &settings);
+        let gray = Image {
+            width: r.image.width,
+            height: r.image.height,
+            data: r.image.data.iter().map(|c| c[1]).collect(),
+        };
+        let est = estimate_placement(&ideal, index, &gray).unwrap();
+        let rep = report(&ideal, index, &est.rig_from_cam);
+        let true_offset = (actual.cameras[index].rig_from_cam.translation
+            - ideal.cameras[index].rig_from_cam.translation)
+            .norm();
+        println!("round {round}: measured orientation {:.3?}°, offset {:.4?} mm (true offset {true_offset:.4} mm)", rep.orientation_deg, rep.offset_mm);
+        offsets.push(true_offset);
+        // Move the camera by the reported offset (positions only, as in the paper).
+        let o = est.rig_from_cam.translation - ideal.cameras[index].rig_from_cam.translation;
+        actual.cameras[index].rig_from_cam.translation -= o;
+    }
+    assert!(
+        offsets[0] > 0.5,
+        "the perturbation should start the camera out of place"
+    );
+    assert!(
+        offsets[1] < 0.15 && offsets[2] < 0.15,
+        "offsets {offsets:?}"
+    );
+}

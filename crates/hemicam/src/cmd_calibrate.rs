@@ -23,6 +23,52 @@ enum CalibrateWhat {
     Intrinsics(IntrinsicsArgs),
     /// A camera's per-pixel mixing ratio α (paper §5) from controlled illumination.
     Mixing(MixingArgs),
+    /// A camera's pose from an image of its lit mirror face (paper §3), in the layout
+    /// of the paper's Table 1, with the move to make.
+    Placement(PlacementArgs),
+    /// Every camera's pose (and α map) from a folder of images: the calibrated rig.
+    Rig(RigCalArgs),
+}
+
+#[derive(Args)]
+struct PlacementArgs {
+    /// The (ideal) rig the camera belongs to.
+    #[arg(long)]
+    rig: PathBuf,
+    /// Camera index (0 = centre camera).
+    #[arg(long)]
+    camera: usize,
+    /// Image of the uniformly lit mirror face (builtin:mirror-light).
+    #[arg(long)]
+    image: PathBuf,
+    /// Print JSON.
+    #[arg(long)]
+    json: bool,
+}
+
+#[derive(Args)]
+struct RigCalArgs {
+    /// Folder of mirror-light images cam0.png … camN.png (`simulate --scene builtin:mirror-light`).
+    #[arg(long)]
+    images: PathBuf,
+    /// The ideal rig.
+    #[arg(long)]
+    rig: PathBuf,
+    /// Folder of alpha-mirror images camK.png, for the α maps.
+    #[arg(long)]
+    alpha_mirror: Option<PathBuf>,
+    /// Folder of alpha-direct images camK.png.
+    #[arg(long)]
+    alpha_direct: Option<PathBuf>,
+    /// Folder of dark frames camK.png.
+    #[arg(long)]
+    dark: Option<PathBuf>,
+    /// The calibrated rig to write; α maps go to `<stem>-alpha/camK.exr` beside it.
+    #[arg(long)]
+    out: PathBuf,
+    /// Print JSON.
+    #[arg(long)]
+    json: bool,
 }
 
 #[derive(Args)]
@@ -143,7 +189,233 @@ pub fn run(a: CalibrateArgs) -> Result<()> {
     match a.what {
         CalibrateWhat::Intrinsics(args) => intrinsics(args),
         CalibrateWhat::Mixing(args) => mixing(args),
+        CalibrateWhat::Placement(args) => placement(args),
+        CalibrateWhat::Rig(args) => rig_calibration(args),
     }
+}
+
+fn gray_of(
+    path: &Path,
+    k: &hemicam_core::Intrinsics,
+    name: &str,
+) -> Result<hemicam_core::image::Image<f32>> {
+    let img = hemicam_io::images::read_linear(path)?;
+    if (img.width, img.height) != (k.width, k.height) {
+        bail!(
+            "{}: is {}×{}, but {name} is {}×{}",
+            path.display(),
+            img.width,
+            img.height,
+            k.width,
+            k.height
+        );
+    }
+    Ok(img.map(|c| 0.2126 * c[0] + 0.7152 * c[1] + 0.0722 * c[2]))
+}
+
+fn placement_json(
+    rig: &hemicam_core::Rig,
+    p: &hemicam_calib::placement::Placement,
+) -> serde_json::Value {
+    let r = hemicam_calib::placement::report(rig, p.camera, &p.rig_from_cam);
+    let ideal = hemicam_calib::placement::report(rig, p.camera, &rig.ideal_pose(p.camera));
+    json!({
+        "camera": rig.cameras[p.camera].name,
+        "rotation_deg": r.orientation_deg,
+        "ideal_rotation_deg": ideal.orientation_deg,
+        "rotation_error_deg": r.rotation_error_deg,
+        "offset_mm": r.offset_mm,
+        "edges_used": p.edges.iter().map(|e| e.edge.to_string()).collect::<Vec<_>>(),
+        "residual_px": p.residual_px,
+        "move": move_text(rig, p.camera, &r.offset_mm),
+    })
+}
+
+/// The move that undoes an offset, in words.
+fn move_text(rig: &hemicam_core::Rig, index: usize, offset: &[f64; 3]) -> String {
+    let parts: Vec<String> = match rig.cameras[index].role {
+        hemicam_core::CameraRole::Side { .. } => vec![
+            dir(offset[0], "toward the prism", "away from the prism"),
+            dir(
+                offset[1],
+                "to the camera's left (clockwise seen from above)",
+                "to the camera's right (anticlockwise seen from above)",
+            ),
+            dir(offset[2], "down", "up"),
+        ],
+        hemicam_core::CameraRole::Centre => vec![
+            dir(offset[0], "along −X", "along +X"),
+            dir(offset[1], "along −Y", "along +Y"),
+            dir(
+                offset[2],
+                "down (away from the opening)",
+                "up (toward the opening)",
+            ),
+        ],
+    };
+    fn dir(v: f64, if_positive: &str, if_negative: &str) -> String {
+        format!(
+            "{:.3} mm {}",
+            v.abs(),
+            if v > 0.0 { if_positive } else { if_negative }
+        )
+    }
+    format!("shift {}", parts.join(", "))
+}
+
+fn placement(a: PlacementArgs) -> Result<()> {
+    let rig = crate::files::read_rig(&a.rig)?;
+    let cam = rig.cameras.get(a.camera).with_context(|| {
+        format!(
+            "--camera {}: the rig has cam0…cam{}",
+            a.camera,
+            rig.cameras.len() - 1
+        )
+    })?;
+    let gray = gray_of(&a.image, &cam.intrinsics, &cam.name)?;
+    let p = hemicam_calib::placement::estimate_placement(&rig, a.camera, &gray)?;
+    let v = placement_json(&rig, &p);
+    if a.json {
+        return print_json(&v);
+    }
+    let (what, axes) = match cam.role {
+        hemicam_core::CameraRole::Side { face } => (
+            format!(
+                "side camera of face {face}; orientation = (tilt, pan, roll) of its virtual camera"
+            ),
+            "(normal, tangent, vertical)",
+        ),
+        hemicam_core::CameraRole::Centre => (
+            "centre camera; orientation = rotation about (X, Y, Z)".to_string(),
+            "(X, Y, Z)",
+        ),
+    };
+    let f3 = |x: &serde_json::Value| {
+        x.as_array()
+            .map(|a| {
+                a.iter()
+                    .map(|v| format!("{:>9.3}", v.as_f64().unwrap_or(f64::NAN)))
+                    .collect::<String>()
+            })
+            .unwrap_or_default()
+    };
+    println!("{} ({what})", cam.name);
+    println!(
+        "edges used: {}; residual {:.3} px",
+        p.edges
+            .iter()
+            .map(|e| e.edge.to_string())
+            .collect::<Vec<_>>()
+            .join(", "),
+        p.residual_px
+    );
+    println!(
+        "{:<10} {:>27}   {:>27}",
+        "",
+        "orientation (°)",
+        format!("position offset {axes} (mm)")
+    );
+    println!(
+        "{:<10} {}   {}",
+        "desired",
+        f3(&v["ideal_rotation_deg"]),
+        f3(&json!([0.0, 0.0, 0.0]))
+    );
+    println!(
+        "{:<10} {}   {}",
+        "measured",
+        f3(&v["rotation_deg"]),
+        f3(&v["offset_mm"])
+    );
+    println!(
+        "move: {}; rotation off by {:.3}°",
+        v["move"].as_str().unwrap_or(""),
+        v["rotation_error_deg"].as_f64().unwrap_or(f64::NAN)
+    );
+    Ok(())
+}
+
+fn rig_calibration(a: RigCalArgs) -> Result<()> {
+    let ideal = crate::files::read_rig(&a.rig)?;
+    let mut calibrated = ideal.clone();
+    let stem = a
+        .out
+        .file_stem()
+        .map(|s| s.to_string_lossy().into_owned())
+        .unwrap_or_else(|| "rig".into());
+    let alpha_dir_name = format!("{stem}-alpha");
+    let alpha_dir = a.out.with_file_name(&alpha_dir_name);
+    let mut reports = Vec::new();
+    let mut alpha_maps = Vec::new();
+    for (i, cam) in ideal.cameras.iter().enumerate() {
+        let path = a.images.join(format!("{}.png", cam.name));
+        let gray = gray_of(&path, &cam.intrinsics, &cam.name)?;
+        let p = hemicam_calib::placement::estimate_placement(&ideal, i, &gray)?;
+        reports.push(placement_json(&ideal, &p));
+        calibrated.cameras[i].rig_from_cam = p.rig_from_cam;
+        if let Some(dir) = &a.alpha_mirror {
+            let k = cam.intrinsics;
+            let load = |d: &Path| -> Result<hemicam_core::image::Image<[f32; 3]>> {
+                let p = d.join(format!("{}.png", cam.name));
+                let img = hemicam_io::images::read_linear(&p)?;
+                if (img.width, img.height) != (k.width, k.height) {
+                    bail!(
+                        "{}: is {}×{}, but {} is {}×{}",
+                        p.display(),
+                        img.width,
+                        img.height,
+                        cam.name,
+                        k.width,
+                        k.height
+                    );
+                }
+                Ok(img)
+            };
+            let lit = load(dir)?;
+            let direct = a.alpha_direct.as_deref().map(load).transpose()?;
+            let dark = a.dark.as_deref().map(load).transpose()?;
+            let map = hemicam_calib::mixing::estimate_alpha(&lit, direct.as_ref(), dark.as_ref())
+                .with_context(|| cam.name.clone())?;
+            alpha_maps.push((cam.name.clone(), map.alpha));
+            calibrated.cameras[i].alpha_map = Some(format!("{alpha_dir_name}/{}.exr", cam.name));
+        }
+    }
+    calibrated.name = format!("{} (calibrated)", ideal.name);
+    calibrated.validate()?;
+    if !alpha_maps.is_empty() {
+        std::fs::create_dir_all(&alpha_dir)
+            .with_context(|| format!("{}: cannot create", alpha_dir.display()))?;
+        for (name, map) in &alpha_maps {
+            hemicam_io::images::write_exr_gray(&alpha_dir.join(format!("{name}.exr")), map)?;
+        }
+    }
+    crate::files::write_rig(&a.out, &calibrated)?;
+    if a.json {
+        return print_json(
+            &json!({"out": a.out, "cameras": reports, "alpha_maps": !alpha_maps.is_empty()}),
+        );
+    }
+    for r in &reports {
+        println!(
+            "{:<5} rotation {:.3}° off, offset {:?} mm, residual {:.3} px — {}",
+            r["camera"].as_str().unwrap_or("?"),
+            r["rotation_error_deg"].as_f64().unwrap_or(f64::NAN),
+            r["offset_mm"]
+                .as_array()
+                .map(|v| v
+                    .iter()
+                    .map(|x| format!("{:.3}", x.as_f64().unwrap_or(f64::NAN)))
+                    .collect::<Vec<_>>())
+                .unwrap_or_default(),
+            r["residual_px"].as_f64().unwrap_or(f64::NAN),
+            r["move"].as_str().unwrap_or("")
+        );
+    }
+    if alpha_maps.is_empty() {
+        eprintln!("note: no --alpha-mirror folder, so the calibrated rig has no α maps (mixing compensation needs them)");
+    }
+    eprintln!("wrote {}", a.out.display());
+    Ok(())
 }
 
 fn mixing(a: MixingArgs) -> Result<()> {

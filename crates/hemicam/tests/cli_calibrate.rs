@@ -119,3 +119,93 @@ fn calibrates_the_real_photos_and_refuses_bad_input() {
     );
     assert!(!d.join("few/cam.toml").exists());
 }
+
+#[test]
+fn calibrate_rig_recovers_a_perturbed_rig_with_alpha_maps() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    let run = |args: &[&str]| {
+        let out = hemicam(args, d);
+        assert!(
+            out.status.success(),
+            "{args:?}: {}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+        out
+    };
+    run(&["rig", "--out", "ideal.toml"]);
+    for (scene, out) in [
+        ("builtin:mirror-light", "ml"),
+        ("builtin:alpha-mirror", "am"),
+        ("builtin:alpha-direct", "ad"),
+    ] {
+        run(&[
+            "simulate",
+            "--rig",
+            "ideal.toml",
+            "--scene",
+            scene,
+            "--samples",
+            "16",
+            "--noise",
+            "--perturb-rot-deg",
+            "0.8",
+            "--perturb-mm",
+            "1.5",
+            "--seed",
+            "31",
+            "--out",
+            out,
+        ]);
+    }
+    let out = run(&[
+        "calibrate",
+        "rig",
+        "--images",
+        "ml",
+        "--rig",
+        "ideal.toml",
+        "--alpha-mirror",
+        "am",
+        "--alpha-direct",
+        "ad",
+        "--out",
+        "calibrated.toml",
+        "--json",
+    ]);
+    let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    assert_eq!(v["cameras"].as_array().unwrap().len(), 7);
+    let text = std::fs::read_to_string(d.join("calibrated.toml")).unwrap();
+    let cal = hemicam_core::rig_file::rig_from_toml(&text).unwrap();
+    let actual = hemicam_core::rig_file::rig_from_toml(
+        &std::fs::read_to_string(d.join("ml/rig-actual.toml")).unwrap(),
+    )
+    .unwrap();
+    for (c, a) in cal.cameras.iter().zip(&actual.cameras) {
+        let rot = (c.rig_from_cam.rotation.inverse() * a.rig_from_cam.rotation)
+            .angle()
+            .to_degrees();
+        let pos = (c.rig_from_cam.translation - a.rig_from_cam.translation).norm();
+        assert!(rot < 0.15 && pos < 0.3, "{}: {rot}° {pos} mm", c.name);
+        let alpha = c.alpha_map.as_ref().expect("an α map per camera");
+        assert!(d.join(alpha).exists(), "{alpha}");
+    }
+    // A missing image names the camera's file.
+    std::fs::remove_file(d.join("ml/cam3.png")).unwrap();
+    let out = hemicam(
+        &[
+            "calibrate",
+            "rig",
+            "--images",
+            "ml",
+            "--rig",
+            "ideal.toml",
+            "--out",
+            "again.toml",
+        ],
+        d,
+    );
+    assert!(!out.status.success());
+    assert!(String::from_utf8_lossy(&out.stderr).contains("cam3.png"));
+    assert!(!d.join("again.toml").exists());
+}
