@@ -337,3 +337,81 @@ pub fn calibrate(
         });
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn views_at(poses: &[Pose], k: &Intrinsics, board: &Board) -> Vec<Vec<Point2<f64>>> {
+        poses
+            .iter()
+            .map(|p| {
+                board
+                    .object_points()
+                    .iter()
+                    .map(|o| project(k, p, o))
+                    .collect()
+            })
+            .collect()
+    }
+
+    #[test]
+    fn exact_corners_give_exact_intrinsics() {
+        let k = Intrinsics {
+            dist: Distortion {
+                k1: -0.2,
+                k2: 0.05,
+                p1: 0.001,
+                p2: -0.0005,
+                k3: 0.0,
+            },
+            ..Intrinsics::centred(640, 480, 540.0)
+        };
+        let board = Board {
+            cols: 9,
+            rows: 6,
+            square_mm: 25.0,
+        };
+        let poses: Vec<Pose> = (0..8)
+            .map(|i| {
+                let a = i as f64 * 0.7;
+                Pose {
+                    rotation: Rotation3::from_euler_angles(0.4 * a.cos(), 0.4 * a.sin(), 0.1 * a),
+                    translation: Vector3::new(
+                        -100.0 + 10.0 * a.sin(),
+                        -60.0,
+                        420.0 + 20.0 * a.cos(),
+                    ),
+                }
+            })
+            .collect();
+        let cal = calibrate(640, 480, &board, &views_at(&poses, &k, &board)).unwrap();
+        let g = cal.intrinsics;
+        assert!(cal.rms_px < 1e-6, "{}", cal.rms_px);
+        assert!(
+            (g.fx - k.fx).abs() < 1e-4
+                && (g.cy - k.cy).abs() < 1e-4
+                && (g.dist.k1 - k.dist.k1).abs() < 1e-6
+        );
+    }
+
+    #[test]
+    fn fronto_parallel_views_are_refused_as_poorly_conditioned() {
+        // Boards parallel to the sensor, only translated: the focal length is not
+        // determined (Zhang's degenerate case), and hemicam must say so.
+        let k = Intrinsics::centred(640, 480, 540.0);
+        let board = Board {
+            cols: 9,
+            rows: 6,
+            square_mm: 25.0,
+        };
+        let poses: Vec<Pose> = (0..5)
+            .map(|i| Pose {
+                rotation: Rotation3::identity(),
+                translation: Vector3::new(-100.0 + 5.0 * i as f64, -60.0 + 3.0 * i as f64, 450.0),
+            })
+            .collect();
+        let e = calibrate(640, 480, &board, &views_at(&poses, &k, &board)).unwrap_err();
+        assert!(matches!(e, CalibError::IllConditioned(_)), "{e}");
+    }
+}

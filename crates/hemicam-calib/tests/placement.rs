@@ -117,3 +117,37 @@ fn the_placement_loop_brings_the_camera_into_place() {
         "offsets {offsets:?}"
     );
 }
+
+#[test]
+fn bad_images_are_refused_with_the_camera_named() {
+    let ideal = RigSpec::prototype().build().unwrap();
+    let dark = Image {
+        width: 640,
+        height: 480,
+        data: vec![0.0f32; 640 * 480],
+    };
+    let e = estimate_placement(&ideal, 3, &dark)
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("cam3") && e.contains("edges"), "{e}");
+    let small = Image {
+        width: 320,
+        height: 240,
+        data: vec![0.5f32; 320 * 240],
+    };
+    let e = estimate_placement(&ideal, 1, &small)
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("cam1") && e.contains("320×240"), "{e}");
+    // Only the top and bottom edges lit (a horizontal band): too few edges to place.
+    let mut band = dark.clone();
+    for y in 100..380 {
+        for x in 0..640 {
+            band.data[y * 640 + x] = 0.8;
+        }
+    }
+    let e = estimate_placement(&ideal, 1, &band)
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("cam1"), "{e}");
+}
