@@ -468,6 +468,30 @@ impl Rig {
         }
     }
 
+    /// Whether camera `index` really sees direction `dir` (from O) through its own
+    /// optics: a side camera via its face's mirror (its cell); the centre camera through
+    /// the top opening inside the flat transitions, which is a little narrower than its
+    /// cell — the 0.2° between is seen by no camera.
+    pub fn sees(&self, index: usize, dir: &Vector3<f64>) -> bool {
+        match self.cameras[index].role {
+            CameraRole::Side { face } => self.cell_of(dir) == Some(Cell::Side(face)),
+            CameraRole::Centre => {
+                if dir.z <= 0.0 {
+                    return false;
+                }
+                let t = self.prism.mirror_top_mm / dir.z;
+                let (x, y) = (dir.x * t, dir.y * t);
+                let apothem = (0..self.faces())
+                    .map(|k| {
+                        let u = self.prism.face_direction(k);
+                        u.x * x + u.y * y
+                    })
+                    .fold(f64::NEG_INFINITY, f64::max);
+                apothem <= self.prism.inner_top_apothem()
+            }
+        }
+    }
+
     /// For each camera, the mirror edges it sees (those that cross its image).
     pub fn visible_edges(&self, index: usize) -> Vec<MirrorEdge> {
         let cam = &self.cameras[index];

@@ -5,6 +5,7 @@ mod cmd_calibrate;
 mod cmd_design;
 mod cmd_rig;
 mod cmd_simulate;
+mod cmd_stitch;
 mod files;
 mod outdir;
 mod progress;
@@ -30,6 +31,8 @@ enum Command {
     Rig(Box<cmd_rig::RigArgs>),
     /// Ray-trace what every camera of a rig records, with the ground truth beside it.
     Simulate(Box<cmd_simulate::SimulateArgs>),
+    /// Stitch seven frames into a panorama (equirect, perspective, fisheye).
+    Stitch(Box<cmd_stitch::StitchArgs>),
     /// Calibrate cameras: intrinsics from checkerboards.
     Calibrate(cmd_calibrate::CalibrateArgs),
     /// Benchmarks at the real sizes (7 × 640 × 480).
@@ -46,6 +49,7 @@ fn main() -> ExitCode {
         Command::Rig(args) => cmd_rig::run(*args),
         Command::Simulate(args) => cmd_simulate::run(*args),
         Command::Calibrate(args) => cmd_calibrate::run(args),
+        Command::Stitch(args) => cmd_stitch::run(*args),
         Command::Bench(args) => cmd_bench::run(args),
     };
     match result {

@@ -1,0 +1,58 @@
+//! Quality figures against a ground truth: WS-PSNR for equirectangular images (each
+//! row weighted by the cosine of its latitude, so the stretched polar rows count for
+//! what they cover) and plain PSNR for other pixel sets.
+
+/// WS-PSNR (dB) between two 8-bit RGB equirectangular images of `width × height`
+/// covering elevations from `top` to `bottom` (radians), over the pixels where
+/// `mask` is true.
+pub fn ws_psnr(
+    a: &[u8],
+    b: &[u8],
+    width: u32,
+    height: u32,
+    top: f64,
+    bottom: f64,
+    mask: &dyn Fn(usize) -> bool,
+) -> f64 {
+    let (mut num, mut den) = (0.0f64, 0.0f64);
+    for y in 0..height as usize {
+        let el = top - (y as f64 + 0.5) / height as f64 * (top - bottom);
+        let w = el.cos().max(0.0);
+        for x in 0..width as usize {
+            let i = y * width as usize + x;
+            if !mask(i) {
+                continue;
+            }
+            for c in 0..3 {
+                let d = a[3 * i + c] as f64 - b[3 * i + c] as f64;
+                num += w * d * d;
+                den += w;
+            }
+        }
+    }
+    psnr_from_mse(num / den.max(1e-300))
+}
+
+/// PSNR (dB) over the pixels where `mask` is true.
+pub fn psnr(a: &[u8], b: &[u8], mask: &dyn Fn(usize) -> bool) -> f64 {
+    let (mut num, mut n) = (0.0f64, 0usize);
+    for i in 0..a.len() / 3 {
+        if !mask(i) {
+            continue;
+        }
+        for c in 0..3 {
+            let d = a[3 * i + c] as f64 - b[3 * i + c] as f64;
+            num += d * d;
+            n += 1;
+        }
+    }
+    psnr_from_mse(num / n.max(1) as f64)
+}
+
+fn psnr_from_mse(mse: f64) -> f64 {
+    if mse <= 0.0 {
+        f64::INFINITY
+    } else {
+        10.0 * (255.0 * 255.0 / mse).log10()
+    }
+}

@@ -1,0 +1,162 @@
+//! Stitched panoramas against the simulator's ground truth.
+
+use std::path::PathBuf;
+use std::sync::Arc;
+
+use hemicam_core::image::{srgb8_from_linear, Image, Rgb};
+use hemicam_core::rig::Rig;
+use hemicam_core::RigSpec;
+use hemicam_sim::perturb::{perturb, Perturbation};
+use hemicam_sim::scene::{lobby, Environment, Scene};
+use hemicam_sim::{render_camera, truth_panorama, RenderSettings, World};
+use hemicam_stitch::quality::ws_psnr;
+use hemicam_stitch::{Projection, RemapTable};
+
+fn env_scene(name: &str) -> Scene {
+    let path =
+        PathBuf::from(env!("CARGO_MANIFEST_DIR")).join(format!("../../data/hdri/{name}.exr"));
+    let img = image::open(path).unwrap().into_rgb32f();
+    Scene {
+        objects: vec![],
+        environment: Some(Environment {
+            image: Arc::new(Image {
+                width: img.width(),
+                height: img.height(),
+                data: img
+                    .pixels()
+                    .map(|p| [p[0].max(0.0), p[1].max(0.0), p[2].max(0.0)])
+                    .collect(),
+            }),
+            intensity: 1.0,
+        }),
+        background: [0.0; 3],
+    }
+}
+
+fn to8(img: &Image<Rgb>) -> Vec<u8> {
+    img.data
+        .iter()
+        .flat_map(|c| c.map(srgb8_from_linear))
+        .collect()
+}
+
+/// WS-PSNR of the stitched equirect of `rendered_rig`'s frames, stitched with
+/// `stitch_rig`, against the truth.
+fn equirect_psnr(rendered_rig: &Rig, stitch_rig: &Rig, scene: &Scene, width: u32) -> f64 {
+    let world = World::Scene(scene.clone());
+    let settings = RenderSettings {
+        samples: 4,
+        thin_lens: false,
+        ..Default::default()
+    };
+    let frames: Vec<Image<Rgb>> = (0..rendered_rig.cameras.len())
+        .map(|k| render_camera(rendered_rig, k, &world, &settings).image)
+        .collect();
+    let refs: Vec<&Image<Rgb>> = frames.iter().collect();
+    let min_el = (stitch_rig.design.tilt_deg - 0.5 * stitch_rig.design.side_vfov_deg).to_radians();
+    let proj = Projection::equirect(width, min_el);
+    let table = RemapTable::build(stitch_rig, &proj);
+    let out = table.apply_f32(&refs);
+    let truth_full = truth_panorama(scene, width, 2);
+    let (w, h) = proj.size();
+    let truth = Image {
+        width: w,
+        height: h,
+        data: truth_full.data[..(w * h) as usize].to_vec(),
+    };
+    let Projection::Equirect { min_elevation, .. } = proj else {
+        unreachable!()
+    };
+    ws_psnr(
+        &to8(&out),
+        &to8(&truth),
+        w,
+        h,
+        std::f64::consts::FRAC_PI_2,
+        min_elevation,
+        &|i| table.covered(i),
+    )
+}
+
+#[test]
+fn equirect_of_an_hdri_matches_the_truth() {
+    let rig = RigSpec::prototype().build().unwrap();
+    let (fs, _) = rig.native_focal_lengths();
+    let width = ((std::f64::consts::TAU * fs / 2.0).round() as u32) * 2;
+    let scene = env_scene("city");
+    let ideal = equirect_psnr(&rig, &rig, &scene, width);
+    let lobby_db = equirect_psnr(&rig, &rig, &lobby(), width);
+    // Eq. (11) is a pure rotation: placement (§3) has moved the cameras into place, to
+    // the ~0.03–0.08 mm it measures. A rig still 2 mm off opens gaps between the cells
+    // that no calibration can fill (37.7 dB here).
+    let actual = perturb(
+        &rig,
+        &Perturbation {
+            rot_deg: 1.0,
+            mm: 0.1,
+            seed: 5,
+        },
+    );
+    let uncalibrated = equirect_psnr(&actual, &rig, &scene, width);
+    let calibrated = equirect_psnr(&actual, &actual, &scene, width);
+    println!("native width {width}: WS-PSNR city {ideal:.2} dB, lobby {lobby_db:.2} dB; perturbed rig: calibrated {calibrated:.2} dB, uncalibrated {uncalibrated:.2} dB");
+    assert!(ideal >= 38.0, "city: {ideal} dB");
+    assert!(
+        calibrated >= ideal - 2.0,
+        "calibrated rig: {calibrated} dB vs {ideal} dB"
+    );
+    assert!(
+        uncalibrated < calibrated - 3.0,
+        "uncalibrated {uncalibrated} dB vs calibrated {calibrated} dB"
+    );
+}
+
+#[test]
+fn fast_apply_matches_the_scalar_oracle() {
+    let rig = RigSpec::prototype().build().unwrap();
+    let scene = env_scene("studio");
+    let world = World::Scene(scene);
+    let settings = RenderSettings {
+        samples: 1,
+        thin_lens: false,
+        ..Default::default()
+    };
+    let frames: Vec<Image<Rgb>> = (0..7)
+        .map(|k| render_camera(&rig, k, &world, &settings).image)
+        .collect();
+    let frames8: Vec<Vec<u8>> = frames.iter().map(to8).collect();
+    let table = RemapTable::build(&rig, &Projection::equirect(1024, 20f64.to_radians()));
+    let mut fast = vec![0u8; (table.width * table.height * 3) as usize];
+    let refs8: Vec<&[u8]> = frames8.iter().map(|f| f.as_slice()).collect();
+    table.apply_into(&refs8, [0, 0, 0], &mut fast);
+    // The oracle on the same 8-bit values (as floats), gains applied the same way.
+    let as_f: Vec<Image<Rgb>> = frames8
+        .iter()
+        .zip(&frames)
+        .map(|(f, img)| Image {
+            width: img.width,
+            height: img.height,
+            data: f
+                .chunks(3)
+                .map(|c| [c[0] as f32, c[1] as f32, c[2] as f32])
+                .collect(),
+        })
+        .collect();
+    let mut t1 = table.clone();
+    t1.gains = t1
+        .gains
+        .iter()
+        .map(|&g| (256.0 * (g as f64 / 256.0).powf(1.0 / 2.4)).round() as u16)
+        .collect();
+    let oracle = t1.apply_f32(&as_f.iter().collect::<Vec<_>>());
+    let mut worst = 0.0f32;
+    for (i, o) in oracle.data.iter().enumerate() {
+        for c in 0..3 {
+            worst = worst.max((o[c].min(255.0) - fast[3 * i + c] as f32).abs());
+        }
+    }
+    assert!(
+        worst <= 1.0,
+        "fixed point differs from the oracle by {worst}"
+    );
+}

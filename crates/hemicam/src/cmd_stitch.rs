@@ -1,0 +1,148 @@
+//! `hemicam stitch`: seven frames in, one panorama out.
+
+use std::path::PathBuf;
+
+use anyhow::{bail, Context, Result};
+use clap::{Args, ValueEnum};
+use hemicam_stitch::{Projection, RemapTable, ViewAngles};
+
+use crate::files::read_rig;
+
+#[derive(Clone, Copy, ValueEnum)]
+enum ProjectionKind {
+    /// 360° × the rig's vertical FOV, row 0 the zenith.
+    Equirect,
+    /// A pinhole view (--yaw, --pitch, --roll, --fov-deg).
+    Perspective,
+    /// An equidistant fisheye whose height spans --fov-deg (the paper's Fig. 14 frontal
+    /// view at 140°).
+    Fisheye,
+}
+
+#[derive(Args)]
+#[command(allow_negative_numbers = true)]
+pub struct StitchArgs {
+    /// The (calibrated) rig.
+    #[arg(long)]
+    rig: PathBuf,
+    /// Folder with cam0.png … camN.png.
+    #[arg(long)]
+    frames: PathBuf,
+    /// Output projection.
+    #[arg(long, value_enum, default_value = "equirect")]
+    projection: ProjectionKind,
+    /// Output width (default: native, from the side cameras' angular resolution).
+    #[arg(long)]
+    width: Option<u32>,
+    /// View azimuth (degrees).
+    #[arg(long, default_value_t = 0.0)]
+    yaw: f64,
+    /// View elevation (degrees; 90 looks straight up the axis, the default).
+    #[arg(long, default_value_t = 90.0)]
+    pitch: f64,
+    /// Roll about the view direction (degrees).
+    #[arg(long, default_value_t = 0.0)]
+    roll: f64,
+    /// Field of view: horizontal for perspective (default 90), top to bottom for
+    /// fisheye (default: the rig's overall vertical FOV, 140° for the prototype).
+    #[arg(long)]
+    fov_deg: Option<f64>,
+    /// Output PNG.
+    #[arg(long)]
+    out: PathBuf,
+}
+
+/// Refuse outputs whose buffers would not fit in a sane amount of memory.
+const MAX_OUTPUT_PIXELS: u64 = 100_000_000;
+
+pub fn run(a: StitchArgs) -> Result<()> {
+    let rig = read_rig(&a.rig)?;
+    let (fs, _) = rig.native_focal_lengths();
+    let native = ((std::f64::consts::TAU * fs / 2.0).round() as u32) * 2;
+    let view = ViewAngles {
+        yaw: a.yaw.to_radians(),
+        pitch: a.pitch.to_radians(),
+        roll: a.roll.to_radians(),
+    };
+    let projection = match a.projection {
+        ProjectionKind::Equirect => {
+            let min_el = (rig.design.tilt_deg - 0.5 * rig.design.side_vfov_deg).to_radians();
+            Projection::equirect(a.width.unwrap_or(native), min_el)
+        }
+        ProjectionKind::Perspective => {
+            let fov = a.fov_deg.unwrap_or(90.0);
+            if !(fov > 0.0 && fov < 179.0) {
+                bail!("--fov-deg {fov}: a perspective view needs 0 < FOV < 179°; use --projection fisheye for wider views");
+            }
+            // Native: the side cameras' pixels per radian at the view's centre.
+            let width = a
+                .width
+                .unwrap_or_else(|| (2.0 * fs * (0.5 * fov.to_radians()).tan()).round() as u32);
+            Projection::Perspective {
+                width,
+                height: (width as f64 * 0.75).round() as u32,
+                hfov: fov.to_radians(),
+                view,
+            }
+        }
+        ProjectionKind::Fisheye => {
+            let fov = a.fov_deg.unwrap_or(rig.design.total_vfov_deg());
+            if !(fov > 0.0 && fov <= 360.0) {
+                bail!("--fov-deg {fov}: must be in 0…360°");
+            }
+            let size = a
+                .width
+                .unwrap_or_else(|| (fs * fov.to_radians()).round() as u32);
+            Projection::Fisheye {
+                width: size,
+                height: size,
+                vfov: fov.to_radians(),
+                view,
+            }
+        }
+    };
+    let (w, h) = projection.size();
+    if w == 0 || h == 0 {
+        bail!("--width must be at least 1");
+    }
+    let pixels = w as u64 * h as u64;
+    if pixels > MAX_OUTPUT_PIXELS {
+        bail!(
+            "an output of {w}×{h} would need about {:.1} GB for the table and image; the limit is {} Mpixel",
+            pixels as f64 * 15.0 / 1e9,
+            MAX_OUTPUT_PIXELS / 1_000_000
+        );
+    }
+    // Every frame is checked before any work.
+    let mut frames = Vec::new();
+    for cam in &rig.cameras {
+        let path = a.frames.join(format!("{}.png", cam.name));
+        let img = hemicam_io::images::read_rgb8(&path)
+            .with_context(|| format!("frame of {}", cam.name))?;
+        let k = cam.intrinsics;
+        if (img.width, img.height) != (k.width, k.height) {
+            bail!(
+                "{}: {} is {}×{}, the rig says {}×{}",
+                path.display(),
+                cam.name,
+                img.width,
+                img.height,
+                k.width,
+                k.height
+            );
+        }
+        frames.push(img.data.iter().flatten().copied().collect::<Vec<u8>>());
+    }
+    let table = RemapTable::build(&rig, &projection);
+    let mut out = vec![0u8; (w * h * 3) as usize];
+    let refs: Vec<&[u8]> = frames.iter().map(|f| f.as_slice()).collect();
+    table.apply_into(&refs, [0, 0, 0], &mut out);
+    let img = hemicam_core::image::Image {
+        width: w,
+        height: h,
+        data: out.chunks_exact(3).map(|c| [c[0], c[1], c[2]]).collect(),
+    };
+    hemicam_io::images::write_png_rgb8(&a.out, &img)?;
+    eprintln!("wrote {} ({w}×{h})", a.out.display());
+    Ok(())
+}
