@@ -11,6 +11,7 @@
 //! zenith.
 #![deny(missing_docs)]
 
+pub mod mixing;
 pub mod projection;
 pub mod quality;
 pub mod remap;

@@ -160,3 +160,57 @@ fn fast_apply_matches_the_scalar_oracle() {
         "fixed point differs from the oracle by {worst}"
     );
 }
+
+/// Eq. (15) on thin-lens renders: inside the mixing bands the panorama gets closer to
+/// the truth with compensation on.
+#[test]
+fn mixing_compensation_recovers_the_bands() {
+    use hemicam_stitch::mixing::{Compensator, MixingSettings};
+    use hemicam_stitch::quality::psnr;
+    let rig = RigSpec::prototype().build().unwrap();
+    let scene = env_scene("city");
+    let world = World::Scene(scene.clone());
+    let settings = RenderSettings {
+        samples: 32,
+        ..Default::default()
+    };
+    let renders: Vec<_> = (0..7)
+        .map(|k| render_camera(&rig, k, &world, &settings))
+        .collect();
+    let plain: Vec<Image<Rgb>> = renders.iter().map(|r| r.image.clone()).collect();
+    let compensated: Vec<Image<Rgb>> = renders
+        .iter()
+        .map(|r| Compensator::new(&r.alpha, &MixingSettings::default()).apply_linear(&r.image))
+        .collect();
+    let proj = Projection::equirect(1698, 20f64.to_radians());
+    let table = RemapTable::build(&rig, &proj);
+    let off = table.apply_f32(&plain.iter().collect::<Vec<_>>());
+    let on = table.apply_f32(&compensated.iter().collect::<Vec<_>>());
+    let (w, h) = proj.size();
+    let truth_full = truth_panorama(&scene, w, 2);
+    let truth = Image {
+        width: w,
+        height: h,
+        data: truth_full.data[..(w * h) as usize].to_vec(),
+    };
+    // Output pixels whose main source tap has a true α inside the band.
+    let in_band = |i: usize| {
+        let t = table.taps[i];
+        if t.camera == hemicam_stitch::remap::NO_CAMERA {
+            return false;
+        }
+        let a = renders[t.camera as usize].alpha.data[t.index as usize];
+        a > 0.02 && a < 0.98
+    };
+    let n = (0..(w * h) as usize).filter(|&i| in_band(i)).count();
+    let p_off = psnr(&to8(&off), &to8(&truth), &in_band);
+    let p_on = psnr(&to8(&on), &to8(&truth), &in_band);
+    let all_off = psnr(&to8(&off), &to8(&truth), &|i| table.covered(i));
+    let all_on = psnr(&to8(&on), &to8(&truth), &|i| table.covered(i));
+    println!("mixing bands ({n} px): PSNR {p_off:.2} dB off, {p_on:.2} dB on; whole panorama {all_off:.2} / {all_on:.2} dB");
+    assert!(n > 5000, "{n} band pixels");
+    assert!(
+        p_on >= p_off + 3.0,
+        "compensation on {p_on} dB vs off {p_off} dB"
+    );
+}

@@ -47,9 +47,21 @@ pub struct StitchArgs {
     /// fisheye (default: the rig's overall vertical FOV, 140° for the prototype).
     #[arg(long)]
     fov_deg: Option<f64>,
+    /// Mixing compensation (paper §5, eq. 15): needs a rig with α maps (`calibrate rig`).
+    #[arg(long, value_enum, default_value = "off")]
+    mixing: Mixing,
+    /// Window side for the compensation (odd).
+    #[arg(long, default_value_t = 3)]
+    window: u32,
     /// Output PNG.
     #[arg(long)]
     out: PathBuf,
+}
+
+#[derive(Clone, Copy, PartialEq, Eq, ValueEnum)]
+enum Mixing {
+    Off,
+    On,
 }
 
 /// Refuse outputs whose buffers would not fit in a sane amount of memory.
@@ -132,6 +144,37 @@ pub fn run(a: StitchArgs) -> Result<()> {
             );
         }
         frames.push(img.data.iter().flatten().copied().collect::<Vec<u8>>());
+    }
+    if a.mixing == Mixing::On {
+        if a.window % 2 == 0 || a.window > 15 {
+            bail!("--window {}: must be odd and at most 15", a.window);
+        }
+        let settings = hemicam_stitch::mixing::MixingSettings {
+            window: a.window,
+            ..Default::default()
+        };
+        let base = a.rig.parent().unwrap_or(std::path::Path::new("."));
+        for (cam, frame) in rig.cameras.iter().zip(frames.iter_mut()) {
+            let rel = cam.alpha_map.as_ref().with_context(|| {
+                format!("--mixing on: {} has no α map in {} (make one with `hemicam calibrate rig … --alpha-mirror DIR`)", cam.name, a.rig.display())
+            })?;
+            let alpha = hemicam_io::images::read_exr_gray(&base.join(rel))?;
+            let k = cam.intrinsics;
+            if (alpha.width, alpha.height) != (k.width, k.height) {
+                bail!(
+                    "{}: the α map of {} is {}×{}, the camera {}×{}",
+                    rel,
+                    cam.name,
+                    alpha.width,
+                    alpha.height,
+                    k.width,
+                    k.height
+                );
+            }
+            let comp = hemicam_stitch::mixing::Compensator::new(&alpha, &settings);
+            let mut scratch = Vec::with_capacity(comp.band_pixels() * 3);
+            comp.apply_rgb8(frame, &mut scratch);
+        }
     }
     let table = RemapTable::build(&rig, &projection);
     let mut out = vec![0u8; (w * h * 3) as usize];

@@ -1,0 +1,170 @@
+//! Compensation of the mixing near mirror edges (paper §5, SPEC §7).
+//!
+//! A pixel records I_a = α·I + (1 − α)·I_n (eq. 12). Assuming I and I_n constant over a
+//! small window w around the pixel, the least-squares estimate of Ĩ = [I, I_n] is
+//! Ĩ = G⁻¹·B (eq. 15), with G = [[Σα², Σα(1 − α)], [Σα(1 − α), Σ(1 − α)²]] and
+//! B = [Σα·I_a, Σ(1 − α)·I_a]. G depends on α alone, so its inverse is computed once per
+//! band pixel when the compensator is built; each frame then costs two window sums per
+//! band pixel and channel. Where G is near-singular (α almost constant over the window,
+//! typically ≈ 1) the estimate falls back to I = I_a / α.
+
+use hemicam_core::image::{linear_from_srgb8_table, srgb8_from_linear, Image};
+
+/// How to compensate.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct MixingSettings {
+    /// Window side (odd; 3 in the paper).
+    pub window: u32,
+    /// Pixels with α below this are left alone (they show mostly something else).
+    pub alpha_min: f32,
+    /// Pixels with α above this are left alone (no mixing to undo).
+    pub alpha_max: f32,
+    /// Reciprocal condition number of G under which I_a / α is used instead.
+    pub min_rcond: f32,
+}
+
+impl Default for MixingSettings {
+    fn default() -> Self {
+        MixingSettings {
+            window: 3,
+            alpha_min: 0.2,
+            alpha_max: 0.98,
+            min_rcond: 1e-3,
+        }
+    }
+}
+
+#[derive(Clone, Copy, Debug)]
+struct BandPixel {
+    index: u32,
+    /// First row of G⁻¹ (the row that gives I), or `None`: use I_a / α.
+    ginv: Option<[f32; 2]>,
+    alpha: f32,
+}
+
+/// The prepared compensation of one camera.
+#[derive(Clone, Debug)]
+pub struct Compensator {
+    width: u32,
+    height: u32,
+    alpha: Vec<f32>,
+    band: Vec<BandPixel>,
+    half: i64,
+    lut: [f32; 256],
+}
+
+impl Compensator {
+    /// Prepares the compensation for a camera with mixing-ratio map `alpha`.
+    pub fn new(alpha: &Image<f32>, s: &MixingSettings) -> Self {
+        let (w, h) = (alpha.width as i64, alpha.height as i64);
+        let half = (s.window.max(1) / 2) as i64;
+        let mut band = Vec::new();
+        for y in 0..h {
+            for x in 0..w {
+                let a = alpha.data[(y * w + x) as usize];
+                if !(a >= s.alpha_min && a < s.alpha_max) {
+                    continue;
+                }
+                let (mut g00, mut g01, mut g11) = (0.0f64, 0.0f64, 0.0f64);
+                for dy in -half..=half {
+                    for dx in -half..=half {
+                        let (xx, yy) = ((x + dx).clamp(0, w - 1), (y + dy).clamp(0, h - 1));
+                        let aj = alpha.data[(yy * w + xx) as usize] as f64;
+                        g00 += aj * aj;
+                        g01 += aj * (1.0 - aj);
+                        g11 += (1.0 - aj) * (1.0 - aj);
+                    }
+                }
+                let det = g00 * g11 - g01 * g01;
+                let trace = g00 + g11;
+                // For a symmetric 2 × 2 matrix, λmin·λmax = det and λmin + λmax = trace.
+                let disc = (0.25 * trace * trace - det).max(0.0).sqrt();
+                let (lmin, lmax) = (0.5 * trace - disc, 0.5 * trace + disc);
+                let ginv = (lmax > 0.0 && lmin / lmax >= s.min_rcond as f64)
+                    .then(|| [(g11 / det) as f32, (-g01 / det) as f32]);
+                band.push(BandPixel {
+                    index: (y * w + x) as u32,
+                    ginv,
+                    alpha: a,
+                });
+            }
+        }
+        Compensator {
+            width: alpha.width,
+            height: alpha.height,
+            alpha: alpha.data.clone(),
+            band,
+            half,
+            lut: linear_from_srgb8_table(),
+        }
+    }
+
+    /// Number of pixels compensated per frame.
+    pub fn band_pixels(&self) -> usize {
+        self.band.len()
+    }
+
+    /// Compensates an 8-bit sRGB RGB frame in place (the arithmetic is on linear
+    /// radiance). `scratch` must hold `band_pixels() × 3` values; nothing is allocated.
+    pub fn apply_rgb8(&self, frame: &mut [u8], scratch: &mut Vec<u8>) {
+        let (w, h) = (self.width as i64, self.height as i64);
+        scratch.clear();
+        for b in &self.band {
+            let (x, y) = ((b.index as i64) % w, (b.index as i64) / w);
+            for c in 0..3 {
+                let ia = self.lut[frame[3 * b.index as usize + c] as usize];
+                let value = match b.ginv {
+                    Some([r0, r1]) => {
+                        let (mut b0, mut b1) = (0.0f32, 0.0f32);
+                        for dy in -self.half..=self.half {
+                            for dx in -self.half..=self.half {
+                                let (xx, yy) = ((x + dx).clamp(0, w - 1), (y + dy).clamp(0, h - 1));
+                                let j = (yy * w + xx) as usize;
+                                let aj = self.alpha[j];
+                                let v = self.lut[frame[3 * j + c] as usize];
+                                b0 += aj * v;
+                                b1 += (1.0 - aj) * v;
+                            }
+                        }
+                        r0 * b0 + r1 * b1
+                    }
+                    None => ia / b.alpha,
+                };
+                scratch.push(srgb8_from_linear(value.max(0.0)));
+            }
+        }
+        for (b, v) in self.band.iter().zip(scratch.chunks_exact(3)) {
+            frame[3 * b.index as usize..3 * b.index as usize + 3].copy_from_slice(v);
+        }
+    }
+
+    /// Compensates a linear float frame (the scalar reference).
+    pub fn apply_linear(&self, frame: &Image<[f32; 3]>) -> Image<[f32; 3]> {
+        let (w, h) = (self.width as i64, self.height as i64);
+        let mut out = frame.clone();
+        for b in &self.band {
+            let (x, y) = ((b.index as i64) % w, (b.index as i64) / w);
+            let mut v = [0.0f32; 3];
+            for (c, vc) in v.iter_mut().enumerate() {
+                *vc = match b.ginv {
+                    Some([r0, r1]) => {
+                        let (mut b0, mut b1) = (0.0f32, 0.0f32);
+                        for dy in -self.half..=self.half {
+                            for dx in -self.half..=self.half {
+                                let j = ((y + dy).clamp(0, h - 1) * w + (x + dx).clamp(0, w - 1))
+                                    as usize;
+                                let aj = self.alpha[j];
+                                b0 += aj * frame.data[j][c];
+                                b1 += (1.0 - aj) * frame.data[j][c];
+                            }
+                        }
+                        (r0 * b0 + r1 * b1).max(0.0)
+                    }
+                    None => frame.data[b.index as usize][c] / b.alpha,
+                };
+            }
+            out.data[b.index as usize] = v;
+        }
+        out
+    }
+}
