@@ -146,7 +146,7 @@ pub fn run(a: StitchArgs) -> Result<()> {
         frames.push(img.data.iter().flatten().copied().collect::<Vec<u8>>());
     }
     if a.mixing == Mixing::On {
-        if a.window % 2 == 0 || a.window > 15 {
+        if a.window.is_multiple_of(2) || a.window > 15 {
             bail!("--window {}: must be odd and at most 15", a.window);
         }
         let settings = hemicam_stitch::mixing::MixingSettings {
