@@ -108,29 +108,40 @@ impl Compensator {
     /// radiance). `scratch` must hold `band_pixels() × 3` values; nothing is allocated.
     pub fn apply_rgb8(&self, frame: &mut [u8], scratch: &mut Vec<u8>) {
         let (w, h) = (self.width as i64, self.height as i64);
+        let half = self.half;
         scratch.clear();
         for b in &self.band {
             let (x, y) = ((b.index as i64) % w, (b.index as i64) / w);
-            for c in 0..3 {
-                let ia = self.lut[frame[3 * b.index as usize + c] as usize];
-                let value = match b.ginv {
-                    Some([r0, r1]) => {
-                        let (mut b0, mut b1) = (0.0f32, 0.0f32);
-                        for dy in -self.half..=self.half {
-                            for dx in -self.half..=self.half {
-                                let (xx, yy) = ((x + dx).clamp(0, w - 1), (y + dy).clamp(0, h - 1));
-                                let j = (yy * w + xx) as usize;
-                                let aj = self.alpha[j];
-                                let v = self.lut[frame[3 * j + c] as usize];
-                                b0 += aj * v;
-                                b1 += (1.0 - aj) * v;
-                            }
-                        }
-                        r0 * b0 + r1 * b1
+            let Some([r0, r1]) = b.ginv else {
+                for c in 0..3 {
+                    let ia = self.lut[frame[3 * b.index as usize + c] as usize];
+                    scratch.push(srgb8_from_linear((ia / b.alpha).max(0.0)));
+                }
+                continue;
+            };
+            // B0 = Σ α·I_a and S = Σ I_a, so that B1 = Σ (1 − α)·I_a = S − B0.
+            let (mut b0, mut sum) = ([0.0f32; 3], [0.0f32; 3]);
+            let interior = x >= half && y >= half && x < w - half && y < h - half;
+            for dy in -half..=half {
+                for dx in -half..=half {
+                    let j = if interior {
+                        (b.index as i64 + dy * w + dx) as usize
+                    } else {
+                        ((y + dy).clamp(0, h - 1) * w + (x + dx).clamp(0, w - 1)) as usize
+                    };
+                    let aj = self.alpha[j];
+                    let px = &frame[3 * j..3 * j + 3];
+                    for c in 0..3 {
+                        let v = self.lut[px[c] as usize];
+                        b0[c] += aj * v;
+                        sum[c] += v;
                     }
-                    None => ia / b.alpha,
-                };
-                scratch.push(srgb8_from_linear(value.max(0.0)));
+                }
+            }
+            for c in 0..3 {
+                scratch.push(srgb8_from_linear(
+                    (r0 * b0[c] + r1 * (sum[c] - b0[c])).max(0.0),
+                ));
             }
         }
         for (b, v) in self.band.iter().zip(scratch.chunks_exact(3)) {
@@ -166,5 +177,64 @@ impl Compensator {
             out.data[b.index as usize] = v;
         }
         out
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use hemicam_core::image::linear_from_srgb;
+
+    #[test]
+    fn eight_bit_path_matches_the_linear_reference() {
+        // A vertical edge with a ramp of α across it, and textured I and I_n.
+        let (w, h) = (40u32, 30u32);
+        let alpha = Image {
+            width: w,
+            height: h,
+            data: (0..w * h)
+                .map(|i| ((i % w) as f32 / (w - 1) as f32).powf(0.7))
+                .collect(),
+        };
+        let frame8: Vec<u8> = (0..w * h)
+            .flat_map(|i| {
+                let (x, y) = (i % w, i / w);
+                [
+                    ((x * 5 + y * 3) % 200 + 30) as u8,
+                    ((x * 7) % 180 + 40) as u8,
+                    ((y * 11) % 160 + 50) as u8,
+                ]
+            })
+            .collect();
+        let lin = Image {
+            width: w,
+            height: h,
+            data: frame8
+                .chunks(3)
+                .map(|c| {
+                    [
+                        linear_from_srgb(c[0] as f32 / 255.0),
+                        linear_from_srgb(c[1] as f32 / 255.0),
+                        linear_from_srgb(c[2] as f32 / 255.0),
+                    ]
+                })
+                .collect(),
+        };
+        let comp = Compensator::new(&alpha, &MixingSettings::default());
+        assert!(comp.band_pixels() > 100);
+        let reference = comp.apply_linear(&lin);
+        let mut fast = frame8.clone();
+        let mut scratch = Vec::new();
+        comp.apply_rgb8(&mut fast, &mut scratch);
+        for (i, px) in reference.data.iter().enumerate() {
+            for c in 0..3 {
+                let want = srgb8_from_linear(px[c]) as i32;
+                assert!(
+                    (fast[3 * i + c] as i32 - want).abs() <= 1,
+                    "pixel {i} channel {c}: {} vs {want}",
+                    fast[3 * i + c]
+                );
+            }
+        }
     }
 }

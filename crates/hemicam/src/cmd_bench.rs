@@ -31,10 +31,42 @@ enum BenchWhat {
         #[arg(long)]
         json: bool,
     },
+    /// Frames per second of the per-frame stitch: 7 × 640 × 480 RGB8 in, the native
+    /// equirectangular panorama out, mixing compensation on or off. Also writes the
+    /// inputs for `bench/opencv_remap.py` with --export DIR.
+    Stitch {
+        /// Mixing compensation in the per-frame work.
+        #[arg(long, value_parser = ["on", "off"], default_value = "on")]
+        mixing: String,
+        /// Threads (default: all cores).
+        #[arg(long)]
+        threads: Option<usize>,
+        /// Frames to time.
+        #[arg(long, default_value_t = 100)]
+        frames: u32,
+        /// Write the frames, the remap as float maps and the output for the OpenCV peer.
+        #[arg(long)]
+        export: Option<std::path::PathBuf>,
+        /// Print JSON.
+        #[arg(long)]
+        json: bool,
+    },
 }
 
 pub fn run(a: BenchArgs) -> Result<()> {
     match a.what {
+        BenchWhat::Stitch {
+            mixing,
+            threads,
+            frames,
+            export,
+            json,
+        } => {
+            let pool = rayon::ThreadPoolBuilder::new()
+                .num_threads(threads.unwrap_or(0))
+                .build()?;
+            pool.install(|| bench_stitch(mixing == "on", frames.max(1), export, json))
+        }
         BenchWhat::Simulate {
             samples,
             repeat,
@@ -82,4 +114,119 @@ pub fn run(a: BenchArgs) -> Result<()> {
             }
         }
     }
+}
+
+fn bench_stitch(
+    mixing: bool,
+    frames: u32,
+    export: Option<std::path::PathBuf>,
+    json: bool,
+) -> Result<()> {
+    use hemicam_core::image::srgb8_from_linear;
+    use hemicam_sim::scene::Illumination;
+    use hemicam_stitch::mixing::{Compensator, MixingSettings};
+    use hemicam_stitch::{Projection, RemapTable};
+    let rig = RigSpec::prototype().build()?;
+    // Inputs: the lobby through the prototype's f/2 lenses, and the true α maps.
+    let world = World::Scene(hemicam_sim::scene::lobby());
+    let settings = RenderSettings {
+        samples: 4,
+        ..Default::default()
+    };
+    let renders: Vec<_> = (0..rig.cameras.len())
+        .map(|k| render_camera(&rig, k, &world, &settings))
+        .collect();
+    let _ = Illumination::AlphaMirror { level: 1.0 };
+    let inputs: Vec<Vec<u8>> = renders
+        .iter()
+        .map(|r| {
+            r.image
+                .data
+                .iter()
+                .flat_map(|c| c.map(srgb8_from_linear))
+                .collect()
+        })
+        .collect();
+    let (fs, _) = rig.native_focal_lengths();
+    let width = ((std::f64::consts::TAU * fs / 2.0).round() as u32) * 2;
+    let min_el = (rig.design.tilt_deg - 0.5 * rig.design.side_vfov_deg).to_radians();
+    let projection = Projection::equirect(width, min_el);
+    let table = RemapTable::build(&rig, &projection);
+    let comps: Vec<Compensator> = renders
+        .iter()
+        .map(|r| Compensator::new(&r.alpha, &MixingSettings::default()))
+        .collect();
+    let (w, h) = projection.size();
+    let mut out = vec![0u8; (w * h * 3) as usize];
+    let mut work: Vec<Vec<u8>> = inputs.clone();
+    let mut scratch: Vec<Vec<u8>> = comps
+        .iter()
+        .map(|c| Vec::with_capacity(c.band_pixels() * 3))
+        .collect();
+    // Per frame: fresh decoded frames (a copy stands in for decoding, timed apart),
+    // then compensation of the band pixels in place, then the remap.
+    let mut stitch_s = 0.0;
+    for i in 0..frames + 3 {
+        for (wk, inp) in work.iter_mut().zip(&inputs) {
+            wk.copy_from_slice(inp);
+        }
+        let t = Instant::now();
+        if mixing {
+            use rayon::prelude::*;
+            work.par_iter_mut()
+                .zip(comps.par_iter().zip(scratch.par_iter_mut()))
+                .for_each(|(wk, (c, s))| c.apply_rgb8(wk, s));
+        }
+        let refs: Vec<&[u8]> = work.iter().map(|f| f.as_slice()).collect();
+        table.apply_into(&refs, [0, 0, 0], &mut out);
+        if i >= 3 {
+            stitch_s += t.elapsed().as_secs_f64();
+        }
+    }
+    let fps = frames as f64 / stitch_s;
+    if let Some(dir) = export {
+        std::fs::create_dir_all(&dir)?;
+        // The seven frames side by side as one atlas (7·640 × 480), and float maps into it.
+        let (sw, sh) = (640usize, 480usize);
+        let mut atlas = vec![0u8; 7 * sw * sh * 3];
+        for (k, f) in inputs.iter().enumerate() {
+            for y in 0..sh {
+                let dst = (y * 7 * sw + k * sw) * 3;
+                atlas[dst..dst + sw * 3].copy_from_slice(&f[y * sw * 3..(y + 1) * sw * 3]);
+            }
+        }
+        let img = hemicam_core::image::Image {
+            width: (7 * sw) as u32,
+            height: sh as u32,
+            data: atlas.chunks_exact(3).map(|c| [c[0], c[1], c[2]]).collect(),
+        };
+        hemicam_io::images::write_png_rgb8(&dir.join("atlas.png"), &img)?;
+        let mut mapx = Vec::with_capacity((w * h) as usize * 4);
+        let mut mapy = Vec::with_capacity((w * h) as usize * 4);
+        for t in &table.taps {
+            let (x, y) = if t.camera == hemicam_stitch::remap::NO_CAMERA {
+                (-10.0f32, -10.0f32)
+            } else {
+                let (i, j) = (t.index as usize % sw, t.index as usize / sw);
+                let wt = t.weights.map(|v| v as f32 / 256.0);
+                (
+                    (t.camera as usize * sw + i) as f32 + wt[1] + wt[3],
+                    j as f32 + wt[2] + wt[3],
+                )
+            };
+            mapx.extend_from_slice(&x.to_le_bytes());
+            mapy.extend_from_slice(&y.to_le_bytes());
+        }
+        hemicam_io::atomic::write_atomic(&dir.join("mapx.f32"), &mapx)?;
+        hemicam_io::atomic::write_atomic(&dir.join("mapy.f32"), &mapy)?;
+        hemicam_io::atomic::write_atomic(&dir.join("size.txt"), format!("{w} {h}\n").as_bytes())?;
+    }
+    let threads = rayon::current_num_threads();
+    if json {
+        return print_json(
+            &json!({"projection": "equirect", "width": w, "height": h, "frames_per_s": fps, "mixing": mixing, "threads": threads}),
+        );
+    }
+    println!("stitch: 7 × 640 × 480 RGB8 → {w}×{h} equirect, mixing {}: {fps:.1} frames/s on {threads} thread(s)", if mixing { "on" } else { "off" });
+    Ok(())
 }

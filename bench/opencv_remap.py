@@ -1,0 +1,73 @@
+#!/usr/bin/env python3
+"""Times OpenCV's cv2.remap doing hemicam's per-frame stitch, beside hemicam, in one run.
+
+The same seven 640 x 480 RGB8 frames (as one 4480 x 480 atlas) and the same remap (float
+maps exported from hemicam's table) produce the native-size equirectangular panorama.
+OpenCV has no mixing compensation, so the fair comparison is with hemicam's mixing off;
+hemicam's figure with mixing on is printed too.
+
+Usage: python3 bench/opencv_remap.py   (creates bench/.venv with opencv-python-headless)
+"""
+import json
+import os
+import subprocess
+import sys
+import tempfile
+import time
+
+HERE = os.path.dirname(os.path.abspath(__file__))
+ROOT = os.path.dirname(HERE)
+VENV = os.path.join(HERE, ".venv")
+
+
+def ensure_venv():
+    py = os.path.join(VENV, "bin", "python")
+    if os.environ.get("HEMICAM_BENCH_IN_VENV") == "1":
+        return
+    if not os.path.exists(py):
+        subprocess.check_call([sys.executable, "-m", "venv", VENV])
+        subprocess.check_call([py, "-m", "pip", "install", "-q", "opencv-python-headless", "numpy"])
+    env = dict(os.environ, HEMICAM_BENCH_IN_VENV="1")
+    os.execve(py, [py] + sys.argv, env)
+
+
+def hemicam(*args):
+    exe = os.path.join(ROOT, "target", "release", "hemicam")
+    if not os.path.exists(exe):
+        subprocess.check_call(["cargo", "build", "--release", "-q"], cwd=ROOT)
+    out = subprocess.check_output([exe, *args], cwd=ROOT)
+    return json.loads(out) if out.strip().startswith(b"{") else None
+
+
+def main():
+    ensure_venv()
+    import cv2
+    import numpy as np
+
+    frames = int(os.environ.get("FRAMES", "100"))
+    with tempfile.TemporaryDirectory() as tmp:
+        hemicam("bench", "stitch", "--mixing", "off", "--frames", "3", "--export", tmp, "--json")
+        w, h = map(int, open(os.path.join(tmp, "size.txt")).read().split())
+        atlas = cv2.imread(os.path.join(tmp, "atlas.png"), cv2.IMREAD_COLOR)
+        mapx = np.fromfile(os.path.join(tmp, "mapx.f32"), dtype="<f4").reshape(h, w)
+        mapy = np.fromfile(os.path.join(tmp, "mapy.f32"), dtype="<f4").reshape(h, w)
+    rows = []
+    for threads in (1, os.cpu_count() or 1):
+        cv2.setNumThreads(threads)
+        out = np.empty((h, w, 3), np.uint8)
+        for _ in range(3):
+            cv2.remap(atlas, mapx, mapy, cv2.INTER_LINEAR, dst=out, borderMode=cv2.BORDER_CONSTANT)
+        t = time.perf_counter()
+        for _ in range(frames):
+            cv2.remap(atlas, mapx, mapy, cv2.INTER_LINEAR, dst=out, borderMode=cv2.BORDER_CONSTANT)
+        cv_fps = frames / (time.perf_counter() - t)
+        ours = {m: hemicam("bench", "stitch", "--mixing", m, "--threads", str(threads), "--frames", str(frames), "--json")["frames_per_s"] for m in ("off", "on")}
+        rows.append((threads, cv_fps, ours["off"], ours["on"]))
+    print(f"7 x 640 x 480 RGB8 -> {w} x {h} equirect, {frames} frames, OpenCV {cv2.__version__}")
+    print(f"{'threads':>7}  {'cv2.remap':>10}  {'hemicam':>10}  {'ratio':>6}  {'hemicam+mixing':>14}  {'ratio':>6}")
+    for threads, cv_fps, off, on in rows:
+        print(f"{threads:>7}  {cv_fps:>8.1f}/s  {off:>8.1f}/s  {off / cv_fps:>5.2f}x  {on:>12.1f}/s  {on / cv_fps:>5.2f}x")
+
+
+if __name__ == "__main__":
+    main()
