@@ -245,3 +245,97 @@ mod tests {
         assert!(e.contains("bad.png") && e.contains("decode"), "{e}");
     }
 }
+
+/// Where an equirectangular image sits in the full sphere, for the XMP "GPano"
+/// metadata that 360° viewers and photo sites read.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct GPano {
+    /// Width of the whole 360° × 180° panorama.
+    pub full_width: u32,
+    /// Height of the whole panorama (half its width).
+    pub full_height: u32,
+    /// Rows above the image in the whole panorama (0 when it starts at the zenith).
+    pub top: u32,
+}
+
+/// JPEG bytes of 8-bit RGB at `quality`, with GPano XMP when given.
+pub fn jpeg_from_rgb8(
+    img: &Image<[u8; 3]>,
+    quality: u8,
+    gpano: Option<GPano>,
+) -> Result<Vec<u8>, String> {
+    let bytes: Vec<u8> = img.data.iter().flatten().copied().collect();
+    let mut out = Vec::new();
+    image::codecs::jpeg::JpegEncoder::new_with_quality(&mut out, quality)
+        .encode(
+            &bytes,
+            img.width,
+            img.height,
+            image::ExtendedColorType::Rgb8,
+        )
+        .map_err(|e| e.to_string())?;
+    let Some(g) = gpano else { return Ok(out) };
+    let xmp = format!(
+        concat!(
+            "<?xpacket begin=\"\u{feff}\" id=\"W5M0MpCehiHzreSzNTczkc9d\"?>",
+            "<x:xmpmeta xmlns:x=\"adobe:ns:meta/\"><rdf:RDF xmlns:rdf=\"http://www.w3.org/1999/02/22-rdf-syntax-ns#\">",
+            "<rdf:Description rdf:about=\"\" xmlns:GPano=\"http://ns.google.com/photos/1.0/panorama/\">",
+            "<GPano:UsePanoramaViewer>True</GPano:UsePanoramaViewer>",
+            "<GPano:ProjectionType>equirectangular</GPano:ProjectionType>",
+            "<GPano:FullPanoWidthPixels>{}</GPano:FullPanoWidthPixels>",
+            "<GPano:FullPanoHeightPixels>{}</GPano:FullPanoHeightPixels>",
+            "<GPano:CroppedAreaImageWidthPixels>{}</GPano:CroppedAreaImageWidthPixels>",
+            "<GPano:CroppedAreaImageHeightPixels>{}</GPano:CroppedAreaImageHeightPixels>",
+            "<GPano:CroppedAreaLeftPixels>0</GPano:CroppedAreaLeftPixels>",
+            "<GPano:CroppedAreaTopPixels>{}</GPano:CroppedAreaTopPixels>",
+            "<GPano:InitialViewHeadingDegrees>180</GPano:InitialViewHeadingDegrees>",
+            "</rdf:Description></rdf:RDF></x:xmpmeta><?xpacket end=\"w\"?>"
+        ),
+        g.full_width, g.full_height, img.width, img.height, g.top
+    );
+    let mut payload = b"http://ns.adobe.com/xap/1.0/\0".to_vec();
+    payload.extend_from_slice(xmp.as_bytes());
+    let len = payload.len() + 2;
+    if len > 0xFFFF {
+        return Err("XMP too large for one APP1 segment".into());
+    }
+    // APP1 right after SOI.
+    let mut with = Vec::with_capacity(out.len() + len + 2);
+    with.extend_from_slice(&out[..2]);
+    with.extend_from_slice(&[0xFF, 0xE1, (len >> 8) as u8, (len & 0xFF) as u8]);
+    with.extend_from_slice(&payload);
+    with.extend_from_slice(&out[2..]);
+    Ok(with)
+}
+
+/// Writes 8-bit RGB by the file's extension: PNG, JPEG (with GPano XMP when given) or
+/// EXR (decoded from sRGB to linear), atomically.
+pub fn write_rgb8_by_extension(
+    path: &Path,
+    img: &Image<[u8; 3]>,
+    gpano: Option<GPano>,
+) -> Result<(), IoError> {
+    let ext = path
+        .extension()
+        .and_then(|e| e.to_str())
+        .unwrap_or("")
+        .to_ascii_lowercase();
+    match ext.as_str() {
+        "png" => write_png_rgb8(path, img),
+        "jpg" | "jpeg" => {
+            let bytes = jpeg_from_rgb8(img, 92, gpano).map_err(|e| image_err(path, e))?;
+            write_atomic(path, &bytes)
+        }
+        "exr" => {
+            let t = linear_from_srgb8_table();
+            write_exr(
+                path,
+                &img.map(|c| [t[c[0] as usize], t[c[1] as usize], t[c[2] as usize]]),
+            )
+        }
+        other => Err(image_err(
+            path,
+            format!("unsupported output format {other:?} (use .png, .jpg or .exr)"),
+        )),
+    }
+}

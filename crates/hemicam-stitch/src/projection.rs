@@ -36,8 +36,19 @@ impl ViewAngles {
     }
 }
 
-/// An output projection with its size.
+/// One face of the virtual truncated pyramid (paper §4): a virtual camera at O.
 #[derive(Clone, Copy, Debug, PartialEq)]
+pub struct PyramidFace {
+    /// world_from_camera rotation of the face's virtual camera.
+    pub world_from_cam: Rotation3<f64>,
+    /// Focal length (pixels): the face's distance from O.
+    pub f: f64,
+    /// Principal point.
+    pub c: (f64, f64),
+}
+
+/// An output projection with its size.
+#[derive(Clone, Debug, PartialEq)]
 pub enum Projection {
     /// 360° of azimuth; rows from the zenith down to `min_elevation` (−π/2: the whole
     /// sphere).
@@ -59,6 +70,36 @@ pub enum Projection {
         hfov: f64,
         /// Orientation.
         view: ViewAngles,
+    },
+    /// A central cylindrical panorama: x ∝ azimuth, y ∝ tan(elevation), between two
+    /// elevations (the paper's argument against it: rows near the zenith stretch).
+    Cylindrical {
+        /// Width (pixels).
+        width: u32,
+        /// Height (pixels).
+        height: u32,
+        /// Elevation of the top edge (radians, below π/2).
+        max_elevation: f64,
+        /// Elevation of the bottom edge (radians).
+        min_elevation: f64,
+    },
+    /// A cube map as a 3 × 2 strip of `size`² faces: +X, −X, +Y on top, −Y, +Z, −Z
+    /// below, each oriented as OpenGL's cube-map faces in the Y-up glTF frame (rig
+    /// (X, Y, Z) = glTF (X, Z, −Y)), which is what 3-D and 360° viewers read.
+    Cubemap {
+        /// Face side (pixels).
+        size: u32,
+    },
+    /// The virtual truncated pyramid (paper §4) as a texture atlas: one tile per
+    /// camera, 4 tiles a row (cam0's hexagon first), each the image of its virtual
+    /// camera at the camera's native resolution, unmirrored.
+    Pyramid {
+        /// Tile width (pixels).
+        tile_width: u32,
+        /// Tile height (pixels).
+        tile_height: u32,
+        /// The faces, in camera order.
+        faces: Vec<PyramidFace>,
     },
     /// An equidistant fisheye (r = f·θ) whose image height spans `vfov`: the paper's
     /// frontal view of Fig. 14, 140° from top to bottom, which no perspective view can
@@ -89,12 +130,43 @@ impl Projection {
         }
     }
 
+    /// The pyramid atlas of a rig: each camera's ideal virtual camera, at its focal
+    /// length, on a tile of its sensor's size.
+    pub fn pyramid(rig: &hemicam_core::Rig) -> Self {
+        let k = rig.cameras[0].intrinsics;
+        let faces = (0..rig.cameras.len())
+            .map(|i| {
+                let ki = rig.cameras[i].intrinsics;
+                PyramidFace {
+                    world_from_cam: rig.ideal_virtual_pose(i).rotation,
+                    f: ki.fx,
+                    c: (ki.cx, ki.cy),
+                }
+            })
+            .collect();
+        Projection::Pyramid {
+            tile_width: k.width,
+            tile_height: k.height,
+            faces,
+        }
+    }
+
     /// Output size.
     pub fn size(&self) -> (u32, u32) {
         match *self {
             Projection::Equirect { width, height, .. }
             | Projection::Perspective { width, height, .. }
+            | Projection::Cylindrical { width, height, .. }
             | Projection::Fisheye { width, height, .. } => (width, height),
+            Projection::Cubemap { size } => (3 * size, 2 * size),
+            Projection::Pyramid {
+                tile_width,
+                tile_height,
+                ref faces,
+            } => {
+                let n = faces.len() as u32;
+                (4 * tile_width, n.div_ceil(4) * tile_height)
+            }
         }
     }
 
@@ -128,6 +200,59 @@ impl Projection {
                     f,
                 );
                 Some(view.world_from_view() * v.normalize())
+            }
+            Projection::Cylindrical {
+                width,
+                height,
+                max_elevation,
+                min_elevation,
+            } => {
+                let az = PI - TAU * (x + 0.5) / width as f64;
+                let (t0, t1) = (max_elevation.tan(), min_elevation.tan());
+                let t = t0 + (y + 0.5) / height as f64 * (t1 - t0);
+                let el = t.atan();
+                Some(Vector3::new(
+                    el.cos() * az.cos(),
+                    el.cos() * az.sin(),
+                    el.sin(),
+                ))
+            }
+            Projection::Cubemap { size } => {
+                let (fx, fy) = (
+                    (x / size as f64).floor() as i64,
+                    (y / size as f64).floor() as i64,
+                );
+                let face = (fy * 3 + fx) as usize;
+                let s = 2.0 * ((x - fx as f64 * size as f64) + 0.5) / size as f64 - 1.0;
+                let t = 2.0 * ((y - fy as f64 * size as f64) + 0.5) / size as f64 - 1.0;
+                // OpenGL cube-map face directions (s right, t down) in the Y-up frame.
+                let gl = match face {
+                    0 => Vector3::new(1.0, -t, -s),
+                    1 => Vector3::new(-1.0, -t, s),
+                    2 => Vector3::new(s, 1.0, t),
+                    3 => Vector3::new(s, -1.0, -t),
+                    4 => Vector3::new(s, -t, 1.0),
+                    5 => Vector3::new(-s, -t, -1.0),
+                    _ => return None,
+                };
+                Some(Vector3::new(gl.x, -gl.z, gl.y).normalize())
+            }
+            Projection::Pyramid {
+                tile_width,
+                tile_height,
+                ref faces,
+            } => {
+                let (tx, ty) = (
+                    (x / tile_width as f64).floor() as usize,
+                    (y / tile_height as f64).floor() as usize,
+                );
+                let face = faces.get(ty * 4 + tx).copied()?;
+                let (u, v) = (
+                    x - (tx as u32 * tile_width) as f64,
+                    y - (ty as u32 * tile_height) as f64,
+                );
+                let ray = Vector3::new((u - face.c.0) / face.f, (v - face.c.1) / face.f, 1.0);
+                Some(face.world_from_cam * ray.normalize())
             }
             Projection::Fisheye {
                 width,
@@ -171,6 +296,25 @@ mod tests {
             let a = p.dir(x, y).unwrap();
             let b = hemicam_core::image::equirect::equirect_dir(x, y, 64, 32);
             assert!((a - b).norm() < 1e-12);
+        }
+    }
+
+    #[test]
+    fn cube_faces_look_along_the_axes() {
+        let p = Projection::Cubemap { size: 10 };
+        // Face centres: +X, −X, +Y(gl) = +Z(rig), −Y(gl) = −Z(rig), +Z(gl) = −Y(rig), −Z(gl) = +Y(rig).
+        let want = [
+            Vector3::x(),
+            -Vector3::x(),
+            Vector3::z(),
+            -Vector3::z(),
+            -Vector3::y(),
+            Vector3::y(),
+        ];
+        for (face, w) in want.iter().enumerate() {
+            let (fx, fy) = ((face % 3) as f64 * 10.0, (face / 3) as f64 * 10.0);
+            let d = p.dir(fx + 4.5, fy + 4.5).unwrap();
+            assert!((d - w).norm() < 1e-12, "face {face}: {d:?}");
         }
     }
 

@@ -170,6 +170,18 @@ impl RemapTable {
                 let Some(d) = projection.dir(x, y) else {
                     return none;
                 };
+                // A pyramid tile shows only its own camera's cell.
+                if let Projection::Pyramid {
+                    tile_width,
+                    tile_height,
+                    ..
+                } = projection
+                {
+                    let tile = (y as u32 / tile_height) * 4 + x as u32 / tile_width;
+                    if rig.cell_of(&d).map(|c| c.camera_index() as u32) != Some(tile) {
+                        return none;
+                    }
+                }
                 let Some(cell) = rig.cell_of(&d) else {
                     return none;
                 };

@@ -17,6 +17,14 @@ enum ProjectionKind {
     /// An equidistant fisheye whose height spans --fov-deg (the paper's Fig. 14 frontal
     /// view at 140°).
     Fisheye,
+    /// The virtual truncated pyramid of paper §4 as a texture atlas, at native
+    /// resolution: one tile per camera, unmirrored.
+    Pyramid,
+    /// A cube map as a 3 × 2 strip (+X −X +Y / −Y +Z −Z in glTF's Y-up frame).
+    Cubemap,
+    /// Central cylindrical, from the side cells' lowest elevation to --fov-deg's top
+    /// (default 70°).
+    Cylindrical,
 }
 
 #[derive(Args)]
@@ -53,7 +61,8 @@ pub struct StitchArgs {
     /// Window side for the compensation (odd).
     #[arg(long, default_value_t = 3)]
     window: u32,
-    /// Output PNG.
+    /// Output image: .png, .jpg (equirectangular JPEGs carry GPano XMP for 360°
+    /// viewers) or .exr (linear).
     #[arg(long)]
     out: PathBuf,
 }
@@ -97,6 +106,32 @@ pub fn run(a: StitchArgs) -> Result<()> {
                 view,
             }
         }
+        ProjectionKind::Pyramid => Projection::pyramid(&rig),
+        ProjectionKind::Cubemap => {
+            // Native: a face spans 90°, at the side cameras' pixels per radian.
+            Projection::Cubemap {
+                size: a
+                    .width
+                    .map(|w| w / 3)
+                    .unwrap_or_else(|| (2.0 * fs).round() as u32),
+            }
+        }
+        ProjectionKind::Cylindrical => {
+            let min_el = (rig.design.tilt_deg - 0.5 * rig.design.side_vfov_deg).to_radians();
+            let max_el = a.fov_deg.unwrap_or(70.0).to_radians();
+            if !(max_el > min_el && max_el < 89f64.to_radians()) {
+                bail!("--fov-deg {}: the cylinder's top elevation must lie between the cells' lowest elevation and 89°", max_el.to_degrees());
+            }
+            let width = a.width.unwrap_or(native);
+            let f = width as f64 / std::f64::consts::TAU;
+            let height = (f * (max_el.tan() - min_el.tan())).round().max(1.0) as u32;
+            Projection::Cylindrical {
+                width,
+                height,
+                max_elevation: max_el,
+                min_elevation: min_el,
+            }
+        }
         ProjectionKind::Fisheye => {
             let fov = a.fov_deg.unwrap_or(rig.design.total_vfov_deg());
             if !(fov > 0.0 && fov <= 360.0) {
@@ -123,6 +158,18 @@ pub fn run(a: StitchArgs) -> Result<()> {
             "an output of {w}×{h} would need about {:.1} GB for the table and image; the limit is {} Mpixel",
             pixels as f64 * 15.0 / 1e9,
             MAX_OUTPUT_PIXELS / 1_000_000
+        );
+    }
+    let ext = a
+        .out
+        .extension()
+        .and_then(|e| e.to_str())
+        .unwrap_or("")
+        .to_ascii_lowercase();
+    if !["png", "jpg", "jpeg", "exr"].contains(&ext.as_str()) {
+        bail!(
+            "{}: unsupported output format (use .png, .jpg or .exr)",
+            a.out.display()
         );
     }
     // Every frame is checked before any work.
@@ -185,7 +232,15 @@ pub fn run(a: StitchArgs) -> Result<()> {
         height: h,
         data: out.chunks_exact(3).map(|c| [c[0], c[1], c[2]]).collect(),
     };
-    hemicam_io::images::write_png_rgb8(&a.out, &img)?;
+    let gpano = match projection {
+        Projection::Equirect { width, .. } => Some(hemicam_io::images::GPano {
+            full_width: width,
+            full_height: width / 2,
+            top: 0,
+        }),
+        _ => None,
+    };
+    hemicam_io::images::write_rgb8_by_extension(&a.out, &img, gpano)?;
     eprintln!("wrote {} ({w}×{h})", a.out.display());
     Ok(())
 }
