@@ -339,3 +339,26 @@ pub fn write_rgb8_by_extension(
         )),
     }
 }
+
+/// Reads an 8-bit RGB image, refusing other channel counts and depths (a grey or RGBA
+/// frame in an RGB pipeline is a mistake to report, not to convert silently).
+pub fn read_rgb8_strict(path: &Path) -> Result<Image<[u8; 3]>, IoError> {
+    let bytes = crate::atomic::read(path)?;
+    let img = image::load_from_memory(&bytes)
+        .map_err(|e| image_err(path, format!("cannot decode: {e}")))?;
+    match img {
+        DynamicImage::ImageRgb8(rgb) => Ok(Image {
+            width: rgb.width(),
+            height: rgb.height(),
+            data: rgb.pixels().map(|p| p.0).collect(),
+        }),
+        other => Err(image_err(
+            path,
+            format!(
+                "has {} channel(s) of {} bits, expected 3 channels of 8 bits (RGB)",
+                other.color().channel_count(),
+                other.color().bits_per_pixel() / other.color().channel_count() as u16
+            ),
+        )),
+    }
+}

@@ -143,7 +143,20 @@ fn cell_masks(rig: &Rig, views: &[CameraView]) -> Vec<Vec<bool>> {
                 .into_par_iter()
                 .map(|p| {
                     let (x, y) = ((p % k.width) as f64, (p / k.width) as f64);
-                    pixel_dir(rig, views, i, x, y).is_some_and(|d| physically_sees(rig, i, &d))
+                    // The whole pixel, not just its centre: a pixel straddling the
+                    // mirror's edge integrates both sides.
+                    [
+                        (0.0, 0.0),
+                        (-0.5, -0.5),
+                        (0.5, -0.5),
+                        (-0.5, 0.5),
+                        (0.5, 0.5),
+                    ]
+                    .iter()
+                    .all(|(dx, dy)| {
+                        pixel_dir(rig, views, i, x + dx, y + dy)
+                            .is_some_and(|d| physically_sees(rig, i, &d))
+                    })
                 })
                 .collect()
         })

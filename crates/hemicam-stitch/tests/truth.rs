@@ -78,6 +78,61 @@ fn equirect_psnr(rendered_rig: &Rig, stitch_rig: &Rig, scene: &Scene, width: u32
     )
 }
 
+/// Output pixels within `r` px of a boundary between two cameras' cells.
+fn seam_mask(table: &RemapTable, r: i64) -> Vec<bool> {
+    let (w, h) = (table.width as i64, table.height as i64);
+    let cam = |x: i64, y: i64| table.taps[(y * w + x.rem_euclid(w)) as usize].camera;
+    (0..w * h)
+        .map(|i| {
+            let (x, y) = (i % w, i / w);
+            let c = cam(x, y);
+            c != hemicam_stitch::remap::NO_CAMERA
+                && (-r..=r).any(|dy| {
+                    (-r..=r).any(|dx| {
+                        let yy = y + dy;
+                        yy >= 0 && yy < h && {
+                            let o = cam(x + dx, yy);
+                            o != c && o != hemicam_stitch::remap::NO_CAMERA
+                        }
+                    })
+                })
+        })
+        .collect()
+}
+
+#[test]
+fn seams_are_invisible() {
+    let rig = RigSpec::prototype().build().unwrap();
+    let scene = env_scene("city");
+    let world = World::Scene(scene.clone());
+    let settings = RenderSettings {
+        samples: 4,
+        thin_lens: false,
+        ..Default::default()
+    };
+    let frames: Vec<Image<Rgb>> = (0..7)
+        .map(|k| render_camera(&rig, k, &world, &settings).image)
+        .collect();
+    let proj = Projection::equirect(3396, 20f64.to_radians());
+    let table = RemapTable::build(&rig, &proj);
+    let out = table.apply_f32(&frames.iter().collect::<Vec<_>>());
+    let (w, h) = proj.size();
+    let truth_full = truth_panorama(&scene, w, 2);
+    let truth = Image {
+        width: w,
+        height: h,
+        data: truth_full.data[..(w * h) as usize].to_vec(),
+    };
+    let seams = seam_mask(&table, 4);
+    let n = seams.iter().filter(|&&s| s).count();
+    let seam_db = hemicam_stitch::quality::psnr(&to8(&out), &to8(&truth), &|i| seams[i]);
+    let rest_db =
+        hemicam_stitch::quality::psnr(&to8(&out), &to8(&truth), &|i| table.covered(i) && !seams[i]);
+    println!("seams: PSNR {seam_db:.2} dB in the ±4 px band around every cell boundary ({n} px), {rest_db:.2} dB elsewhere");
+    assert!(n > 10_000);
+    assert!(seam_db >= 33.0, "seam band {seam_db} dB");
+}
+
 #[test]
 fn equirect_of_an_hdri_matches_the_truth() {
     let rig = RigSpec::prototype().build().unwrap();

@@ -176,7 +176,7 @@ pub fn run(a: StitchArgs) -> Result<()> {
     let mut frames = Vec::new();
     for cam in &rig.cameras {
         let path = a.frames.join(format!("{}.png", cam.name));
-        let img = hemicam_io::images::read_rgb8(&path)
+        let img = hemicam_io::images::read_rgb8_strict(&path)
             .with_context(|| format!("frame of {}", cam.name))?;
         let k = cam.intrinsics;
         if (img.width, img.height) != (k.width, k.height) {
