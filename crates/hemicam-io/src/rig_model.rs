@@ -156,6 +156,109 @@ pub fn prism_stl(rig: &Rig) -> Vec<u8> {
     )
 }
 
+/// The paper's visualisation (§4): the truncated virtual pyramid, textured with the
+/// pyramid atlas (`stitch --projection pyramid`), as a `.glb`. Face i lies on the image
+/// plane of camera i's ideal virtual camera at its focal length (one pixel = 1 mm),
+/// clipped to the cell: the opening's hexagon for the centre camera, the mirror face's
+/// trapezoid for a side camera. Seen from O, inside, every face shows its cell exactly
+/// where it is.
+pub fn pyramid_glb(
+    rig: &Rig,
+    atlas_png: Vec<u8>,
+    atlas_size: (u32, u32),
+    tile: (u32, u32),
+) -> Vec<u8> {
+    let mut positions = Vec::new();
+    let mut uvs = Vec::new();
+    let mut indices = Vec::new();
+    for i in 0..rig.cameras.len() {
+        let k = rig.cameras[i].intrinsics;
+        let virt = rig.ideal_virtual_pose(i);
+        let cam_from_rig = virt.inverse();
+        let corners: Vec<Point3<f64>> = match rig.cameras[i].role {
+            hemicam_core::CameraRole::Centre => (0..rig.faces())
+                .map(|f| rig.prism.opening_edge(f).0)
+                .collect(),
+            hemicam_core::CameraRole::Side { face } => rig.prism.face_polygon(face).to_vec(),
+        };
+        let (tx, ty) = (
+            (i % 4) as f64 * tile.0 as f64,
+            (i / 4) as f64 * tile.1 as f64,
+        );
+        // The cell's polygon in the tile's pixels, clipped to the tile (the sensor cuts
+        // the centre hexagon's tips).
+        let px: Vec<(f64, f64)> = corners
+            .iter()
+            .map(|p| {
+                let c = cam_from_rig.transform_point(p);
+                (k.fx * c.x / c.z + k.cx, k.fy * c.y / c.z + k.cy)
+            })
+            .collect();
+        let (w, h) = (tile.0 as f64 - 0.5, tile.1 as f64 - 0.5);
+        let clipped = clip_polygon(&px, -0.5, -0.5, w, h);
+        let base = positions.len() as u32;
+        for &(u, v) in &clipped {
+            // On the face plane at distance f (pixels as millimetres).
+            let on_plane = Point3::new((u - k.cx) / k.fx * k.fx, (v - k.cy) / k.fy * k.fx, k.fx);
+            positions.push(gltf_from_rig(&virt.transform_point(&on_plane)));
+            uvs.push([
+                ((tx + u + 0.5) / atlas_size.0 as f64) as f32,
+                ((ty + v + 0.5) / atlas_size.1 as f64) as f32,
+            ]);
+        }
+        let corners = clipped;
+        for j in 1..corners.len() as u32 - 1 {
+            indices.extend_from_slice(&[base, base + j, base + j + 1]);
+        }
+    }
+    let mesh = Mesh {
+        name: "virtual pyramid".into(),
+        positions,
+        normals: None,
+        uvs: Some(uvs),
+        indices,
+        primitive: Primitive::Triangles,
+        material: Material {
+            texture_png: Some(atlas_png),
+            double_sided: true,
+            unlit: true,
+            ..material("pyramid atlas", [1.0, 1.0, 1.0, 1.0], 0.0, 1.0)
+        },
+    };
+    glb_from_meshes(&[mesh])
+}
+
+/// Sutherland–Hodgman clip of a convex polygon to the rectangle [x0, x1] × [y0, y1].
+fn clip_polygon(poly: &[(f64, f64)], x0: f64, y0: f64, x1: f64, y1: f64) -> Vec<(f64, f64)> {
+    let mut out = poly.to_vec();
+    let edges: [(usize, f64, bool); 4] =
+        [(0, x0, true), (0, x1, false), (1, y0, true), (1, y1, false)];
+    for (axis, bound, keep_above) in edges {
+        let inside = |p: &(f64, f64)| {
+            let c = if axis == 0 { p.0 } else { p.1 };
+            if keep_above {
+                c >= bound
+            } else {
+                c <= bound
+            }
+        };
+        let input = std::mem::take(&mut out);
+        for i in 0..input.len() {
+            let (a, b) = (input[i], input[(i + 1) % input.len()]);
+            let (ia, ib) = (inside(&a), inside(&b));
+            if ia {
+                out.push(a);
+            }
+            if ia != ib {
+                let (ca, cb) = if axis == 0 { (a.0, b.0) } else { (a.1, b.1) };
+                let t = (bound - ca) / (cb - ca);
+                out.push((a.0 + t * (b.0 - a.0), a.1 + t * (b.1 - a.1)));
+            }
+        }
+    }
+    out
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -199,5 +302,35 @@ mod tests {
         assert_eq!(bytes.len(), 84 + 50 * n);
         // Six faces × (mirror, rim, transition, taper, inner wall, base), two triangles each.
         assert_eq!(n, 6 * 6 * 2);
+    }
+
+    #[test]
+    fn pyramid_model_has_seven_textured_faces() {
+        let rig = RigSpec::prototype().build().unwrap();
+        let png = crate::plot::png_from_rgb(&[128u8; 8 * 4 * 3], 8, 4).unwrap();
+        let bytes = pyramid_glb(&rig, png, (2560, 960), (640, 480));
+        let gltf = gltf::Gltf::from_slice(&bytes).expect("a glTF reader accepts the file");
+        let mesh = gltf.meshes().next().unwrap();
+        assert_eq!(mesh.name(), Some("virtual pyramid"));
+        assert_eq!(gltf.textures().count(), 1);
+        // Centre hexagon clipped top and bottom (8 vertices) + six trapezoids (4 each).
+        let n = mesh
+            .primitives()
+            .next()
+            .unwrap()
+            .get(&gltf::Semantic::Positions)
+            .unwrap()
+            .count();
+        assert_eq!(n, 8 + 6 * 4);
+    }
+
+    #[test]
+    fn clipping_keeps_what_is_inside() {
+        let sq = [(-1.0, -1.0), (2.0, -1.0), (2.0, 2.0), (-1.0, 2.0)];
+        let c = clip_polygon(&sq, 0.0, 0.0, 1.0, 1.0);
+        assert_eq!(c.len(), 4);
+        assert!(c
+            .iter()
+            .all(|&(x, y)| (0.0..=1.0).contains(&x) && (0.0..=1.0).contains(&y)));
     }
 }

@@ -166,9 +166,16 @@ pub fn run(a: StitchArgs) -> Result<()> {
         .and_then(|e| e.to_str())
         .unwrap_or("")
         .to_ascii_lowercase();
-    if !["png", "jpg", "jpeg", "exr"].contains(&ext.as_str()) {
+    let glb = ext == "glb";
+    if glb && !matches!(projection, Projection::Pyramid { .. }) {
         bail!(
-            "{}: unsupported output format (use .png, .jpg or .exr)",
+            "{}: a .glb output is the textured pyramid: use --projection pyramid",
+            a.out.display()
+        );
+    }
+    if !glb && !["png", "jpg", "jpeg", "exr"].contains(&ext.as_str()) {
+        bail!(
+            "{}: unsupported output format (use .png, .jpg, .exr, or .glb with --projection pyramid)",
             a.out.display()
         );
     }
@@ -240,7 +247,23 @@ pub fn run(a: StitchArgs) -> Result<()> {
         }),
         _ => None,
     };
-    hemicam_io::images::write_rgb8_by_extension(&a.out, &img, gpano)?;
+    if let (
+        true,
+        Projection::Pyramid {
+            tile_width,
+            tile_height,
+            ..
+        },
+    ) = (glb, &projection)
+    {
+        let bytes: Vec<u8> = img.data.iter().flatten().copied().collect();
+        let png = hemicam_io::plot::png_from_rgb(&bytes, w, h).map_err(anyhow::Error::msg)?;
+        let model =
+            hemicam_io::rig_model::pyramid_glb(&rig, png, (w, h), (*tile_width, *tile_height));
+        hemicam_io::atomic::write_atomic(&a.out, &model)?;
+    } else {
+        hemicam_io::images::write_rgb8_by_extension(&a.out, &img, gpano)?;
+    }
     eprintln!("wrote {} ({w}×{h})", a.out.display());
     Ok(())
 }
