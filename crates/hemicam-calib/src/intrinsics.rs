@@ -51,6 +51,21 @@ pub struct IntrinsicsCalibration {
     pub std_devs: Option<[f64; 9]>,
 }
 
+/// The unit vector x minimising |M·x|: the eigenvector of MᵀM of the smallest
+/// eigenvalue (the null space of a homogeneous least-squares problem).
+fn smallest_eigenvector(m: &DMatrix<f64>) -> DVector<f64> {
+    let e = (m.transpose() * m).symmetric_eigen();
+    let (imin, _) = e
+        .eigenvalues
+        .iter()
+        .enumerate()
+        .fold(
+            (0, f64::INFINITY),
+            |acc, (i, &v)| if v < acc.1 { (i, v) } else { acc },
+        );
+    e.eigenvectors.column(imin).into_owned()
+}
+
 /// Normalised DLT homography from board (x, y) to pixels.
 fn homography(obj: &[Point3<f64>], img: &[Point2<f64>]) -> Option<Matrix3<f64>> {
     let norm = |pts: &[(f64, f64)]| {
@@ -81,16 +96,7 @@ fn homography(obj: &[Point3<f64>], img: &[Point2<f64>]) -> Option<Matrix3<f64>> 
             m[(2 * i + 1, k)] = r1[k];
         }
     }
-    let svd = (m.transpose() * &m).symmetric_eigen();
-    let (imin, _) = svd
-        .eigenvalues
-        .iter()
-        .enumerate()
-        .fold(
-            (0, f64::INFINITY),
-            |acc, (i, &v)| if v < acc.1 { (i, v) } else { acc },
-        );
-    let h = svd.eigenvectors.column(imin);
+    let h = smallest_eigenvector(&m);
     let hn = Matrix3::new(h[0], h[1], h[2], h[3], h[4], h[5], h[6], h[7], h[8]);
     let hm = tb.try_inverse()? * hn * ta;
     Some(hm / hm[(2, 2)])
@@ -121,16 +127,7 @@ fn zhang_intrinsics(hs: &[Matrix3<f64>]) -> Option<Matrix3<f64>> {
     }
     // Zero skew: B12 = 0.
     m[(2 * hs.len(), 1)] = 1.0;
-    let e = (m.transpose() * &m).symmetric_eigen();
-    let (imin, _) = e
-        .eigenvalues
-        .iter()
-        .enumerate()
-        .fold(
-            (0, f64::INFINITY),
-            |acc, (i, &v)| if v < acc.1 { (i, v) } else { acc },
-        );
-    let b = e.eigenvectors.column(imin);
+    let b = smallest_eigenvector(&m);
     let (b11, b12, b22, b13, b23, b33) = (b[0], b[1], b[2], b[3], b[4], b[5]);
     let den = b11 * b22 - b12 * b12;
     let v0 = (b12 * b13 - b11 * b23) / den;

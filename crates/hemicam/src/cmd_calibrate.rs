@@ -194,11 +194,12 @@ pub fn run(a: CalibrateArgs) -> Result<()> {
     }
 }
 
-fn gray_of(
+/// A frame of camera `name` as linear RGB, refused unless it is the camera's size.
+fn frame_of(
     path: &Path,
     k: &hemicam_core::Intrinsics,
     name: &str,
-) -> Result<hemicam_core::image::Image<f32>> {
+) -> Result<hemicam_core::image::Image<[f32; 3]>> {
     let img = hemicam_io::images::read_linear(path)?;
     if (img.width, img.height) != (k.width, k.height) {
         bail!(
@@ -210,7 +211,16 @@ fn gray_of(
             k.height
         );
     }
-    Ok(img.map(|c| 0.2126 * c[0] + 0.7152 * c[1] + 0.0722 * c[2]))
+    Ok(img)
+}
+
+/// A frame as linear luminance.
+fn gray_of(
+    path: &Path,
+    k: &hemicam_core::Intrinsics,
+    name: &str,
+) -> Result<hemicam_core::image::Image<f32>> {
+    Ok(frame_of(path, k, name)?.map(|c| 0.2126 * c[0] + 0.7152 * c[1] + 0.0722 * c[2]))
 }
 
 fn placement_json(
@@ -355,22 +365,7 @@ fn rig_calibration(a: RigCalArgs) -> Result<()> {
         calibrated.cameras[i].rig_from_cam = p.rig_from_cam;
         if let Some(dir) = &a.alpha_mirror {
             let k = cam.intrinsics;
-            let load = |d: &Path| -> Result<hemicam_core::image::Image<[f32; 3]>> {
-                let p = d.join(format!("{}.png", cam.name));
-                let img = hemicam_io::images::read_linear(&p)?;
-                if (img.width, img.height) != (k.width, k.height) {
-                    bail!(
-                        "{}: is {}×{}, but {} is {}×{}",
-                        p.display(),
-                        img.width,
-                        img.height,
-                        cam.name,
-                        k.width,
-                        k.height
-                    );
-                }
-                Ok(img)
-            };
+            let load = |d: &Path| frame_of(&d.join(format!("{}.png", cam.name)), &k, &cam.name);
             let lit = load(dir)?;
             let direct = a.alpha_direct.as_deref().map(load).transpose()?;
             let dark = a.dark.as_deref().map(load).transpose()?;
@@ -428,21 +423,7 @@ fn mixing(a: MixingArgs) -> Result<()> {
         )
     })?;
     let k = cam.intrinsics;
-    let load = |p: &Path| -> Result<hemicam_core::image::Image<[f32; 3]>> {
-        let img = hemicam_io::images::read_linear(p)?;
-        if (img.width, img.height) != (k.width, k.height) {
-            bail!(
-                "{}: is {}×{}, but {} is {}×{}",
-                p.display(),
-                img.width,
-                img.height,
-                cam.name,
-                k.width,
-                k.height
-            );
-        }
-        Ok(img)
-    };
+    let load = |p: &Path| frame_of(p, &k, &cam.name);
     let lit = load(&a.mirror_lit)?;
     let direct = a.direct_lit.as_deref().map(load).transpose()?;
     let dark = a.dark.as_deref().map(load).transpose()?;
