@@ -251,16 +251,7 @@ pub fn render_camera(
     world: &World,
     settings: &RenderSettings,
 ) -> CameraImage {
-    let cam = &rig.cameras[index];
-    let tracer = PrismTracer::new(&rig.prism);
-    render_with(
-        cam,
-        index,
-        Some(&tracer).filter(|_| settings.with_prism),
-        world,
-        settings,
-        None,
-    )
+    render_camera_with_progress(rig, index, world, settings, &|_| {})
 }
 
 /// Renders a camera, with progress reported through `progress(rows_done)`.
@@ -271,10 +262,9 @@ pub fn render_camera_with_progress(
     settings: &RenderSettings,
     progress: &(dyn Fn(u32) + Sync),
 ) -> CameraImage {
-    let cam = &rig.cameras[index];
     let tracer = PrismTracer::new(&rig.prism);
     render_with(
-        cam,
+        &rig.cameras[index],
         index,
         Some(&tracer).filter(|_| settings.with_prism),
         world,
