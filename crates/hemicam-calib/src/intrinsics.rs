@@ -11,26 +11,7 @@ use nalgebra::{DMatrix, DVector, Matrix3, Point2, Point3, Rotation3, Vector3};
 use crate::lm;
 use crate::CalibError;
 
-/// A planar checkerboard.
-#[derive(Clone, Copy, Debug, PartialEq)]
-pub struct Board {
-    /// Inner corners per row.
-    pub cols: u32,
-    /// Inner corners per column.
-    pub rows: u32,
-    /// Square side (mm).
-    pub square_mm: f64,
-}
-
-impl Board {
-    /// Object points (i·s, j·s, 0), row by row.
-    pub fn object_points(&self) -> Vec<Point3<f64>> {
-        let s = self.square_mm;
-        (0..self.rows)
-            .flat_map(|j| (0..self.cols).map(move |i| Point3::new(i as f64 * s, j as f64 * s, 0.0)))
-            .collect()
-    }
-}
+pub use hemicam_core::board::Board;
 
 /// The result of an intrinsic calibration.
 #[derive(Clone, Debug)]

@@ -4,7 +4,7 @@ use hemicam_calib::corners::find_chessboard;
 use hemicam_calib::intrinsics::{calibrate, Board};
 use hemicam_core::image::{srgb8_from_linear, Image};
 use hemicam_core::{Distortion, Pose, RigSpec};
-use hemicam_sim::board::Board as SimBoard;
+use hemicam_sim::board::BoardScene;
 use hemicam_sim::render::render_bare;
 use hemicam_sim::{Noise, RenderSettings};
 
@@ -22,7 +22,7 @@ fn simulated_boards_give_back_the_true_intrinsics() {
         p2: -0.0005,
         k3: 0.0,
     };
-    let board = SimBoard {
+    let board = Board {
         cols: 9,
         rows: 6,
         square_mm: 25.0,
@@ -59,7 +59,7 @@ fn simulated_boards_give_back_the_true_intrinsics() {
             let found = find_chessboard(&gray, 9, 6).unwrap_or_else(|e| panic!("view {i}: {e}"));
             // Against the true projections (up to the board's 180° symmetry).
             let truth: Vec<_> = board
-                .corners()
+                .object_points()
                 .iter()
                 .map(|p| k.project(&pose.transform_point(p).coords).unwrap())
                 .collect();

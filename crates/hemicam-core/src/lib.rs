@@ -20,6 +20,7 @@
 //!   and stitching.
 #![deny(missing_docs)]
 
+pub mod board;
 pub mod camera;
 pub mod design;
 pub mod geometry;

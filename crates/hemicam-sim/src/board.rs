@@ -8,30 +8,19 @@ use nalgebra::{Point3, Rotation3, Vector3};
 use crate::rng::Rng;
 use crate::scene::{Object, Pattern, Scene, Shape, Texture};
 
-/// A checkerboard: `cols × rows` inner corners, squares of `square_mm`, with a white
-/// margin one square wide. Board frame: origin at the first inner corner, x along the
-/// columns, y along the rows, z into the board (OpenCV's object points (i·s, j·s, 0)).
-#[derive(Clone, Copy, Debug, PartialEq)]
-pub struct Board {
-    /// Inner corners per row.
-    pub cols: u32,
-    /// Inner corners per column.
-    pub rows: u32,
-    /// Square side (mm).
-    pub square_mm: f64,
+pub use hemicam_core::board::Board;
+
+/// Rendering a [`Board`]: the scene it makes and poses to put it in.
+pub trait BoardScene {
+    /// The board as a scene seen by a camera at the origin, `cam_from_board` placing it.
+    fn scene(&self, cam_from_board: &Pose) -> Scene;
+    /// `count` random poses that keep every inner corner at least 30 px inside the image
+    /// of `k`, tilted up to 40° and turned up to 20° about the board's normal.
+    fn random_poses(&self, k: &Intrinsics, count: usize, seed: u64) -> Vec<Pose>;
 }
 
-impl Board {
-    /// The inner corners in the board frame, row by row.
-    pub fn corners(&self) -> Vec<Point3<f64>> {
-        let s = self.square_mm;
-        (0..self.rows)
-            .flat_map(|j| (0..self.cols).map(move |i| Point3::new(i as f64 * s, j as f64 * s, 0.0)))
-            .collect()
-    }
-
-    /// The board as a scene seen by a camera at the origin, `cam_from_board` placing it.
-    pub fn scene(&self, cam_from_board: &Pose) -> Scene {
+impl BoardScene for Board {
+    fn scene(&self, cam_from_board: &Pose) -> Scene {
         let s = self.square_mm;
         let margin = s;
         let (w, h) = (
@@ -72,9 +61,7 @@ impl Board {
         }
     }
 
-    /// `count` random poses that keep every inner corner at least 30 px inside the image
-    /// of `k`, tilted up to 40° and turned up to 20° about the board's normal.
-    pub fn random_poses(&self, k: &Intrinsics, count: usize, seed: u64) -> Vec<Pose> {
+    fn random_poses(&self, k: &Intrinsics, count: usize, seed: u64) -> Vec<Pose> {
         let s = self.square_mm;
         let (bw, bh) = ((self.cols - 1) as f64 * s, (self.rows - 1) as f64 * s);
         let centre = Vector3::new(0.5 * bw, 0.5 * bh, 0.0);
@@ -101,7 +88,7 @@ impl Board {
                 rotation: rot,
                 translation: lateral - rot * centre,
             };
-            let inside = self.corners().iter().all(|p| {
+            let inside = self.object_points().iter().all(|p| {
                 let pc = pose.transform_point(p);
                 k.project(&pc.coords).is_some_and(|px| {
                     px.x > 30.0

@@ -6,7 +6,7 @@ use std::path::{Path, PathBuf};
 use anyhow::{bail, Context, Result};
 use clap::{Args, Subcommand};
 use hemicam_calib::corners::find_chessboard;
-use hemicam_calib::intrinsics::{calibrate, Board};
+use hemicam_calib::intrinsics::calibrate;
 use serde_json::json;
 
 use crate::files::print_json;
@@ -160,29 +160,6 @@ fn wildcard(pattern: &str, name: &str) -> bool {
         }
     }
     go(&p, &n)
-}
-
-fn parse_board(s: &str, square_mm: f64) -> Result<Board> {
-    let (c, r) = s
-        .split_once(['x', 'X'])
-        .with_context(|| format!("--board {s}: expected COLSxROWS, e.g. 9x6"))?;
-    let cols: u32 = c
-        .parse()
-        .with_context(|| format!("--board {s}: {c:?} is not a number"))?;
-    let rows: u32 = r
-        .parse()
-        .with_context(|| format!("--board {s}: {r:?} is not a number"))?;
-    if cols < 3 || rows < 3 {
-        bail!("--board {s}: needs at least 3 × 3 inner corners");
-    }
-    if !(square_mm.is_finite() && square_mm > 0.0) {
-        bail!("--square-mm must be positive, got {square_mm}");
-    }
-    Ok(Board {
-        cols,
-        rows,
-        square_mm,
-    })
 }
 
 pub fn run(a: CalibrateArgs) -> Result<()> {
@@ -456,7 +433,7 @@ fn mixing(a: MixingArgs) -> Result<()> {
 }
 
 fn intrinsics(a: IntrinsicsArgs) -> Result<()> {
-    let board = parse_board(&a.board, a.square_mm)?;
+    let board = crate::files::parse_board(&a.board, a.square_mm, 3)?;
     let paths = expand_glob(&a.images)?;
     if paths.is_empty() {
         bail!("--images {}: no file matches", a.images);

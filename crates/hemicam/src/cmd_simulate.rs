@@ -8,7 +8,7 @@ use anyhow::{bail, Context, Result};
 use clap::Args;
 use hemicam_core::rig_file;
 use hemicam_core::Rig;
-use hemicam_sim::board::Board;
+use hemicam_sim::board::{Board, BoardScene};
 use hemicam_sim::perturb::{perturb, Perturbation};
 use hemicam_sim::render::{render_bare, render_camera_with_progress, truth_panorama};
 use hemicam_sim::scene::{self, Environment, Illumination, Scene};
@@ -150,29 +150,6 @@ pub fn load_scene(spec: &str) -> Result<SceneSpec> {
     })
 }
 
-fn parse_board(s: &str, square_mm: f64) -> Result<Board> {
-    let (c, r) = s
-        .split_once(['x', 'X'])
-        .with_context(|| format!("--board {s}: expected COLSxROWS, e.g. 9x6"))?;
-    let (cols, rows): (u32, u32) = (
-        c.parse()
-            .with_context(|| format!("--board {s}: {c:?} is not a number"))?,
-        r.parse()
-            .with_context(|| format!("--board {s}: {r:?} is not a number"))?,
-    );
-    if cols < 2 || rows < 2 {
-        bail!("--board {s}: needs at least 2 × 2 inner corners");
-    }
-    if !(square_mm.is_finite() && square_mm > 0.0) {
-        bail!("--square-mm must be positive, got {square_mm}");
-    }
-    Ok(Board {
-        cols,
-        rows,
-        square_mm,
-    })
-}
-
 pub fn run(a: SimulateArgs) -> Result<()> {
     // Everything is checked before any rendering starts.
     if a.samples == 0 {
@@ -248,7 +225,7 @@ pub fn run(a: SimulateArgs) -> Result<()> {
     let started = Instant::now();
     let summary = match scene {
         SceneSpec::Checkerboard => {
-            let board = parse_board(&a.board, a.square_mm)?;
+            let board = crate::files::parse_board(&a.board, a.square_mm, 2)?;
             if a.camera >= rig.cameras.len() {
                 bail!(
                     "--camera {}: the rig has cam0…cam{}",
@@ -428,7 +405,7 @@ fn render_checkerboards(
         let name = format!("board_{i:02}.png");
         hemicam_io::images::write_png(&out.path(&name)?, &img)?;
         let corners: Vec<[f64; 2]> = board
-            .corners()
+            .object_points()
             .iter()
             .filter_map(|p| k.project(&pose.transform_point(p).coords))
             .map(|px| [px.x, px.y])

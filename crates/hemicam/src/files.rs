@@ -31,3 +31,28 @@ pub fn print_json(value: &serde_json::Value) -> Result<()> {
     writeln!(out)?;
     Ok(())
 }
+
+/// Parses `--board COLSxROWS` and `--square-mm` into a board of at least
+/// `min × min` inner corners.
+pub fn parse_board(s: &str, square_mm: f64, min: u32) -> Result<hemicam_core::board::Board> {
+    let (c, r) = s
+        .split_once(['x', 'X'])
+        .with_context(|| format!("--board {s}: expected COLSxROWS, e.g. 9x6"))?;
+    let cols: u32 = c
+        .parse()
+        .with_context(|| format!("--board {s}: {c:?} is not a number"))?;
+    let rows: u32 = r
+        .parse()
+        .with_context(|| format!("--board {s}: {r:?} is not a number"))?;
+    if cols < min || rows < min {
+        anyhow::bail!("--board {s}: needs at least {min} × {min} inner corners");
+    }
+    if !(square_mm.is_finite() && square_mm > 0.0) {
+        anyhow::bail!("--square-mm must be positive, got {square_mm}");
+    }
+    Ok(hemicam_core::board::Board {
+        cols,
+        rows,
+        square_mm,
+    })
+}
