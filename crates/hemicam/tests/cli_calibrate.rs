@@ -1,31 +1,12 @@
 //! `hemicam calibrate intrinsics` on the real photographs, and its errors.
 
 use std::path::{Path, PathBuf};
-use std::process::{Command, Output};
 
-fn hemicam(args: &[&str], dir: &Path) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_hemicam"))
-        .args(args)
-        .current_dir(dir)
-        .output()
-        .expect("hemicam runs")
-}
+mod common;
+use common::{fails, hemicam};
 
 fn data() -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join("../../data/chessboard")
-}
-
-fn fails(out: &Output, needles: &[&str]) {
-    assert!(!out.status.success(), "expected failure");
-    let err = String::from_utf8_lossy(&out.stderr);
-    assert_eq!(
-        err.lines().filter(|l| !l.trim().is_empty()).count(),
-        1,
-        "not one line: {err:?}"
-    );
-    for n in needles {
-        assert!(err.contains(n), "error {err:?} does not mention {n:?}");
-    }
 }
 
 #[test]

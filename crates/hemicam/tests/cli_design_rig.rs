@@ -1,35 +1,7 @@
 //! The `hemicam design` and `hemicam rig` commands, run as a user would run them.
 
-use std::path::Path;
-use std::process::{Command, Output};
-
-fn hemicam(args: &[&str], dir: &Path) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_hemicam"))
-        .args(args)
-        .current_dir(dir)
-        .output()
-        .expect("hemicam runs")
-}
-
-fn ok(out: &Output) -> String {
-    assert!(
-        out.status.success(),
-        "hemicam failed: {}",
-        String::from_utf8_lossy(&out.stderr)
-    );
-    String::from_utf8(out.stdout.clone()).unwrap()
-}
-
-/// A failing run: non-zero exit, one line on stderr containing every `needles`.
-fn fails(out: &Output, needles: &[&str]) {
-    assert!(!out.status.success(), "expected failure, got success");
-    let err = String::from_utf8_lossy(&out.stderr);
-    let lines: Vec<&str> = err.lines().filter(|l| !l.trim().is_empty()).collect();
-    assert_eq!(lines.len(), 1, "error is not one line: {err:?}");
-    for n in needles {
-        assert!(err.contains(n), "error {err:?} does not mention {n:?}");
-    }
-}
+mod common;
+use common::{fails, hemicam, ok};
 
 #[test]
 fn design_json_reproduces_the_paper() {

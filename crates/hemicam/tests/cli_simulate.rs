@@ -1,34 +1,9 @@
 //! `hemicam simulate` as a user runs it: outputs, sequences, checkerboards, bad input.
 
 use std::path::Path;
-use std::process::{Command, Output};
 
-fn hemicam(args: &[&str], dir: &Path) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_hemicam"))
-        .args(args)
-        .current_dir(dir)
-        .output()
-        .expect("hemicam runs")
-}
-
-fn ok(out: &Output) -> String {
-    assert!(
-        out.status.success(),
-        "hemicam failed: {}",
-        String::from_utf8_lossy(&out.stderr)
-    );
-    String::from_utf8(out.stdout.clone()).unwrap()
-}
-
-fn fails(out: &Output, needles: &[&str]) {
-    assert!(!out.status.success(), "expected failure");
-    let err = String::from_utf8_lossy(&out.stderr);
-    let lines: Vec<&str> = err.lines().filter(|l| !l.trim().is_empty()).collect();
-    assert_eq!(lines.len(), 1, "error is not one line: {err:?}");
-    for n in needles {
-        assert!(err.contains(n), "error {err:?} does not mention {n:?}");
-    }
-}
+mod common;
+use common::{fails, hemicam, ok};
 
 fn setup() -> tempfile::TempDir {
     let dir = tempfile::tempdir().unwrap();

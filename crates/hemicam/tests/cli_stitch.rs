@@ -1,36 +1,7 @@
 //! `hemicam stitch` as a user runs it.
 
-use std::path::Path;
-use std::process::{Command, Output};
-
-fn hemicam(args: &[&str], dir: &Path) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_hemicam"))
-        .args(args)
-        .current_dir(dir)
-        .output()
-        .expect("hemicam runs")
-}
-
-fn ok(out: &Output) {
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
-}
-
-fn fails(out: &Output, needles: &[&str]) {
-    assert!(!out.status.success());
-    let err = String::from_utf8_lossy(&out.stderr);
-    assert_eq!(
-        err.lines().filter(|l| !l.trim().is_empty()).count(),
-        1,
-        "{err:?}"
-    );
-    for n in needles {
-        assert!(err.contains(n), "{err:?} lacks {n:?}");
-    }
-}
+mod common;
+use common::{fails, hemicam, ok};
 
 #[test]
 fn stitches_projections_and_refuses_bad_frames() {
