@@ -147,6 +147,14 @@ pub fn write_png_rgb8(path: &Path, img: &Image<[u8; 3]>) -> Result<(), IoError> 
     write_atomic(path, &png)
 }
 
+/// Writes 8-bit RGBA (straight alpha) as PNG, atomically.
+pub fn write_png_rgba8(path: &Path, img: &Image<[u8; 4]>) -> Result<(), IoError> {
+    let bytes: Vec<u8> = img.data.iter().flatten().copied().collect();
+    let png = crate::plot::png_from_rgba(&bytes, img.width, img.height)
+        .map_err(|e| image_err(path, e))?;
+    write_atomic(path, &png)
+}
+
 /// EXR bytes of linear RGB (32-bit float).
 pub fn exr_from_linear(img: &Image<Rgb>) -> Result<Vec<u8>, String> {
     let flat: Vec<f32> = img.data.iter().flatten().copied().collect();

@@ -359,4 +359,13 @@ pub fn png_from_rgb(rgb: &[u8], width: u32, height: u32) -> Result<Vec<u8>, Stri
     Ok(out)
 }
 
+/// PNG bytes of an 8-bit RGBA buffer (straight alpha).
+pub fn png_from_rgba(rgba: &[u8], width: u32, height: u32) -> Result<Vec<u8>, String> {
+    let mut out = Vec::new();
+    image::codecs::png::PngEncoder::new(&mut out)
+        .write_image(rgba, width, height, image::ExtendedColorType::Rgba8)
+        .map_err(|e| e.to_string())?;
+    Ok(out)
+}
+
 use image::ImageEncoder;

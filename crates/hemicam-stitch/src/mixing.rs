@@ -9,6 +9,7 @@
 //! typically ≈ 1) the estimate falls back to I = I_a / α.
 
 use hemicam_core::image::{linear_from_srgb8_table, srgb8_from_linear, Image};
+use rayon::prelude::*;
 
 /// How to compensate.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -42,6 +43,9 @@ struct BandPixel {
     alpha: f32,
 }
 
+/// Entries of the linear → 8-bit sRGB table (over [0, 1]).
+const ENCODE_STEPS: usize = 1 << 16;
+
 /// The prepared compensation of one camera.
 #[derive(Clone, Debug)]
 pub struct Compensator {
@@ -49,8 +53,13 @@ pub struct Compensator {
     height: u32,
     alpha: Vec<f32>,
     band: Vec<BandPixel>,
+    /// Per band pixel, window² weights c_j with I = Σ c_j·I_a,j: eq. (15)'s first row
+    /// folded with the α of the window, r0·α_j + r1·(1 − α_j) (or 1/α at the centre
+    /// for the fallback).
+    coefs: Vec<f32>,
     half: i64,
     lut: [f32; 256],
+    encode: Box<[u8]>,
 }
 
 impl Compensator {
@@ -58,7 +67,9 @@ impl Compensator {
     pub fn new(alpha: &Image<f32>, s: &MixingSettings) -> Self {
         let (w, h) = (alpha.width as i64, alpha.height as i64);
         let half = (s.window.max(1) / 2) as i64;
+        let at = |x: i64, y: i64| alpha.data[(y.clamp(0, h - 1) * w + x.clamp(0, w - 1)) as usize];
         let mut band = Vec::new();
+        let mut coefs = Vec::new();
         for y in 0..h {
             for x in 0..w {
                 let a = alpha.data[(y * w + x) as usize];
@@ -68,8 +79,7 @@ impl Compensator {
                 let (mut g00, mut g01, mut g11) = (0.0f64, 0.0f64, 0.0f64);
                 for dy in -half..=half {
                     for dx in -half..=half {
-                        let (xx, yy) = ((x + dx).clamp(0, w - 1), (y + dy).clamp(0, h - 1));
-                        let aj = alpha.data[(yy * w + xx) as usize] as f64;
+                        let aj = at(x + dx, y + dy) as f64;
                         g00 += aj * aj;
                         g01 += aj * (1.0 - aj);
                         g11 += (1.0 - aj) * (1.0 - aj);
@@ -82,6 +92,18 @@ impl Compensator {
                 let (lmin, lmax) = (0.5 * trace - disc, 0.5 * trace + disc);
                 let ginv = (lmax > 0.0 && lmin / lmax >= s.min_rcond as f64)
                     .then(|| [(g11 / det) as f32, (-g01 / det) as f32]);
+                for dy in -half..=half {
+                    for dx in -half..=half {
+                        coefs.push(match ginv {
+                            Some([r0, r1]) => {
+                                let aj = at(x + dx, y + dy);
+                                r0 * aj + r1 * (1.0 - aj)
+                            }
+                            None if dx == 0 && dy == 0 => 1.0 / a,
+                            None => 0.0,
+                        });
+                    }
+                }
                 band.push(BandPixel {
                     index: (y * w + x) as u32,
                     ginv,
@@ -94,9 +116,29 @@ impl Compensator {
             height: alpha.height,
             alpha: alpha.data.clone(),
             band,
+            coefs,
             half,
             lut: linear_from_srgb8_table(),
+            encode: (0..ENCODE_STEPS)
+                .map(|i| srgb8_from_linear(i as f32 / (ENCODE_STEPS - 1) as f32))
+                .collect(),
         }
+    }
+
+    /// Keeps only the band pixels with `used[index]` (those a remap table reads; see
+    /// [`crate::RemapTable::source_usage`]): the others never reach the panorama.
+    pub fn retain_used(&mut self, used: &[bool]) {
+        let n = (2 * self.half + 1).pow(2) as usize;
+        let mut coefs = Vec::with_capacity(self.coefs.len());
+        let mut band = Vec::with_capacity(self.band.len());
+        for (b, c) in self.band.iter().zip(self.coefs.chunks_exact(n)) {
+            if used.get(b.index as usize).copied().unwrap_or(false) {
+                band.push(*b);
+                coefs.extend_from_slice(c);
+            }
+        }
+        self.band = band;
+        self.coefs = coefs;
     }
 
     /// Number of pixels compensated per frame.
@@ -109,41 +151,49 @@ impl Compensator {
     pub fn apply_rgb8(&self, frame: &mut [u8], scratch: &mut Vec<u8>) {
         let (w, h) = (self.width as i64, self.height as i64);
         let half = self.half;
-        scratch.clear();
-        for b in &self.band {
-            let (x, y) = ((b.index as i64) % w, (b.index as i64) / w);
-            let Some([r0, r1]) = b.ginv else {
-                for c in 0..3 {
-                    let ia = self.lut[frame[3 * b.index as usize + c] as usize];
-                    scratch.push(srgb8_from_linear((ia / b.alpha).max(0.0)));
-                }
-                continue;
-            };
-            // B0 = Σ α·I_a and S = Σ I_a, so that B1 = Σ (1 − α)·I_a = S − B0.
-            let (mut b0, mut sum) = ([0.0f32; 3], [0.0f32; 3]);
-            let interior = x >= half && y >= half && x < w - half && y < h - half;
-            for dy in -half..=half {
-                for dx in -half..=half {
-                    let j = if interior {
-                        (b.index as i64 + dy * w + dx) as usize
-                    } else {
-                        ((y + dy).clamp(0, h - 1) * w + (x + dx).clamp(0, w - 1)) as usize
-                    };
-                    let aj = self.alpha[j];
-                    let px = &frame[3 * j..3 * j + 3];
-                    for c in 0..3 {
-                        let v = self.lut[px[c] as usize];
-                        b0[c] += aj * v;
-                        sum[c] += v;
+        let n = (2 * half + 1).pow(2) as usize;
+        let encode = |v: f32| {
+            self.encode[((v * (ENCODE_STEPS - 1) as f32 + 0.5) as usize).min(ENCODE_STEPS - 1)]
+        };
+        // Band pixels in parallel chunks (each reads the frame, writes its own part of
+        // `scratch`); then the results go into the frame.
+        const CHUNK: usize = 4096;
+        scratch.resize(self.band.len() * 3, 0);
+        let frame_in: &[u8] = frame;
+        scratch
+            .par_chunks_mut(CHUNK * 3)
+            .zip(self.band.par_chunks(CHUNK))
+            .zip(self.coefs.par_chunks(CHUNK * n))
+            .for_each(|((out, band), coefs)| {
+                for ((b, coefs), o) in band
+                    .iter()
+                    .zip(coefs.chunks_exact(n))
+                    .zip(out.chunks_exact_mut(3))
+                {
+                    let (x, y) = ((b.index as i64) % w, (b.index as i64) / w);
+                    let mut acc = [0.0f32; 3];
+                    let interior = x >= half && y >= half && x < w - half && y < h - half;
+                    let mut k = 0;
+                    for dy in -half..=half {
+                        for dx in -half..=half {
+                            let j = if interior {
+                                (b.index as i64 + dy * w + dx) as usize
+                            } else {
+                                ((y + dy).clamp(0, h - 1) * w + (x + dx).clamp(0, w - 1)) as usize
+                            };
+                            let c = coefs[k];
+                            k += 1;
+                            let px = &frame_in[3 * j..3 * j + 3];
+                            for ch in 0..3 {
+                                acc[ch] += c * self.lut[px[ch] as usize];
+                            }
+                        }
+                    }
+                    for ch in 0..3 {
+                        o[ch] = encode(acc[ch].max(0.0));
                     }
                 }
-            }
-            for c in 0..3 {
-                scratch.push(srgb8_from_linear(
-                    (r0 * b0[c] + r1 * (sum[c] - b0[c])).max(0.0),
-                ));
-            }
-        }
+            });
         for (b, v) in self.band.iter().zip(scratch.chunks_exact(3)) {
             frame[3 * b.index as usize..3 * b.index as usize + 3].copy_from_slice(v);
         }

@@ -11,7 +11,7 @@
 //! remaining ones are renormalised), so a sample never mixes in another camera's
 //! content or the direct view beside the mirror's trapezoid.
 
-use hemicam_core::image::{Image, Rgb};
+use hemicam_core::image::{linear_from_srgb, srgb8_from_linear, Image, Rgb};
 use hemicam_core::rig::{CameraRole, Rig};
 use hemicam_core::Pose;
 use nalgebra::{Point2, Vector3};
@@ -49,8 +49,201 @@ pub struct RemapTable {
     /// Per-camera radiometric gain (1/ρ for side cameras: the mirror's loss undone), as
     /// 8.8 fixed point.
     pub gains: Vec<u16>,
-    /// One tap per output pixel, row by row.
+    /// One tap per output pixel, row by row: the exact table.
     pub taps: Vec<Tap>,
+    /// The same table as applied per frame: blocks of [`BLOCK`] × [`BLOCK`] pixels,
+    /// interpolated from their corners where that reproduces the exact taps (within
+    /// 1/32 px: the sub-pixel precision of OpenCV's own fixed-point remap).
+    blocks: Blocks,
+}
+
+/// Bilinear blend of the 2 × 2 RGB8 pixels at byte offset `b` (rows `stride` bytes
+/// apart) with weights summing to [`WEIGHT_ONE`], rounded to 8 bits. Two channels share
+/// one multiply: red and blue as 16-bit lanes of a u32 (each weighted sum stays under
+/// 2¹⁶), green alone.
+///
+/// # Safety
+/// `b + stride + 6 <= src.len()`: the table's build checks that every 2 × 2 block it
+/// reads lies inside the camera's image, and `check_frames` that the frame holds it.
+#[inline(always)]
+unsafe fn blend(src: &[u8], b: usize, stride: usize, w: [u32; 4]) -> [u8; 3] {
+    // The right-hand pixels are loaded from one byte earlier and shifted, so that the
+    // load never reads past the last pixel of the image.
+    debug_assert!(b + stride + 6 <= src.len());
+    // SAFETY: every offset used is below b + stride + 6, which the table's build checked
+    // to lie inside the camera's image (and `check_frames` that the frame holds it).
+    let byte = |o: usize| unsafe { *src.get_unchecked(o) };
+    let left = |o: usize| u32::from_le_bytes([byte(o), byte(o + 1), byte(o + 2), 0]);
+    let right =
+        |o: usize| u32::from_le_bytes([byte(o + 2), byte(o + 3), byte(o + 4), byte(o + 5)]) >> 8;
+    let p = [left(b), right(b), left(b + stride), right(b + stride)];
+    let (mut rb, mut g) = (0u32, 0u32);
+    for i in 0..4 {
+        rb += (p[i] & 0x00ff_00ff) * w[i];
+        g += ((p[i] >> 8) & 0xff) * w[i];
+    }
+    let rb = ((rb + 0x0080_0080) >> 8) & 0x00ff_00ff;
+    let g = (g + 0x80) >> 8;
+    [rb as u8, g as u8, (rb >> 16) as u8]
+}
+
+/// Side of a block of the blocked table.
+pub const BLOCK: u32 = 8;
+
+/// Source positions are 16.16 fixed point in the blocked table.
+const FRAC: u32 = 16;
+
+/// The largest difference, in source pixels, between a position interpolated from a
+/// block's corners and the exact one, for the block to be interpolated.
+pub const MAX_INTERPOLATION_ERROR: f64 = 1.0 / 32.0;
+
+/// A pixel's exact source position, where its taps are plain bilinear.
+#[derive(Clone, Copy, Debug)]
+struct Exact {
+    x: f64,
+    y: f64,
+}
+
+#[derive(Clone, Copy, Debug)]
+enum Block {
+    /// No pixel shows anything.
+    Empty,
+    /// One camera; source positions interpolated from the corners (16.16 fixed point,
+    /// top-left, top-right, bottom-left, bottom-right, the right and bottom corners
+    /// being those of the next block).
+    Smooth { camera: u8, corners: [[i32; 2]; 4] },
+    /// Exact taps, from `start` in `Blocks::taps`, row-major within the block.
+    Exact { start: u32 },
+}
+
+/// The blocked table.
+#[derive(Clone, Debug)]
+struct Blocks {
+    across: u32,
+    blocks: Vec<Block>,
+    taps: Vec<Tap>,
+}
+
+/// Source position of pixel (i, j) of a block with `corners`: the corners lerped down
+/// the block's left and right sides, then across the row. Integer arithmetic, shared by
+/// the build (which checks it) and the per-frame loop (which steps it).
+#[inline(always)]
+fn row_start_step(corners: &[[i32; 2]; 4], j: u32) -> ([i32; 2], [i32; 2]) {
+    let j = j as i32;
+    let shift = BLOCK.trailing_zeros();
+    let mut start = [0; 2];
+    let mut step = [0; 2];
+    for a in 0..2 {
+        let l = corners[0][a] + (((corners[2][a] - corners[0][a]) * j) >> shift);
+        let r = corners[1][a] + (((corners[3][a] - corners[1][a]) * j) >> shift);
+        start[a] = l;
+        step[a] = (r - l) >> shift;
+    }
+    (start, step)
+}
+
+impl Blocks {
+    fn build(
+        rig: &Rig,
+        views: &[CameraView],
+        masks: &[Vec<bool>],
+        projection: &Projection,
+        resolved: &[(Tap, Option<Exact>)],
+    ) -> Self {
+        let (width, height) = projection.size();
+        let across = width.div_ceil(BLOCK);
+        let down = height.div_ceil(BLOCK);
+        let one = (1u32 << FRAC) as f64;
+        let fixed = |v: f64| (v * one).round() as i32;
+        let kinds: Vec<Block> = (0..across * down)
+            .into_par_iter()
+            .map(|b| {
+                let (bx, by) = ((b % across) * BLOCK, (b / across) * BLOCK);
+                let pixels = || {
+                    (by..(by + BLOCK).min(height))
+                        .flat_map(move |y| (bx..(bx + BLOCK).min(width)).map(move |x| (x, y)))
+                };
+                let at = |x: u32, y: u32| &resolved[(y * width + x) as usize];
+                if pixels().all(|(x, y)| at(x, y).0.camera == NO_CAMERA) {
+                    return Block::Empty;
+                }
+                let exact = Block::Exact { start: 0 };
+                if bx + BLOCK > width || by + BLOCK > height {
+                    return exact;
+                }
+                let camera = at(bx, by).0.camera;
+                if !pixels().all(|(x, y)| at(x, y).0.camera == camera && at(x, y).1.is_some()) {
+                    return exact;
+                }
+                // The corners: the exact source positions of the pixel centres at the
+                // block's corners, in the block's camera.
+                let mut corners = [[0i32; 2]; 4];
+                for (c, (dx, dy)) in [(0, 0), (BLOCK, 0), (0, BLOCK), (BLOCK, BLOCK)]
+                    .into_iter()
+                    .enumerate()
+                {
+                    let Some(d) = projection.dir((bx + dx) as f64, (by + dy) as f64) else {
+                        return exact;
+                    };
+                    let Some(p) = source_pixel(rig, views, camera as usize, &d) else {
+                        return exact;
+                    };
+                    corners[c] = [fixed(p.x), fixed(p.y)];
+                }
+                for j in 0..BLOCK {
+                    let (start, step) = row_start_step(&corners, j);
+                    for i in 0..BLOCK {
+                        let e = at(bx + i, by + j).1.expect("checked above");
+                        let p = [start[0] + step[0] * i as i32, start[1] + step[1] * i as i32];
+                        let (px, py) = (p[0] as f64 / one, p[1] as f64 / one);
+                        // The four source pixels read: inside the image and the cell.
+                        let k = rig.cameras[camera as usize].intrinsics;
+                        let (sx, sy) = ((p[0] >> FRAC) as i64, (p[1] >> FRAC) as i64);
+                        let (w, h) = (k.width as i64, k.height as i64);
+                        let mask = &masks[camera as usize];
+                        let readable = p[0] >= 0
+                            && p[1] >= 0
+                            && sx <= w - 2
+                            && sy <= h - 2
+                            && [(0, 0), (1, 0), (0, 1), (1, 1)]
+                                .iter()
+                                .all(|(dx, dy)| mask[((sy + dy) * w + sx + dx) as usize]);
+                        if !readable
+                            || (px - e.x).abs() > MAX_INTERPOLATION_ERROR
+                            || (py - e.y).abs() > MAX_INTERPOLATION_ERROR
+                        {
+                            return exact;
+                        }
+                    }
+                }
+                Block::Smooth { camera, corners }
+            })
+            .collect();
+        // Exact blocks' taps, contiguous per block.
+        let mut taps = Vec::new();
+        let blocks = kinds
+            .into_iter()
+            .enumerate()
+            .map(|(b, kind)| match kind {
+                Block::Exact { .. } => {
+                    let (bx, by) = ((b as u32 % across) * BLOCK, (b as u32 / across) * BLOCK);
+                    let start = taps.len() as u32;
+                    for y in by..(by + BLOCK).min(height) {
+                        for x in bx..(bx + BLOCK).min(width) {
+                            taps.push(resolved[(y * width + x) as usize].0);
+                        }
+                    }
+                    Block::Exact { start }
+                }
+                other => other,
+            })
+            .collect();
+        Blocks {
+            across,
+            blocks,
+            taps,
+        }
+    }
 }
 
 /// Where a camera sees a direction: its virtual pose and whether its image is mirrored.
@@ -171,15 +364,18 @@ impl RemapTable {
             .collect();
         let masks = cell_masks(rig, &views);
         let (width, height) = projection.size();
-        let taps: Vec<Tap> = (0..width * height)
+        let resolved: Vec<(Tap, Option<Exact>)> = (0..width * height)
             .into_par_iter()
             .map(|p| {
                 let (x, y) = ((p % width) as f64, (p / width) as f64);
-                let none = Tap {
-                    camera: NO_CAMERA,
-                    index: 0,
-                    weights: [0; 4],
-                };
+                let none = (
+                    Tap {
+                        camera: NO_CAMERA,
+                        index: 0,
+                        weights: [0; 4],
+                    },
+                    None,
+                );
                 let Some(d) = projection.dir(x, y) else {
                     return none;
                 };
@@ -231,9 +427,11 @@ impl RemapTable {
                 let offsets = [(0, 0), (1, 0), (0, 1), (1, 1)];
                 let mask = &masks[cam];
                 let mut wts = [0.0f64; 4];
+                let mut inside = 0;
                 for (i, (dx, dy)) in offsets.iter().enumerate() {
                     if mask[((y0 + dy) * w + x0 + dx) as usize] {
                         wts[i] = raw[i];
+                        inside += 1;
                     }
                 }
                 let sum: f64 = wts.iter().sum();
@@ -264,11 +462,14 @@ impl RemapTable {
                     let tap = (px - bx) as usize + 2 * (py - by) as usize;
                     let mut weights = [0u16; 4];
                     weights[tap] = WEIGHT_ONE as u16;
-                    return Tap {
-                        camera: cam as u8,
-                        index: (by * w + bx) as u32,
-                        weights,
-                    };
+                    return (
+                        Tap {
+                            camera: cam as u8,
+                            index: (by * w + bx) as u32,
+                            weights,
+                        },
+                        None,
+                    );
                 }
                 let sum: f64 = wts.iter().sum();
                 // Fixed point, the rounding error given to the largest weight.
@@ -276,13 +477,23 @@ impl RemapTable {
                 let err = WEIGHT_ONE as i32 - q.iter().sum::<i32>();
                 let big = (0..4).fold(0, |b, i| if q[i] > q[b] { i } else { b });
                 q[big] += err;
-                Tap {
+                let tap = Tap {
                     camera: cam as u8,
                     index: (y0 * w + x0) as u32,
                     weights: q.map(|v| v.max(0) as u16),
-                }
+                };
+                // Plain bilinear (every tap inside the cell, nothing clamped): the
+                // blocked table may interpolate it.
+                let plain = inside == 4
+                    && src.x >= 0.0
+                    && src.y >= 0.0
+                    && fx as i64 <= w - 2
+                    && fy as i64 <= h - 2;
+                (tap, plain.then_some(Exact { x: src.x, y: src.y }))
             })
             .collect();
+        let taps: Vec<Tap> = resolved.iter().map(|r| r.0).collect();
+        let blocks = Blocks::build(rig, &views, &masks, projection, &resolved);
         let gains = rig
             .cameras
             .iter()
@@ -301,6 +512,7 @@ impl RemapTable {
                 .collect(),
             gains,
             taps,
+            blocks,
         }
     }
 
@@ -333,39 +545,217 @@ impl RemapTable {
         out
     }
 
-    /// Applies the table to 8-bit RGB frames (interleaved, one slice per camera) into a
-    /// caller-owned RGB buffer: fixed-point bilinear, rows in parallel, no allocation.
-    /// Uncovered pixels get `background`. The gains act on the sRGB-encoded values as
-    /// gain^(1/2.4), close to the linear gain for the encoding's power-law part.
-    pub fn apply_into(&self, frames: &[&[u8]], background: [u8; 3], out: &mut [u8]) {
-        let row = self.width as usize * 3;
-        let gains8: Vec<u32> = self
-            .gains
+    /// Per camera, the gain as a table on 8-bit sRGB values: decoded, multiplied by the
+    /// (linear) gain, encoded again.
+    pub fn gain_tables(&self) -> Vec<[u8; 256]> {
+        self.gains
             .iter()
-            .map(|&g| (256.0 * (g as f64 / 256.0).powf(1.0 / 2.4)).round() as u32)
-            .collect();
-        out.par_chunks_mut(row)
-            .zip(self.taps.par_chunks(self.width as usize))
-            .for_each(|(orow, taps)| {
-                for (o, t) in orow.chunks_exact_mut(3).zip(taps) {
-                    if t.camera == NO_CAMERA {
-                        o.copy_from_slice(&background);
-                        continue;
-                    }
-                    let src = frames[t.camera as usize];
-                    let w = self.sources[t.camera as usize].0 as usize * 3;
-                    let b = t.index as usize * 3;
-                    let [w0, w1, w2, w3] = t.weights.map(|v| v as u32);
-                    let g = gains8[t.camera as usize];
-                    for c in 0..3 {
-                        let v = w0 * src[b + c] as u32
-                            + w1 * src[b + 3 + c] as u32
-                            + w2 * src[b + w + c] as u32
-                            + w3 * src[b + w + 3 + c] as u32;
-                        // v is 8.8 fixed point; times the 8.8 gain: 16 fractional bits.
-                        o[c] = ((v * g + (1 << 15)) >> 16).min(255) as u8;
+            .map(|&g| {
+                let g = g as f32 / 256.0;
+                std::array::from_fn(|v| {
+                    srgb8_from_linear((linear_from_srgb(v as f32 / 255.0) * g).min(1.0))
+                })
+            })
+            .collect()
+    }
+
+    /// Applies the table to 8-bit RGB frames (interleaved, one slice per camera) into a
+    /// caller-owned RGB buffer: fixed-point bilinear on the encoded values, then the
+    /// camera's gain table; bands of [`BLOCK`] rows in parallel; no allocation. Blocks
+    /// whose source positions interpolate from their corners (within
+    /// [`MAX_INTERPOLATION_ERROR`] of the exact table, reading only pixels of the
+    /// camera's cell) are stepped without reading a table; the others read their exact
+    /// taps. Uncovered pixels get `background`.
+    ///
+    /// # Panics
+    /// If a frame is smaller than its camera's image.
+    pub fn apply_into(&self, frames: &[&[u8]], background: [u8; 3], out: &mut [u8]) {
+        self.check_frames(frames, out);
+        let width = self.width as usize;
+        let luts = self.gain_tables();
+        let blocks = &self.blocks;
+        out.par_chunks_mut(width * 3 * BLOCK as usize)
+            .enumerate()
+            .for_each(|(band, orows)| {
+                let rows = orows.len() / (width * 3);
+                let row_blocks = &blocks.blocks
+                    [band * blocks.across as usize..(band + 1) * blocks.across as usize];
+                for (bx, block) in row_blocks.iter().enumerate() {
+                    let x0 = bx * BLOCK as usize;
+                    let cols = (width - x0).min(BLOCK as usize);
+                    for j in 0..rows {
+                        let o = &mut orows[(j * width + x0) * 3..(j * width + x0 + cols) * 3];
+                        match *block {
+                            Block::Empty => {
+                                for px in o.chunks_exact_mut(3) {
+                                    px.copy_from_slice(&background);
+                                }
+                            }
+                            Block::Exact { start } => {
+                                let taps = &blocks.taps[start as usize + j * cols..][..cols];
+                                for (px, t) in o.chunks_exact_mut(3).zip(taps) {
+                                    self.tap_pixel(frames, &luts, t, background, px);
+                                }
+                            }
+                            Block::Smooth { camera, corners } => {
+                                let src = frames[camera as usize];
+                                let stride = self.sources[camera as usize].0 as usize * 3;
+                                let lut = &luts[camera as usize];
+                                let (start, step) = row_start_step(&corners, j as u32);
+                                let (mut px, mut py) = (start[0], start[1]);
+                                for out_px in o.chunks_exact_mut(3) {
+                                    let (sx, sy) = ((px >> FRAC) as usize, (py >> FRAC) as usize);
+                                    let fx = ((px >> (FRAC - 8)) & 255) as u32;
+                                    let fy = ((py >> (FRAC - 8)) & 255) as u32;
+                                    let w11 = (fx * fy + 128) >> 8;
+                                    let w = [256 - fx - fy + w11, fx - w11, fy - w11, w11];
+                                    // SAFETY: the build checked this 2 × 2 block to lie in
+                                    // the image (`readable`).
+                                    let v = unsafe { blend(src, sy * stride + sx * 3, stride, w) };
+                                    out_px[0] = lut[v[0] as usize];
+                                    out_px[1] = lut[v[1] as usize];
+                                    out_px[2] = lut[v[2] as usize];
+                                    px += step[0];
+                                    py += step[1];
+                                }
+                            }
+                        }
                     }
                 }
             });
+    }
+
+    fn check_frames(&self, frames: &[&[u8]], out: &[u8]) {
+        assert_eq!(frames.len(), self.sources.len(), "one frame per camera");
+        for (k, (f, (w, h))) in frames.iter().zip(&self.sources).enumerate() {
+            assert!(
+                f.len() >= (w * h * 3) as usize,
+                "frame of camera {k} too small"
+            );
+        }
+        assert_eq!(
+            out.len(),
+            (self.width * self.height * 3) as usize,
+            "output size"
+        );
+    }
+
+    /// One output pixel from its exact tap.
+    #[inline(always)]
+    fn tap_pixel(
+        &self,
+        frames: &[&[u8]],
+        luts: &[[u8; 256]],
+        t: &Tap,
+        background: [u8; 3],
+        o: &mut [u8],
+    ) {
+        if t.camera == NO_CAMERA {
+            o.copy_from_slice(&background);
+            return;
+        }
+        let cam = t.camera as usize;
+        // SAFETY: the build clamps every tap's 2 × 2 block into the image.
+        let v = unsafe {
+            blend(
+                frames[cam],
+                t.index as usize * 3,
+                self.sources[cam].0 as usize * 3,
+                t.weights.map(|v| v as u32),
+            )
+        };
+        let lut = &luts[cam];
+        o[0] = lut[v[0] as usize];
+        o[1] = lut[v[1] as usize];
+        o[2] = lut[v[2] as usize];
+    }
+
+    /// Applies the exact per-pixel table (no blocks) to 8-bit frames: the reference the
+    /// blocked [`RemapTable::apply_into`] is tested against.
+    pub fn apply_taps_into(&self, frames: &[&[u8]], background: [u8; 3], out: &mut [u8]) {
+        self.check_frames(frames, out);
+        let luts = self.gain_tables();
+        for (o, t) in out.chunks_exact_mut(3).zip(&self.taps) {
+            self.tap_pixel(frames, &luts, t, background, o);
+        }
+    }
+
+    /// The taps as the blocked table applies them, one per output pixel: the exact taps
+    /// in exact blocks, the stepped positions' taps in interpolated ones.
+    pub fn blocked_taps(&self) -> Vec<Tap> {
+        let (width, height) = (self.width as usize, self.height as usize);
+        let none = Tap {
+            camera: NO_CAMERA,
+            index: 0,
+            weights: [0; 4],
+        };
+        let mut taps = vec![none; width * height];
+        let b = &self.blocks;
+        for (i, block) in b.blocks.iter().enumerate() {
+            let x0 = (i % b.across as usize) * BLOCK as usize;
+            let y0 = (i / b.across as usize) * BLOCK as usize;
+            let cols = (width - x0).min(BLOCK as usize);
+            for j in 0..(height - y0).min(BLOCK as usize) {
+                let row = &mut taps[(y0 + j) * width + x0..][..cols];
+                match *block {
+                    Block::Empty => {}
+                    Block::Exact { start } => {
+                        row.copy_from_slice(&b.taps[start as usize + j * cols..][..cols])
+                    }
+                    Block::Smooth { camera, corners } => {
+                        let w = self.sources[camera as usize].0;
+                        let (start, step) = row_start_step(&corners, j as u32);
+                        for (i, t) in row.iter_mut().enumerate() {
+                            let (px, py) =
+                                (start[0] + step[0] * i as i32, start[1] + step[1] * i as i32);
+                            let fx = ((px >> (FRAC - 8)) & 255) as u32;
+                            let fy = ((py >> (FRAC - 8)) & 255) as u32;
+                            let w11 = (fx * fy + 128) >> 8;
+                            *t = Tap {
+                                camera,
+                                index: (py >> FRAC) as u32 * w + (px >> FRAC) as u32,
+                                weights: [256 - fx - fy + w11, fx - w11, fy - w11, w11]
+                                    .map(|v| v as u16),
+                            };
+                        }
+                    }
+                }
+            }
+        }
+        taps
+    }
+
+    /// Which pixels of each camera the table reads (with a non-zero weight): the only
+    /// ones mixing compensation needs to correct.
+    pub fn source_usage(&self) -> Vec<Vec<bool>> {
+        let mut used: Vec<Vec<bool>> = self
+            .sources
+            .iter()
+            .map(|&(w, h)| vec![false; (w * h) as usize])
+            .collect();
+        for t in self.blocked_taps() {
+            if t.camera == NO_CAMERA {
+                continue;
+            }
+            let w = self.sources[t.camera as usize].0 as usize;
+            let b = t.index as usize;
+            for (k, o) in [0, 1, w, w + 1].into_iter().enumerate() {
+                if t.weights[k] > 0 {
+                    used[t.camera as usize][b + o] = true;
+                }
+            }
+        }
+        used
+    }
+
+    /// Fraction of output pixels in interpolated (table-free) blocks.
+    pub fn interpolated_fraction(&self) -> f64 {
+        let n = self
+            .blocks
+            .blocks
+            .iter()
+            .filter(|b| matches!(b, Block::Smooth { .. }))
+            .count();
+        (n * (BLOCK * BLOCK) as usize) as f64 / (self.width * self.height) as f64
     }
 }

@@ -197,23 +197,130 @@ fn fast_apply_matches_the_scalar_oracle() {
                 .collect(),
         })
         .collect();
+    // The oracle blends the encoded values with gain 1; the fast path then applies each
+    // camera's gain as a table on the rounded value.
     let mut t1 = table.clone();
-    t1.gains = t1
-        .gains
-        .iter()
-        .map(|&g| (256.0 * (g as f64 / 256.0).powf(1.0 / 2.4)).round() as u16)
-        .collect();
+    t1.gains = vec![256; t1.gains.len()];
     let oracle = t1.apply_f32(&as_f.iter().collect::<Vec<_>>());
-    let mut worst = 0.0f32;
+    let luts = table.gain_tables();
+    let mut worst = 0i32;
     for (i, o) in oracle.data.iter().enumerate() {
+        let cam = table.taps[i].camera;
+        if cam == hemicam_stitch::remap::NO_CAMERA {
+            continue;
+        }
         for c in 0..3 {
-            worst = worst.max((o[c].min(255.0) - fast[3 * i + c] as f32).abs());
+            let want = luts[cam as usize][o[c].round().clamp(0.0, 255.0) as usize] as i32;
+            worst = worst.max((want - fast[3 * i + c] as i32).abs());
         }
     }
-    assert!(
-        worst <= 1.0,
-        "fixed point differs from the oracle by {worst}"
+    assert!(worst <= 1, "fixed point differs from the oracle by {worst}");
+}
+
+/// The blocked table (positions interpolated from block corners) against the exact
+/// per-pixel table: on several projections, a misplaced rig and lens distortion, every
+/// pixel's source position within the documented bound, the same camera, and the
+/// per-frame loop giving exactly what its own taps give.
+#[test]
+fn blocked_table_stays_within_its_bound_of_the_exact_table() {
+    use hemicam_stitch::remap::{MAX_INTERPOLATION_ERROR, NO_CAMERA};
+    use hemicam_stitch::ViewAngles;
+    let ideal = RigSpec::prototype().build().unwrap();
+    let mut distorted = perturb(
+        &ideal,
+        &Perturbation {
+            rot_deg: 0.5,
+            mm: 0.1,
+            seed: 9,
+        },
     );
+    for cam in &mut distorted.cameras {
+        cam.intrinsics.dist.k1 = -0.12;
+        cam.intrinsics.dist.k2 = 0.03;
+        cam.intrinsics.dist.p1 = 0.001;
+    }
+    let view = ViewAngles {
+        yaw: 0.3,
+        pitch: 0.5,
+        roll: 0.1,
+    };
+    let projections = [
+        Projection::equirect(3396, 20f64.to_radians()),
+        Projection::Perspective {
+            width: 640,
+            height: 480,
+            hfov: 100f64.to_radians(),
+            view,
+        },
+        Projection::Fisheye {
+            width: 600,
+            height: 600,
+            vfov: 140f64.to_radians(),
+            view: ViewAngles {
+                yaw: 0.0,
+                pitch: std::f64::consts::FRAC_PI_2,
+                roll: 0.0,
+            },
+        },
+        Projection::Cubemap { size: 256 },
+        Projection::pyramid(&ideal),
+    ];
+    // Noise frames: every sub-pixel difference shows.
+    let mut state = 12345u64;
+    let frames: Vec<Vec<u8>> = (0..7)
+        .map(|_| {
+            (0..640 * 480 * 3)
+                .map(|_| {
+                    state = state
+                        .wrapping_mul(6364136223846793005)
+                        .wrapping_add(1442695040888963407);
+                    (state >> 56) as u8
+                })
+                .collect()
+        })
+        .collect();
+    let refs: Vec<&[u8]> = frames.iter().map(|f| f.as_slice()).collect();
+    for rig in [&ideal, &distorted] {
+        for proj in &projections {
+            let table = RemapTable::build(rig, proj);
+            let blocked = table.blocked_taps();
+            let pos = |t: &hemicam_stitch::remap::Tap| {
+                let (i, j) = ((t.index % 640) as f64, (t.index / 640) as f64);
+                let f = t.weights.map(|v| v as f64 / 256.0);
+                (i + f[1] + f[3], j + f[2] + f[3])
+            };
+            let mut worst = 0.0f64;
+            for (e, b) in table.taps.iter().zip(&blocked) {
+                assert_eq!(e.camera, b.camera, "{proj:?}: camera differs");
+                if e.camera == NO_CAMERA {
+                    continue;
+                }
+                let (pe, pb) = (pos(e), pos(b));
+                worst = worst.max((pe.0 - pb.0).abs()).max((pe.1 - pb.1).abs());
+            }
+            // Both quantise weights to 1/256 (each position rounds by up to 1/256).
+            assert!(
+                worst <= MAX_INTERPOLATION_ERROR + 2.0 / 256.0,
+                "{proj:?}: blocked position off by {worst} px"
+            );
+            let (w, h) = proj.size();
+            let mut fast = vec![0u8; (w * h * 3) as usize];
+            table.apply_into(&refs, [7, 8, 9], &mut fast);
+            let mut expanded = table.clone();
+            expanded.taps = blocked;
+            let mut slow = vec![0u8; fast.len()];
+            expanded.apply_taps_into(&refs, [7, 8, 9], &mut slow);
+            assert!(
+                fast == slow,
+                "{proj:?}: the blocked loop differs from its taps"
+            );
+            println!(
+                "{:?}…: {:.1} % interpolated, worst position {worst:.4} px",
+                format!("{proj:?}").chars().take(20).collect::<String>(),
+                100.0 * table.interpolated_fraction()
+            );
+        }
+    }
 }
 
 /// Eq. (15) on thin-lens renders: inside the mixing bands the panorama gets closer to

@@ -152,9 +152,15 @@ fn bench_stitch(
     let min_el = (rig.design.tilt_deg - 0.5 * rig.design.side_vfov_deg).to_radians();
     let projection = Projection::equirect(width, min_el);
     let table = RemapTable::build(&rig, &projection);
+    let used = table.source_usage();
     let comps: Vec<Compensator> = renders
         .iter()
-        .map(|r| Compensator::new(&r.alpha, &MixingSettings::default()))
+        .zip(&used)
+        .map(|(r, u)| {
+            let mut c = Compensator::new(&r.alpha, &MixingSettings::default());
+            c.retain_used(u);
+            c
+        })
         .collect();
     let (w, h) = projection.size();
     let mut out = vec![0u8; (w * h * 3) as usize];
@@ -227,6 +233,10 @@ fn bench_stitch(
             &json!({"projection": "equirect", "width": w, "height": h, "frames_per_s": fps, "mixing": mixing, "threads": threads}),
         );
     }
-    println!("stitch: 7 × 640 × 480 RGB8 → {w}×{h} equirect, mixing {}: {fps:.1} frames/s on {threads} thread(s)", if mixing { "on" } else { "off" });
+    println!(
+        "stitch: 7 × 640 × 480 RGB8 → {w}×{h} equirect, mixing {}: {fps:.1} frames/s on {threads} thread(s) ({:.1} % of pixels interpolated)",
+        if mixing { "on" } else { "off" },
+        100.0 * table.interpolated_fraction()
+    );
     Ok(())
 }

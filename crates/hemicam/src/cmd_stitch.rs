@@ -55,6 +55,10 @@ pub struct StitchArgs {
     /// fisheye (default: the rig's overall vertical FOV, 140° for the prototype).
     #[arg(long)]
     fov_deg: Option<f64>,
+    /// Equirectangular: the whole sphere (2:1, as 360° viewers expect), the part no
+    /// camera sees transparent in a PNG (black in a JPEG).
+    #[arg(long)]
+    full_sphere: bool,
     /// Mixing compensation (paper §5, eq. 15): needs a rig with α maps (`calibrate rig`).
     #[arg(long, value_enum, default_value = "off")]
     mixing: Mixing,
@@ -87,7 +91,11 @@ pub fn run(a: StitchArgs) -> Result<()> {
     };
     let projection = match a.projection {
         ProjectionKind::Equirect => {
-            let min_el = (rig.design.tilt_deg - 0.5 * rig.design.side_vfov_deg).to_radians();
+            let min_el = if a.full_sphere {
+                -std::f64::consts::FRAC_PI_2
+            } else {
+                (rig.design.tilt_deg - 0.5 * rig.design.side_vfov_deg).to_radians()
+            };
             Projection::equirect(a.width.unwrap_or(native), min_el)
         }
         ProjectionKind::Perspective => {
@@ -148,6 +156,9 @@ pub fn run(a: StitchArgs) -> Result<()> {
             }
         }
     };
+    if a.full_sphere && !matches!(a.projection, ProjectionKind::Equirect) {
+        bail!("--full-sphere applies to --projection equirect only");
+    }
     let (w, h) = projection.size();
     if w == 0 || h == 0 {
         bail!("--width must be at least 1");
@@ -199,6 +210,7 @@ pub fn run(a: StitchArgs) -> Result<()> {
         }
         frames.push(img.data.iter().flatten().copied().collect::<Vec<u8>>());
     }
+    let table = RemapTable::build(&rig, &projection);
     if a.mixing == Mixing::On {
         if a.window.is_multiple_of(2) || a.window > 15 {
             bail!("--window {}: must be odd and at most 15", a.window);
@@ -208,7 +220,8 @@ pub fn run(a: StitchArgs) -> Result<()> {
             ..Default::default()
         };
         let base = a.rig.parent().unwrap_or(std::path::Path::new("."));
-        for (cam, frame) in rig.cameras.iter().zip(frames.iter_mut()) {
+        let mut alphas = Vec::new();
+        for cam in &rig.cameras {
             let rel = cam.alpha_map.as_ref().with_context(|| {
                 format!("--mixing on: {} has no α map in {} (make one with `hemicam calibrate rig … --alpha-mirror DIR`)", cam.name, a.rig.display())
             })?;
@@ -225,12 +238,16 @@ pub fn run(a: StitchArgs) -> Result<()> {
                     k.height
                 );
             }
-            let comp = hemicam_stitch::mixing::Compensator::new(&alpha, &settings);
+            alphas.push(alpha);
+        }
+        let used = table.source_usage();
+        for ((alpha, frame), used) in alphas.iter().zip(frames.iter_mut()).zip(&used) {
+            let mut comp = hemicam_stitch::mixing::Compensator::new(alpha, &settings);
+            comp.retain_used(used);
             let mut scratch = Vec::with_capacity(comp.band_pixels() * 3);
             comp.apply_rgb8(frame, &mut scratch);
         }
     }
-    let table = RemapTable::build(&rig, &projection);
     let mut out = vec![0u8; (w * h * 3) as usize];
     let refs: Vec<&[u8]> = frames.iter().map(|f| f.as_slice()).collect();
     table.apply_into(&refs, [0, 0, 0], &mut out);
@@ -261,6 +278,18 @@ pub fn run(a: StitchArgs) -> Result<()> {
         let model =
             hemicam_io::rig_model::pyramid_glb(&rig, png, (w, h), (*tile_width, *tile_height));
         hemicam_io::atomic::write_atomic(&a.out, &model)?;
+    } else if a.full_sphere && ext == "png" {
+        let rgba = hemicam_core::image::Image {
+            width: w,
+            height: h,
+            data: img
+                .data
+                .iter()
+                .enumerate()
+                .map(|(i, c)| [c[0], c[1], c[2], if table.covered(i) { 255 } else { 0 }])
+                .collect(),
+        };
+        hemicam_io::images::write_png_rgba8(&a.out, &rgba)?;
     } else {
         hemicam_io::images::write_rgb8_by_extension(&a.out, &img, gpano)?;
     }

@@ -32,6 +32,30 @@ fn stitches_projections_and_refuses_bad_frames() {
     // Native: 2π·f_s wide, 360° × 70° of elevation (20° … 90°).
     assert_eq!(p.width(), 3396);
     assert!((p.height() as f64 - 3396.0 * 70.0 / 360.0).abs() <= 1.0);
+    // The full sphere: 2:1, opaque where a camera sees (above 20° of elevation, i.e.
+    // the top 70/180 of the rows), transparent below.
+    ok(&hemicam(
+        &[
+            "stitch",
+            "--rig",
+            "rig.toml",
+            "--frames",
+            "f",
+            "--width",
+            "720",
+            "--full-sphere",
+            "--out",
+            "sphere.png",
+        ],
+        d,
+    ));
+    let s = image::open(d.join("sphere.png")).unwrap().to_rgba8();
+    assert_eq!((s.width(), s.height()), (720, 360));
+    let opaque = |y: u32| (0..720).filter(|&x| s.get_pixel(x, y)[3] == 255).count();
+    assert_eq!(opaque(10), 720, "near the zenith everything is seen");
+    assert_eq!(opaque(360 * 70 / 180 - 3), 720, "just above 20° elevation");
+    assert!(opaque(360 * 70 / 180 + 3) < 720, "just below: gaps");
+    assert_eq!(opaque(300), 0);
     ok(&hemicam(
         &[
             "stitch",
