@@ -25,6 +25,7 @@ pub mod camera;
 pub mod design;
 pub mod geometry;
 pub mod image;
+pub mod resolution;
 pub mod rig;
 pub mod rig_file;
 

@@ -369,3 +369,123 @@ pub fn png_from_rgba(rgba: &[u8], width: u32, height: u32) -> Result<Vec<u8>, St
 }
 
 use image::ImageEncoder;
+
+/// A map over azimuth × elevation, for [`write_heatmap`].
+pub struct Heatmap<'a> {
+    /// Title above the map.
+    pub title: &'a str,
+    /// Columns: azimuth 0…360°.
+    pub width: usize,
+    /// Rows: from 90° elevation down to `min_elevation_deg`.
+    pub height: usize,
+    /// Lowest elevation (degrees).
+    pub min_elevation_deg: f64,
+    /// Values row by row; `None` is drawn as blind (hatched grey).
+    pub values: &'a [Option<f64>],
+    /// Colour scale.
+    pub range: (f64, f64),
+}
+
+/// A perceptual blue → green → yellow scale (viridis' end points and middle).
+fn scale_color(t: f64) -> RGBColor {
+    const STOPS: [(f64, [f64; 3]); 5] = [
+        (0.0, [68.0, 1.0, 84.0]),
+        (0.25, [59.0, 82.0, 139.0]),
+        (0.5, [33.0, 145.0, 140.0]),
+        (0.75, [94.0, 201.0, 98.0]),
+        (1.0, [253.0, 231.0, 37.0]),
+    ];
+    let t = t.clamp(0.0, 1.0);
+    let i = STOPS.iter().rposition(|s| s.0 <= t).unwrap_or(0).min(3);
+    let (a, b) = (STOPS[i], STOPS[i + 1]);
+    let u = (t - a.0) / (b.0 - a.0);
+    let c: Vec<u8> = (0..3)
+        .map(|k| (a.1[k] + u * (b.1[k] - a.1[k])).round() as u8)
+        .collect();
+    RGBColor(c[0], c[1], c[2])
+}
+
+/// Draws a heat map with axes and a colour bar, as a PNG.
+pub fn write_heatmap(path: &Path, map: &Heatmap) -> Result<(), IoError> {
+    register_font();
+    const W: u32 = 900;
+    const H: u32 = 330;
+    let mut rgb = vec![0u8; (W * H * 3) as usize];
+    let err = |e: Box<dyn std::error::Error>| IoError::Plot {
+        path: path.to_path_buf(),
+        message: e.to_string(),
+    };
+    {
+        let root = BitMapBackend::with_buffer(&mut rgb, (W, H)).into_drawing_area();
+        draw_heatmap(root, map).map_err(err)?;
+    }
+    let png = png_from_rgb(&rgb, W, H).map_err(|message| IoError::Image {
+        path: path.to_path_buf(),
+        message,
+    })?;
+    write_atomic(path, &png)
+}
+
+fn draw_heatmap<DB: DrawingBackend>(root: DrawingArea<DB, Shift>, map: &Heatmap) -> DrawResult
+where
+    DB::ErrorType: 'static,
+{
+    root.fill(&WHITE)?;
+    let (main, bar) = root.split_horizontally(780);
+    let label = ("sans-serif", 15).into_font();
+    let mut chart = ChartBuilder::on(&main)
+        .caption(map.title, ("sans-serif", 19).into_font())
+        .margin(10)
+        .x_label_area_size(40)
+        .y_label_area_size(55)
+        .build_cartesian_2d(0.0..360.0, map.min_elevation_deg..90.0)?;
+    let (lo, hi) = map.range;
+    let dx = 360.0 / map.width as f64;
+    let dy = (90.0 - map.min_elevation_deg) / map.height as f64;
+    chart.draw_series((0..map.height).flat_map(|j| {
+        (0..map.width).map(move |i| {
+            let (x0, y1) = (i as f64 * dx, 90.0 - j as f64 * dy);
+            let color = match map.values[j * map.width + i] {
+                Some(v) => scale_color((v - lo) / (hi - lo).max(1e-12)).filled(),
+                None => RGBColor(200, 200, 200).filled(),
+            };
+            Rectangle::new([(x0, y1 - dy), (x0 + dx, y1)], color)
+        })
+    }))?;
+    chart
+        .configure_mesh()
+        .disable_mesh()
+        .x_desc("azimuth (°)")
+        .y_desc("elevation (°)")
+        .x_labels(9)
+        .label_style(label.clone())
+        .axis_desc_style(label.clone())
+        .draw()?;
+    let mut cb = ChartBuilder::on(&bar)
+        .margin_top(40)
+        .margin_bottom(50)
+        .margin_right(45)
+        .y_label_area_size(0)
+        .right_y_label_area_size(40)
+        .build_cartesian_2d(0.0..1.0, lo..hi)?;
+    let steps = 100;
+    cb.draw_series((0..steps).map(|k| {
+        let (a, b) = (
+            lo + (hi - lo) * k as f64 / steps as f64,
+            lo + (hi - lo) * (k + 1) as f64 / steps as f64,
+        );
+        Rectangle::new(
+            [(0.0, a), (1.0, b)],
+            scale_color(k as f64 / (steps - 1) as f64).filled(),
+        )
+    }))?;
+    cb.configure_mesh()
+        .disable_mesh()
+        .disable_x_axis()
+        .y_labels(6)
+        .label_style(label.clone())
+        .axis_desc_style(label)
+        .draw()?;
+    root.present()?;
+    Ok(())
+}

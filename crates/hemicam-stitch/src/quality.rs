@@ -56,3 +56,27 @@ fn psnr_from_mse(mse: f64) -> f64 {
         10.0 * (255.0 * 255.0 / mse).log10()
     }
 }
+
+/// Output pixels of `table` within `r` px of a boundary between two cameras' cells
+/// (equirectangular tables wrap around in x).
+pub fn seam_mask(table: &crate::RemapTable, r: i64) -> Vec<bool> {
+    use crate::remap::NO_CAMERA;
+    let (w, h) = (table.width as i64, table.height as i64);
+    let cam = |x: i64, y: i64| table.taps[(y * w + x.rem_euclid(w)) as usize].camera;
+    (0..w * h)
+        .map(|i| {
+            let (x, y) = (i % w, i / w);
+            let c = cam(x, y);
+            c != NO_CAMERA
+                && (-r..=r).any(|dy| {
+                    (-r..=r).any(|dx| {
+                        let yy = y + dy;
+                        yy >= 0 && yy < h && {
+                            let o = cam(x + dx, yy);
+                            o != c && o != NO_CAMERA
+                        }
+                    })
+                })
+        })
+        .collect()
+}

@@ -608,7 +608,7 @@ impl RemapTable {
                                     let fx = ((px >> (FRAC - 8)) & 255) as u32;
                                     let fy = ((py >> (FRAC - 8)) & 255) as u32;
                                     let w11 = (fx * fy + 128) >> 8;
-                                    let w = [256 - fx - fy + w11, fx - w11, fy - w11, w11];
+                                    let w = [256 + w11 - fx - fy, fx - w11, fy - w11, w11];
                                     // SAFETY: the build checked this 2 × 2 block to lie in
                                     // the image (`readable`).
                                     let v = unsafe { blend(src, sy * stride + sx * 3, stride, w) };
@@ -714,7 +714,7 @@ impl RemapTable {
                             *t = Tap {
                                 camera,
                                 index: (py >> FRAC) as u32 * w + (px >> FRAC) as u32,
-                                weights: [256 - fx - fy + w11, fx - w11, fy - w11, w11]
+                                weights: [256 + w11 - fx - fy, fx - w11, fy - w11, w11]
                                     .map(|v| v as u16),
                             };
                         }

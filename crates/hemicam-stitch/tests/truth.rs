@@ -78,28 +78,6 @@ fn equirect_psnr(rendered_rig: &Rig, stitch_rig: &Rig, scene: &Scene, width: u32
     )
 }
 
-/// Output pixels within `r` px of a boundary between two cameras' cells.
-fn seam_mask(table: &RemapTable, r: i64) -> Vec<bool> {
-    let (w, h) = (table.width as i64, table.height as i64);
-    let cam = |x: i64, y: i64| table.taps[(y * w + x.rem_euclid(w)) as usize].camera;
-    (0..w * h)
-        .map(|i| {
-            let (x, y) = (i % w, i / w);
-            let c = cam(x, y);
-            c != hemicam_stitch::remap::NO_CAMERA
-                && (-r..=r).any(|dy| {
-                    (-r..=r).any(|dx| {
-                        let yy = y + dy;
-                        yy >= 0 && yy < h && {
-                            let o = cam(x + dx, yy);
-                            o != c && o != hemicam_stitch::remap::NO_CAMERA
-                        }
-                    })
-                })
-        })
-        .collect()
-}
-
 #[test]
 fn seams_are_invisible() {
     let rig = RigSpec::prototype().build().unwrap();
@@ -123,7 +101,7 @@ fn seams_are_invisible() {
         height: h,
         data: truth_full.data[..(w * h) as usize].to_vec(),
     };
-    let seams = seam_mask(&table, 4);
+    let seams = hemicam_stitch::quality::seam_mask(&table, 4);
     let n = seams.iter().filter(|&&s| s).count();
     let seam_db = hemicam_stitch::quality::psnr(&to8(&out), &to8(&truth), &|i| seams[i]);
     let rest_db =

@@ -2,6 +2,7 @@
 
 mod cmd_bench;
 mod cmd_calibrate;
+mod cmd_demo;
 mod cmd_design;
 mod cmd_rig;
 mod cmd_simulate;
@@ -25,6 +26,8 @@ struct Cli {
 
 #[derive(Subcommand)]
 enum Command {
+    /// The whole system end to end on a built-in scene, with a report (start here).
+    Demo(Box<cmd_demo::DemoArgs>),
     /// Optimal and general designs of an N-face camera (paper §2), and their plots.
     Design(cmd_design::DesignArgs),
     /// Build, inspect and export rigs (the prism and its cameras).
@@ -45,6 +48,7 @@ fn main() -> ExitCode {
         Err(e) => return clap_error(e),
     };
     let result = match cli.command {
+        Command::Demo(args) => cmd_demo::run(*args),
         Command::Design(args) => cmd_design::run(args),
         Command::Rig(args) => cmd_rig::run(*args),
         Command::Simulate(args) => cmd_simulate::run(*args),

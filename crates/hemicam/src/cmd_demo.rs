@@ -1,0 +1,1168 @@
+//! `hemicam demo`: the whole HEM system on a built-in scene, in one command — design,
+//! a misplaced rig, simulated calibration (intrinsics, placement with the paper's
+//! move-and-measure loop, mixing ratios), a real-aperture render stitched without and
+//! with mixing compensation, a resolution-uniformity comparison with the alternatives,
+//! and `report.html`.
+
+use std::path::PathBuf;
+use std::time::Instant;
+
+use anyhow::{bail, Context, Result};
+use clap::Args;
+use hemicam_core::image::{srgb8_from_linear, Image, Rgb};
+use hemicam_core::resolution::{self, Imager, ResolutionSummary};
+use hemicam_core::{Rig, RigSpec};
+use hemicam_sim::board::{Board, BoardScene};
+use hemicam_sim::perturb::{perturb, Perturbation};
+use hemicam_sim::render::render_bare;
+use hemicam_sim::scene::{Illumination, Scene};
+use hemicam_sim::{render_camera, truth_panorama, Noise, RenderSettings, World};
+use hemicam_stitch::mixing::{Compensator, MixingSettings};
+use hemicam_stitch::quality::{psnr, seam_mask, ws_psnr};
+use hemicam_stitch::remap::NO_CAMERA;
+use hemicam_stitch::{Projection, RemapTable, ViewAngles};
+use serde_json::json;
+
+use crate::files::{print_json, write_rig};
+use crate::outdir::OutputDir;
+use crate::progress::Progress;
+
+#[derive(Args)]
+pub struct DemoArgs {
+    /// Output folder (replaced as a whole when the demo completes).
+    #[arg(long, default_value = "hemicam-demo")]
+    out: PathBuf,
+    /// The scene seen through the rig: builtin:lobby, an environment map (EXR, HDR,
+    /// PNG) or a scene file (TOML).
+    #[arg(long, default_value = "builtin:lobby")]
+    scene: String,
+    /// Fewer samples, views and pixels: the whole pipeline in well under 30 s.
+    #[arg(long)]
+    quick: bool,
+    /// Seed of the misplacement (and of every render).
+    #[arg(long, default_value_t = 7)]
+    seed: u64,
+    /// Largest misplacement rotation of a camera (degrees).
+    #[arg(long, default_value_t = 1.0)]
+    perturb_deg: f64,
+    /// Largest misplacement displacement of a camera (mm).
+    #[arg(long, default_value_t = 1.0)]
+    perturb_mm: f64,
+    /// Print the summary as JSON.
+    #[arg(long)]
+    json: bool,
+}
+
+/// Work sizes of a run.
+struct Budget {
+    board_views: usize,
+    board_samples: u32,
+    calib_samples: u32,
+    scene_samples: u32,
+    /// Output width divisor (1: native).
+    shrink: u32,
+    resolution_step_deg: f64,
+}
+
+/// Wall time of each stage.
+#[derive(Default)]
+struct Timings(Vec<(&'static str, f64)>);
+
+impl Timings {
+    fn time<T>(&mut self, name: &'static str, f: impl FnOnce() -> Result<T>) -> Result<T> {
+        let t = Instant::now();
+        let r = f()?;
+        self.0.push((name, t.elapsed().as_secs_f64()));
+        Ok(r)
+    }
+}
+
+fn to8(img: &Image<Rgb>) -> Vec<u8> {
+    img.data
+        .iter()
+        .flat_map(|c| c.map(srgb8_from_linear))
+        .collect()
+}
+
+fn rgb8(w: u32, h: u32, bytes: &[u8]) -> Image<[u8; 3]> {
+    Image {
+        width: w,
+        height: h,
+        data: bytes.chunks_exact(3).map(|c| [c[0], c[1], c[2]]).collect(),
+    }
+}
+
+fn green(img: &Image<Rgb>) -> Image<f32> {
+    Image {
+        width: img.width,
+        height: img.height,
+        data: img.data.iter().map(|c| c[1]).collect(),
+    }
+}
+
+pub fn run(a: DemoArgs) -> Result<()> {
+    let t_all = Instant::now();
+    let scene = match crate::cmd_simulate::load_scene(&a.scene)? {
+        crate::cmd_simulate::SceneSpec::World(World::Scene(s)) => s,
+        _ => bail!(
+            "--scene {}: the demo needs a scene to look at (builtin:lobby, an environment map or a scene file), not a calibration target",
+            a.scene
+        ),
+    };
+    if !(a.perturb_deg >= 0.0 && a.perturb_deg <= 3.0 && a.perturb_mm >= 0.0 && a.perturb_mm <= 3.0)
+    {
+        bail!(
+            "--perturb-deg and --perturb-mm must lie in 0…3 (placement starts from the ideal pose)"
+        );
+    }
+    let budget = if a.quick {
+        Budget {
+            board_views: 8,
+            board_samples: 1,
+            calib_samples: 4,
+            scene_samples: 8,
+            shrink: 2,
+            resolution_step_deg: 2.0,
+        }
+    } else {
+        Budget {
+            board_views: 20,
+            board_samples: 8,
+            calib_samples: 16,
+            scene_samples: 48,
+            shrink: 1,
+            resolution_step_deg: 0.5,
+        }
+    };
+    let out = OutputDir::create(&a.out)?;
+    let mut t = Timings::default();
+    let mut report = Report {
+        board_views: budget.board_views,
+        ..Default::default()
+    };
+
+    // 1. Design (§2).
+    let design = t.time("design", || {
+        let dir = out.path("design")?;
+        std::fs::create_dir_all(&dir)?;
+        for fig in hemicam_io::plot::Figure::ALL {
+            hemicam_io::plot::write_figure(fig, &dir, hemicam_core::design::LANDSCAPE_4_3)?;
+            report.figures.push((
+                format!("design/{}.png", fig.stem()),
+                fig.caption().to_string(),
+            ));
+        }
+        hemicam_core::design::optimal(6, hemicam_core::design::LANDSCAPE_4_3)
+            .map_err(|e| anyhow::anyhow!("{e}"))
+    })?;
+
+    // 2. The ideal rig and a misplaced one.
+    let ideal = RigSpec::prototype().build()?;
+    let mut actual = perturb(
+        &ideal,
+        &Perturbation {
+            rot_deg: a.perturb_deg,
+            mm: a.perturb_mm,
+            seed: a.seed,
+        },
+    );
+    actual.name = format!("{} (misplaced, seed {})", ideal.name, a.seed);
+    write_rig(&out.path("rig-ideal.toml")?, &ideal)?;
+    write_rig(&out.path("rig-actual.toml")?, &actual)?;
+
+    // 3a. Intrinsics from simulated checkerboards, for each lens of the rig.
+    let intrinsics = t.time("intrinsic calibration", || {
+        calibrate_intrinsics(&actual, &budget, a.seed)
+    })?;
+    let mut calibrated = ideal.clone();
+    for (i, cam) in calibrated.cameras.iter_mut().enumerate() {
+        let lens = if i == 0 { 0 } else { 1 };
+        cam.intrinsics = intrinsics[lens].1;
+    }
+
+    // 3b. Placement from mirror-light images, and the loop that moves every camera by
+    // its reported offset and measures again (paper §3, Table 1).
+    let placement = t.time("placement", || {
+        place_cameras(&calibrated, &mut actual, &budget, a.seed)
+    })?;
+    for (i, cam) in calibrated.cameras.iter_mut().enumerate() {
+        cam.rig_from_cam = placement.rows[i].final_estimate;
+    }
+
+    // 3c. Mixing ratios from controlled illumination (paper §5).
+    let alpha = t.time("α calibration", || {
+        estimate_alphas(&actual, &budget, a.seed)
+    })?;
+    let alpha_dir = out.path("alpha")?;
+    std::fs::create_dir_all(&alpha_dir)?;
+    for (cam, (est, _)) in calibrated.cameras.iter_mut().zip(&alpha.maps) {
+        let rel = format!("alpha/{}.exr", cam.name);
+        hemicam_io::images::write_exr_gray(&out.path(&rel)?, est)?;
+        cam.alpha_map = Some(rel);
+    }
+    calibrated.name = format!("{} (calibrated)", ideal.name);
+    calibrated.validate()?;
+    write_rig(&out.path("rig-calibrated.toml")?, &calibrated)?;
+
+    // 4. The scene through the placed rig, with real apertures; stitched without and
+    // with mixing compensation.
+    let stitched = t.time("render + stitch", || {
+        stitch_scene(&scene, &actual, &calibrated, &alpha, &budget, a.seed, &out)
+    })?;
+
+    // 5. Beyond the paper: how uniformly each imager spends its pixels.
+    let uniformity = t.time("resolution analysis", || {
+        resolution_analysis(&calibrated, &placement, &budget, &out)
+    })?;
+
+    let total_s = t_all.elapsed().as_secs_f64();
+    let summary = json!({
+        "scene": a.scene,
+        "quick": a.quick,
+        "seed": a.seed,
+        "design": {"faces": 6, "tilt_deg": design.tilt.to_degrees(), "utilization": design.utilization, "total_vfov_deg": design.total_vfov.to_degrees()},
+        "intrinsics": intrinsics.iter().map(|(c, k, rms, truth)| json!({
+            "camera": c, "views": budget.board_views, "rms_px": rms,
+            "fx": k.fx, "fy": k.fy, "cx": k.cx, "cy": k.cy,
+            "fx_error_pct": 100.0 * (k.fx - truth.fx) / truth.fx,
+            "cy_error_px": k.cy - truth.cy,
+        })).collect::<Vec<_>>(),
+        "placement": {
+            "before_mm_max": placement.rows.iter().map(|r| r.true_offset_before_mm).fold(0.0, f64::max),
+            "after_mm_max": placement.rows.iter().map(|r| r.true_offset_after_mm).fold(0.0, f64::max),
+            "rotation_error_deg_max": placement.rows.iter().map(|r| r.final_rotation_error_deg).fold(0.0, f64::max),
+            "position_error_mm_max": placement.rows.iter().map(|r| r.final_position_error_mm).fold(0.0, f64::max),
+        },
+        "alpha_mae_in_bands": alpha.maps.iter().map(|(_, m)| *m).collect::<Vec<_>>(),
+        "panorama": {
+            "width": stitched.width, "height": stitched.height,
+            "ws_psnr_db_mixing_off": stitched.ws_off, "ws_psnr_db_mixing_on": stitched.ws_on,
+            "band_psnr_db_mixing_off": stitched.band_off, "band_psnr_db_mixing_on": stitched.band_on,
+            "seam_psnr_db": stitched.seam_on,
+            "band_psnr_db_true_alpha": stitched.band_on_true_alpha,
+            "ws_psnr_db_pinhole": stitched.ws_geometry,
+            "seam_psnr_db_pinhole": stitched.seam_geometry,
+        },
+        "uniformity": uniformity.rows.iter().map(|r| json!({
+            "imager": r.name, "min_ppd": r.s.min_ppd, "max_ppd": r.s.max_ppd, "uniformity": r.s.uniformity,
+            "blind_fraction": r.s.blind_fraction, "seam_parallax_px_1m": r.parallax.map(|p| p[0]), "seam_parallax_px_3m": r.parallax.map(|p| p[1]),
+        })).collect::<Vec<_>>(),
+        "timings_s": t.0.iter().map(|(n, s)| json!({"stage": n, "seconds": s})).collect::<Vec<_>>(),
+        "total_s": total_s,
+        "report": a.out.join("report.html"),
+    });
+    let html = report.html(
+        &a,
+        &design,
+        &intrinsics,
+        &placement,
+        &alpha,
+        &stitched,
+        &uniformity,
+        &t,
+        total_s,
+    );
+    hemicam_io::atomic::write_atomic(&out.path("report.html")?, html.as_bytes())?;
+    hemicam_io::atomic::write_atomic(
+        &out.path("summary.json")?,
+        serde_json::to_vec_pretty(&summary)?.as_slice(),
+    )?;
+    let dir = out.commit()?;
+    if a.json {
+        return print_json(&summary);
+    }
+    println!("HEM demo — {} ({:.0} s)", a.scene, total_s);
+    println!(
+        "  design      N = 6: tilt {:.3}°, sensor utilisation {:.2} %, 360° × {:.1}°",
+        design.tilt.to_degrees(),
+        100.0 * design.utilization,
+        design.total_vfov.to_degrees()
+    );
+    for (c, k, rms, truth) in &intrinsics {
+        println!(
+            "  intrinsics  {c}: RMS {rms:.3} px, fx {:.2} (truth {:.2}), cx {:.2} ({:.2}), cy {:.2} ({:.2})",
+            k.fx, truth.fx, k.cx, truth.cx, k.cy, truth.cy
+        );
+    }
+    println!(
+        "  placement   offsets from the ideal {:.3} mm → {:.3} mm after one move; final estimate within {:.3}° / {:.3} mm of the truth",
+        summary["placement"]["before_mm_max"].as_f64().unwrap_or(0.0),
+        summary["placement"]["after_mm_max"].as_f64().unwrap_or(0.0),
+        summary["placement"]["rotation_error_deg_max"].as_f64().unwrap_or(0.0),
+        summary["placement"]["position_error_mm_max"].as_f64().unwrap_or(0.0),
+    );
+    println!(
+        "  α maps      mean |error| in the bands {:.4} (worst camera)",
+        alpha.maps.iter().map(|m| m.1).fold(0.0, f64::max)
+    );
+    println!(
+        "  geometry    {}×{} equirect of pinhole renders: WS-PSNR {:.2} dB, ±4 px around the seams {:.2} dB",
+        stitched.width, stitched.height, stitched.ws_geometry, stitched.seam_geometry
+    );
+    println!(
+        "  mixing      f/2 renders: WS-PSNR {:.2} dB off → {:.2} dB on; in the bands {:.2} → {:.2} dB ({:.2} dB with the true α)",
+        stitched.ws_off,
+        stitched.ws_on,
+        stitched.band_off,
+        stitched.band_on,
+        stitched.band_on_true_alpha
+    );
+    for r in &uniformity.rows {
+        println!(
+            "  uniformity  {:<34} min/max {:.2}, {:.1}–{:.1} px/°, blind {:.1} %",
+            r.name,
+            r.s.uniformity,
+            r.s.min_ppd,
+            r.s.max_ppd,
+            100.0 * r.s.blind_fraction
+        );
+    }
+    println!("  report      {}", dir.join("report.html").display());
+    Ok(())
+}
+
+/// Calibrates each distinct lens of the rig (the centre camera's, a side camera's) from
+/// simulated checkerboard views: (camera, calibrated, RMS, truth).
+fn calibrate_intrinsics(
+    rig: &Rig,
+    budget: &Budget,
+    seed: u64,
+) -> Result<
+    Vec<(
+        String,
+        hemicam_core::Intrinsics,
+        f64,
+        hemicam_core::Intrinsics,
+    )>,
+> {
+    let board = Board {
+        cols: 9,
+        rows: 6,
+        square_mm: 25.0,
+    };
+    let mut out = Vec::new();
+    for index in [0usize, 1] {
+        let cam = &rig.cameras[index];
+        let k = cam.intrinsics;
+        let poses = board.random_poses(&k, budget.board_views, seed.wrapping_add(index as u64));
+        let progress = Progress::new(poses.len() as u64, "checkerboards");
+        let mut views = Vec::new();
+        for (i, pose) in poses.iter().enumerate() {
+            let s = RenderSettings {
+                samples: budget.board_samples,
+                seed: seed.wrapping_add(1000 + i as u64),
+                noise: Some(Noise::default()),
+                ..Default::default()
+            };
+            let img = render_bare(&k, hemicam_core::Pose::identity(), &board.scene(pose), &s);
+            let gray = Image {
+                width: img.width,
+                height: img.height,
+                data: img
+                    .data
+                    .iter()
+                    .map(|c| srgb8_from_linear(0.2126 * c[0] + 0.7152 * c[1] + 0.0722 * c[2]))
+                    .collect(),
+            };
+            if let Ok(c) = hemicam_calib::corners::find_chessboard(&gray, board.cols, board.rows) {
+                views.push(c);
+            }
+            progress.inc(1);
+        }
+        progress.finish();
+        let cal = hemicam_calib::intrinsics::calibrate(k.width, k.height, &board, &views)
+            .with_context(|| format!("{}: intrinsic calibration", cam.name))?;
+        out.push((cam.name.clone(), cal.intrinsics, cal.rms_px, k));
+    }
+    Ok(out)
+}
+
+struct PlacementRow {
+    camera: String,
+    truth_before: hemicam_calib::placement::PlacementReport,
+    measured_before: hemicam_calib::placement::PlacementReport,
+    truth_after: hemicam_calib::placement::PlacementReport,
+    measured_after: hemicam_calib::placement::PlacementReport,
+    true_offset_before_mm: f64,
+    true_offset_after_mm: f64,
+    final_estimate: hemicam_core::Pose,
+    final_rotation_error_deg: f64,
+    final_position_error_mm: f64,
+    residual_px: f64,
+}
+
+struct PlacementResult {
+    rows: Vec<PlacementRow>,
+}
+
+/// Measures every camera's pose from its mirror edges, moves it by the reported offset
+/// (positions only, as in the paper), and measures again. `actual` is moved.
+fn place_cameras(
+    calibrated: &Rig,
+    actual: &mut Rig,
+    budget: &Budget,
+    seed: u64,
+) -> Result<PlacementResult> {
+    let world = World::Calibration(Illumination::MirrorLight { level: 0.9 });
+    let n = actual.cameras.len();
+    let progress = Progress::new(2 * n as u64, "placement");
+    let mut rows = Vec::new();
+    for i in 0..n {
+        let measure = |rig: &Rig, round: u64| -> Result<hemicam_calib::placement::Placement> {
+            let s = RenderSettings {
+                samples: budget.calib_samples,
+                noise: Some(Noise::default()),
+                seed: seed.wrapping_add(2000 + 10 * i as u64 + round),
+                ..Default::default()
+            };
+            let r = render_camera(rig, i, &world, &s);
+            progress.inc(1);
+            Ok(hemicam_calib::placement::estimate_placement(
+                calibrated,
+                i,
+                &green(&r.image),
+            )?)
+        };
+        let report = hemicam_calib::placement::report;
+        let ideal_t = calibrated.ideal_pose(i).translation;
+        let truth_before = report(calibrated, i, &actual.cameras[i].rig_from_cam);
+        let true_offset_before_mm = (actual.cameras[i].rig_from_cam.translation - ideal_t).norm();
+        let first = measure(actual, 0)?;
+        let measured_before = report(calibrated, i, &first.rig_from_cam);
+        // Move by the measured offset.
+        let moved = first.rig_from_cam.translation - ideal_t;
+        actual.cameras[i].rig_from_cam.translation -= moved;
+        let truth_after = report(calibrated, i, &actual.cameras[i].rig_from_cam);
+        let true_offset_after_mm = (actual.cameras[i].rig_from_cam.translation - ideal_t).norm();
+        let second = measure(actual, 1)?;
+        let measured_after = report(calibrated, i, &second.rig_from_cam);
+        let truth = actual.cameras[i].rig_from_cam;
+        rows.push(PlacementRow {
+            camera: actual.cameras[i].name.clone(),
+            truth_before,
+            measured_before,
+            truth_after,
+            measured_after,
+            true_offset_before_mm,
+            true_offset_after_mm,
+            final_estimate: second.rig_from_cam,
+            final_rotation_error_deg: (truth.rotation.inverse() * second.rig_from_cam.rotation)
+                .angle()
+                .to_degrees(),
+            final_position_error_mm: (truth.translation - second.rig_from_cam.translation).norm(),
+            residual_px: second.residual_px,
+        });
+    }
+    progress.finish();
+    Ok(PlacementResult { rows })
+}
+
+struct AlphaResult {
+    /// Per camera: the estimated map and its mean |error| inside the true bands.
+    maps: Vec<(Image<f32>, f64)>,
+}
+
+fn estimate_alphas(rig: &Rig, budget: &Budget, seed: u64) -> Result<AlphaResult> {
+    let n = rig.cameras.len();
+    let progress = Progress::new(n as u64, "α calibration");
+    let mut maps = Vec::new();
+    for i in 0..n {
+        let s = RenderSettings {
+            samples: 4 * budget.calib_samples,
+            noise: Some(Noise::default()),
+            seed: seed.wrapping_add(3000 + i as u64),
+            ..Default::default()
+        };
+        let lit = render_camera(
+            rig,
+            i,
+            &World::Calibration(Illumination::AlphaMirror { level: 1.0 }),
+            &s,
+        );
+        let direct = render_camera(
+            rig,
+            i,
+            &World::Calibration(Illumination::AlphaDirect { level: 1.0 }),
+            &s,
+        );
+        let est = hemicam_calib::mixing::estimate_alpha(&lit.image, Some(&direct.image), None)
+            .with_context(|| rig.cameras[i].name.clone())?;
+        let (mut sum, mut count) = (0.0f64, 0usize);
+        for (e, t) in est.alpha.data.iter().zip(&lit.alpha.data) {
+            if *t > 0.02 && *t < 0.98 {
+                sum += (e - t).abs() as f64;
+                count += 1;
+            }
+        }
+        maps.push((est.alpha, sum / count.max(1) as f64));
+        progress.inc(1);
+    }
+    progress.finish();
+    Ok(AlphaResult { maps })
+}
+
+struct Stitched {
+    width: u32,
+    height: u32,
+    ws_off: f64,
+    ws_on: f64,
+    band_off: f64,
+    band_on: f64,
+    seam_on: f64,
+    band_pixels: usize,
+    stitch_ms: f64,
+    samples: u32,
+    /// Band PSNR with the simulator's true α: the method's own limit on this scene.
+    band_on_true_alpha: f64,
+    /// WS-PSNR of pinhole renders: geometry alone.
+    ws_geometry: f64,
+    seam_geometry: f64,
+}
+
+/// Renders the scene through `actual`, stitches it with `calibrated` into the
+/// equirect (off and on), the fisheye frontal view, the pyramid atlas and its glTF,
+/// and measures the equirect against the truth.
+fn stitch_scene(
+    scene: &Scene,
+    actual: &Rig,
+    calibrated: &Rig,
+    alpha: &AlphaResult,
+    budget: &Budget,
+    seed: u64,
+    out: &OutputDir,
+) -> Result<Stitched> {
+    let world = World::Scene(scene.clone());
+    let n = actual.cameras.len();
+    let progress = Progress::new(n as u64, "rendering the scene");
+    let renders: Vec<_> = (0..n)
+        .map(|k| {
+            let s = RenderSettings {
+                samples: budget.scene_samples,
+                seed: seed.wrapping_add(4000 + k as u64),
+                ..Default::default()
+            };
+            let r = render_camera(actual, k, &world, &s);
+            progress.inc(1);
+            r
+        })
+        .collect();
+    progress.finish();
+    let frames8: Vec<Vec<u8>> = renders.iter().map(|r| to8(&r.image)).collect();
+    // Pinhole renders of the same scene through the same rig: the geometry alone
+    // (calibration and stitching), without the apertures' blur and mixing.
+    let pinhole8: Vec<Vec<u8>> = (0..n)
+        .map(|k| {
+            let s = RenderSettings {
+                samples: 4,
+                thin_lens: false,
+                seed: seed.wrapping_add(5000 + k as u64),
+                ..Default::default()
+            };
+            to8(&render_camera(actual, k, &world, &s).image)
+        })
+        .collect();
+    let frames_dir = out.path("frames")?;
+    std::fs::create_dir_all(&frames_dir)?;
+    for (cam, f) in actual.cameras.iter().zip(&frames8) {
+        let k = cam.intrinsics;
+        hemicam_io::images::write_png_rgb8(
+            &out.path(format!("frames/{}.png", cam.name))?,
+            &rgb8(k.width, k.height, f),
+        )?;
+    }
+    let settings = MixingSettings::default();
+    // Every frame compensated once per projection's table (only the pixels it reads).
+    let estimated: Vec<&Image<f32>> = alpha.maps.iter().map(|(a, _)| a).collect();
+    let true_alpha: Vec<&Image<f32>> = renders.iter().map(|r| &r.alpha).collect();
+    let compensate_with = |table: &RemapTable, alphas: &[&Image<f32>]| -> Vec<Vec<u8>> {
+        let used = table.source_usage();
+        frames8
+            .iter()
+            .zip(alphas)
+            .zip(&used)
+            .map(|((f, a), u)| {
+                let mut c = Compensator::new(a, &settings);
+                c.retain_used(u);
+                let mut f = f.clone();
+                let mut scratch = Vec::new();
+                c.apply_rgb8(&mut f, &mut scratch);
+                f
+            })
+            .collect()
+    };
+    let compensate = |table: &RemapTable| compensate_with(table, &estimated);
+    let apply = |table: &RemapTable, frames: &[Vec<u8>]| -> Vec<u8> {
+        let mut o = vec![0u8; (table.width * table.height * 3) as usize];
+        let refs: Vec<&[u8]> = frames.iter().map(|f| f.as_slice()).collect();
+        table.apply_into(&refs, [0, 0, 0], &mut o);
+        o
+    };
+    let (fs, _) = calibrated.native_focal_lengths();
+    let native = ((std::f64::consts::TAU * fs / 2.0).round() as u32) * 2;
+    let width = native / budget.shrink;
+    let proj = Projection::equirect(width, resolution::rig_min_elevation(calibrated));
+    let table = RemapTable::build(calibrated, &proj);
+    let (w, h) = proj.size();
+    let off = apply(&table, &frames8);
+    let comp = compensate(&table);
+    let t = Instant::now();
+    let on = apply(&table, &comp);
+    let stitch_ms = t.elapsed().as_secs_f64() * 1e3;
+    let on_true = apply(&table, &compensate_with(&table, &true_alpha));
+    let geometry = apply(&table, &pinhole8);
+    let truth_full = truth_panorama(scene, w, 2);
+    let truth = to8(&Image {
+        width: w,
+        height: h,
+        data: truth_full.data[..(w * h) as usize].to_vec(),
+    });
+    let Projection::Equirect { min_elevation, .. } = proj else {
+        unreachable!("built as equirect")
+    };
+    let covered = |i: usize| table.covered(i);
+    let ws = |img: &[u8]| {
+        ws_psnr(
+            img,
+            &truth,
+            w,
+            h,
+            std::f64::consts::FRAC_PI_2,
+            min_elevation,
+            &covered,
+        )
+    };
+    // Mixing bands: output pixels whose source pixel has a true α inside (0.02, 0.98).
+    let band: Vec<bool> = table
+        .taps
+        .iter()
+        .map(|t| {
+            t.camera != NO_CAMERA && {
+                let a = renders[t.camera as usize].alpha.data[t.index as usize];
+                a > 0.02 && a < 0.98
+            }
+        })
+        .collect();
+    let seams = seam_mask(&table, 4);
+    let result = Stitched {
+        width: w,
+        height: h,
+        ws_off: ws(&off),
+        ws_on: ws(&on),
+        band_off: psnr(&off, &truth, &|i| band[i]),
+        band_on: psnr(&on, &truth, &|i| band[i]),
+        band_on_true_alpha: psnr(&on_true, &truth, &|i| band[i]),
+        seam_on: psnr(&on, &truth, &|i| seams[i]),
+        ws_geometry: ws(&geometry),
+        seam_geometry: psnr(&geometry, &truth, &|i| seams[i]),
+        band_pixels: band.iter().filter(|&&b| b).count(),
+        stitch_ms,
+        samples: budget.scene_samples,
+    };
+    let pano = out.path("panorama")?;
+    std::fs::create_dir_all(&pano)?;
+    let save = |name: &str, w: u32, h: u32, bytes: &[u8]| -> Result<()> {
+        hemicam_io::images::write_png_rgb8(
+            &out.path(format!("panorama/{name}"))?,
+            &rgb8(w, h, bytes),
+        )?;
+        Ok(())
+    };
+    save("equirect-mixing-off.png", w, h, &off)?;
+    save("equirect-pinhole.png", w, h, &geometry)?;
+    save("equirect-mixing-on.png", w, h, &on)?;
+    save("equirect-truth.png", w, h, &truth)?;
+    let gpano = hemicam_io::images::GPano {
+        full_width: w,
+        full_height: w / 2,
+        top: 0,
+    };
+    let jpg = hemicam_io::images::jpeg_from_rgb8(&rgb8(w, h, &on), 90, Some(gpano))
+        .map_err(anyhow::Error::msg)?;
+    hemicam_io::atomic::write_atomic(&out.path("panorama/equirect.jpg")?, &jpg)?;
+    // Error maps, ×4.
+    for (name, img) in [("error-mixing-off.png", &off), ("error-mixing-on.png", &on)] {
+        let e: Vec<u8> = img
+            .iter()
+            .zip(&truth)
+            .map(|(a, b)| ((*a as i32 - *b as i32).unsigned_abs() * 4).min(255) as u8)
+            .collect();
+        save(name, w, h, &e)?;
+    }
+    // Before/after crops around the centre cell's edge (as the paper's Fig. 13d).
+    let xc = (w as f64 * 0.30) as u32;
+    let yb = (0..h)
+        .find(|&y| {
+            let c = table.taps[(y * w + xc) as usize].camera;
+            c != 0 && c != NO_CAMERA
+        })
+        .unwrap_or(h / 3);
+    let (cw, ch) = (240u32.min(w), 120u32.min(h));
+    let (x0, y0) = (
+        xc.saturating_sub(cw / 2),
+        yb.saturating_sub(ch / 2).min(h - ch),
+    );
+    for (name, img) in [
+        ("crop-mixing-off.png", &off),
+        ("crop-mixing-on.png", &on),
+        ("crop-truth.png", &truth),
+    ] {
+        let mut c = Vec::with_capacity((4 * cw * ch * 3) as usize);
+        for y in 0..2 * ch {
+            for x in 0..2 * cw {
+                let i = (((y0 + y / 2) * w + x0 + x / 2) * 3) as usize;
+                c.extend_from_slice(&img[i..i + 3]);
+            }
+        }
+        save(name, 2 * cw, 2 * ch, &c)?;
+    }
+    // The fisheye frontal view (Fig. 14) and the pyramid.
+    let vfov = calibrated.design.total_vfov_deg().to_radians();
+    let size = ((fs * vfov) as u32 / budget.shrink).max(16);
+    let fish = Projection::Fisheye {
+        width: size,
+        height: size,
+        vfov,
+        view: ViewAngles {
+            yaw: 0.0,
+            pitch: std::f64::consts::FRAC_PI_2,
+            roll: 0.0,
+        },
+    };
+    let ft = RemapTable::build(calibrated, &fish);
+    save("fisheye-mixing-off.png", size, size, &apply(&ft, &frames8))?;
+    save(
+        "fisheye-mixing-on.png",
+        size,
+        size,
+        &apply(&ft, &compensate(&ft)),
+    )?;
+    let pyr = Projection::pyramid(calibrated);
+    let pt = RemapTable::build(calibrated, &pyr);
+    let (pw, ph) = pyr.size();
+    let atlas = apply(&pt, &compensate(&pt));
+    save("pyramid-atlas.png", pw, ph, &atlas)?;
+    if let Projection::Pyramid {
+        tile_width,
+        tile_height,
+        ..
+    } = pyr
+    {
+        let png = hemicam_io::plot::png_from_rgb(&atlas, pw, ph).map_err(anyhow::Error::msg)?;
+        let glb = hemicam_io::rig_model::pyramid_glb(
+            calibrated,
+            png,
+            (pw, ph),
+            (tile_width, tile_height),
+        );
+        hemicam_io::atomic::write_atomic(&out.path("panorama/pyramid.glb")?, &glb)?;
+    }
+    Ok(result)
+}
+
+struct UniformityRow {
+    name: String,
+    sensors: String,
+    s: ResolutionSummary,
+    /// Seam parallax at 1 m and 3 m (px); `None`: one sensor, no seams.
+    parallax: Option<[f64; 2]>,
+    maps: [String; 2],
+}
+
+struct Uniformity {
+    rows: Vec<UniformityRow>,
+    range: (f64, f64),
+    body_radius_mm: f64,
+    blind_deg: f64,
+    min_elevation_deg: f64,
+}
+
+/// Angular resolution of HEM and of the alternatives over the same 360° × 140° field,
+/// as maps and a table.
+fn resolution_analysis(
+    rig: &Rig,
+    placement: &PlacementResult,
+    budget: &Budget,
+    out: &OutputDir,
+) -> Result<Uniformity> {
+    let min_el = resolution::rig_min_elevation(rig).to_degrees();
+    let max_theta = resolution::rig_max_theta(rig);
+    let blind_deg = 10.0f64;
+    let body_radius_mm = 15.0;
+    let (w, h) = (640, 480);
+    let imagers: Vec<(String, String, Imager)> = vec![
+        (
+            "HEM (this rig)".into(),
+            "7 × 640 × 480".into(),
+            Imager::Hem(rig),
+        ),
+        (
+            "fisheye, equidistant".into(),
+            "1 × 640 × 480".into(),
+            Imager::FisheyeEquidistant {
+                width: w,
+                height: h,
+                max_theta,
+            },
+        ),
+        (
+            "fisheye, equisolid".into(),
+            "1 × 640 × 480".into(),
+            Imager::FisheyeEquisolid {
+                width: w,
+                height: h,
+                max_theta,
+            },
+        ),
+        (
+            "fisheye, equidistant, HEM's pixel count".into(),
+            "1 × 1693 × 1270".into(),
+            Imager::FisheyeEquidistant {
+                width: 1693,
+                height: 1270,
+                max_theta,
+            },
+        ),
+        (
+            "parabolic catadioptric".into(),
+            "1 × 640 × 480".into(),
+            Imager::Parabolic {
+                width: w,
+                height: h,
+                max_theta,
+                blind_theta: blind_deg.to_radians(),
+            },
+        ),
+    ];
+    let maps: Vec<_> = imagers
+        .iter()
+        .map(|(_, _, im)| resolution::resolution_map(im, min_el, budget.resolution_step_deg))
+        .collect();
+    let hi = maps
+        .iter()
+        .flat_map(|m| m.along_azimuth.iter().chain(&m.along_elevation))
+        .flatten()
+        .fold(0.0f64, |a, &b| a.max(b));
+    let range = (0.0, (hi * 1.05).ceil());
+    let dir = out.path("uniformity")?;
+    std::fs::create_dir_all(&dir)?;
+    // Seam parallax. HEM: the placement's residual viewpoint error; the cluster: the
+    // same cameras pushed out of O by their bodies.
+    let residual_mm = placement
+        .rows
+        .iter()
+        .map(|r| r.final_position_error_mm)
+        .fold(0.0, f64::max);
+    let hem_parallax =
+        [1000.0, 3000.0].map(|d| resolution::residual_parallax_px(rig, residual_mm, d));
+    let seams = [
+        (1usize, 2usize, {
+            let a = 30f64.to_radians();
+            nalgebra::Vector3::new(a.cos(), a.sin(), 0.7)
+        }),
+        (1, 0, nalgebra::Vector3::new(1.0, 0.0, 1.9)),
+    ];
+    let cluster = [1000.0, 3000.0].map(|d| {
+        seams
+            .iter()
+            .map(|(a, b, s)| {
+                resolution::cluster_seam_parallax_px(rig, *a, *b, s, body_radius_mm, d)
+            })
+            .fold(0.0, f64::max)
+    });
+    let mut rows = Vec::new();
+    for (k, ((name, sensors, _), map)) in imagers.iter().zip(&maps).enumerate() {
+        let mut files = Vec::new();
+        for (axis, values) in [
+            ("azimuth", &map.along_azimuth),
+            ("elevation", &map.along_elevation),
+        ] {
+            let file = format!("uniformity/{k}-{axis}.png");
+            hemicam_io::plot::write_heatmap(
+                &out.path(&file)?,
+                &hemicam_io::plot::Heatmap {
+                    title: &format!("{name} ({sensors}): pixels per degree along {axis}"),
+                    width: map.width,
+                    height: map.height,
+                    min_elevation_deg: min_el,
+                    values,
+                    range,
+                },
+            )?;
+            files.push(file);
+        }
+        let parallax = (k == 0).then_some(hem_parallax);
+        rows.push(UniformityRow {
+            name: name.clone(),
+            sensors: sensors.clone(),
+            s: map.summary(),
+            parallax,
+            maps: [files[0].clone(), files[1].clone()],
+        });
+    }
+    // The mirror-less cluster: HEM's cameras and resolution, HEM's maps, but parallax.
+    let hem = &rows[0];
+    rows.push(UniformityRow {
+        name: "7-camera cluster, no mirrors".into(),
+        sensors: "7 × 640 × 480".into(),
+        s: hem.s,
+        parallax: Some(cluster),
+        maps: hem.maps.clone(),
+    });
+    Ok(Uniformity {
+        rows,
+        range,
+        body_radius_mm,
+        blind_deg,
+        min_elevation_deg: min_el,
+    })
+}
+
+/// The report's figures (besides those placed by each section).
+#[derive(Default)]
+struct Report {
+    figures: Vec<(String, String)>,
+    board_views: usize,
+}
+
+fn esc(s: &str) -> String {
+    s.replace('&', "&amp;")
+        .replace('<', "&lt;")
+        .replace('>', "&gt;")
+}
+
+fn img(src: &str, caption: &str) -> String {
+    format!(
+        "<figure><a href=\"{src}\"><img src=\"{src}\" alt=\"{c}\" loading=\"lazy\"></a><figcaption>{c}</figcaption></figure>",
+        c = esc(caption)
+    )
+}
+
+impl Report {
+    #[allow(clippy::too_many_arguments)]
+    fn html(
+        &self,
+        a: &DemoArgs,
+        design: &hemicam_core::design::OptimalDesign,
+        intrinsics: &[(
+            String,
+            hemicam_core::Intrinsics,
+            f64,
+            hemicam_core::Intrinsics,
+        )],
+        placement: &PlacementResult,
+        alpha: &AlphaResult,
+        st: &Stitched,
+        uni: &Uniformity,
+        t: &Timings,
+        total_s: f64,
+    ) -> String {
+        let mut h = String::new();
+        h.push_str(&format!(
+            "<!doctype html><html lang=\"en\"><head><meta charset=\"utf-8\"><title>HEM demo report</title><style>{CSS}</style></head><body><main>\
+             <h1>HEM hemispherical camera — demo report</h1>\
+             <p class=\"lede\">Gao, Hua &amp; Ahuja's seven-camera, hexagonal-prism camera (CVIU 2010), simulated end to end by hemicam on <code>{}</code>: design, a misplaced rig (seed {}, up to {}° and {} mm per camera), calibration from simulated images, a real-aperture render stitched without and with mixing compensation, and how uniformly it spends its pixels compared with the alternatives. Every figure below is measured in this run against the simulator's ground truth.{}</p>",
+            esc(&a.scene),
+            a.seed,
+            a.perturb_deg,
+            a.perturb_mm,
+            if a.quick { " <b>Quick run</b>: fewer samples and views, half-size panoramas." } else { "" }
+        ));
+        // Summary cards.
+        let pos_max = placement
+            .rows
+            .iter()
+            .map(|r| r.final_position_error_mm)
+            .fold(0.0, f64::max);
+        h.push_str(&format!(
+            "<section class=\"cards\">\
+             <div><b>{:.2} dB</b>WS-PSNR of the stitched panorama (pinhole renders)</div>\
+             <div><b>{:.2} → {:.2} dB</b>PSNR in the mixing bands, compensation off → on</div>\
+             <div><b>{:.2} dB</b>PSNR in ±4 px around the seams (pinhole renders)</div>\
+             <div><b>{:.3} mm</b>worst camera position error after placement</div>\
+             <div><b>{:.2}</b>HEM resolution min/max (fisheye {:.2})</div>\
+             <div><b>{:.0} s</b>whole demo</div></section>",
+            st.ws_geometry,
+            st.band_off,
+            st.band_on,
+            st.seam_geometry,
+            pos_max,
+            uni.rows[0].s.uniformity,
+            uni.rows[1].s.uniformity,
+            total_s
+        ));
+        // 1. Design.
+        h.push_str(&format!(
+            "<h2>1 · Design (§2)</h2><p>For N = 6 faces and 4:3 sensors the optimal side-camera tilt is <b>{:.3}°</b> (the zero of D<sub>H</sub> − d<sub>H</sub>), using <b>{:.2} %</b> of each side sensor, for an overall field of 360° × <b>{:.1}°</b>.</p><div class=\"grid2\">",
+            design.tilt.to_degrees(),
+            100.0 * design.utilization,
+            design.total_vfov.to_degrees()
+        ));
+        for (src, cap) in &self.figures {
+            h.push_str(&img(src, cap));
+        }
+        h.push_str("</div>");
+        // 2. Calibration.
+        h.push_str("<h2>2 · Calibration (§3, §5)</h2><h3>Intrinsics from simulated checkerboards</h3><table><tr><th>camera</th><th>views</th><th>RMS (px)</th><th>f<sub>x</sub></th><th>f<sub>y</sub></th><th>c<sub>x</sub></th><th>c<sub>y</sub></th></tr>");
+        for (c, k, rms, tr) in intrinsics {
+            h.push_str(&format!(
+                "<tr><td>{c}</td><td>{}</td><td>{rms:.3}</td><td>{:.2} <span class=t>({:.2})</span></td><td>{:.2} <span class=t>({:.2})</span></td><td>{:.2} <span class=t>({:.2})</span></td><td>{:.2} <span class=t>({:.2})</span></td></tr>",
+                self.board_views,
+                k.fx, tr.fx, k.fy, tr.fy, k.cx, tr.cx, k.cy, tr.cy
+            ));
+        }
+        h.push_str("</table><p class=note>Truth in parentheses. Side cameras share one lens design; cam1's calibration is used for all six.</p>");
+        h.push_str("<h3>Placement from the mirror edges (Table 1 layout)</h3><p>Side cameras: tilt, pan, roll of the virtual camera (ideal: θ, 0, 0) and the offset along the face normal, the face's horizontal tangent and Z. Centre camera: rotation about X, Y, Z and offset along X, Y, Z. Measured from one mirror-light image each; then every camera is moved by its measured offset and measured again.</p>");
+        h.push_str("<table class=place><tr><th rowspan=2>camera</th><th colspan=2>before the move</th><th colspan=2>after the move</th><th rowspan=2>|offset| true (mm)<br>before → after</th><th rowspan=2>final error<br>(° / mm)</th></tr><tr><th>measured</th><th>truth</th><th>measured</th><th>truth</th></tr>");
+        let fmt = |r: &hemicam_calib::placement::PlacementReport| {
+            format!(
+                "{:.3}°, {:.3}°, {:.3}°<br>{:+.3}, {:+.3}, {:+.3} mm",
+                r.orientation_deg[0],
+                r.orientation_deg[1],
+                r.orientation_deg[2],
+                r.offset_mm[0],
+                r.offset_mm[1],
+                r.offset_mm[2]
+            )
+        };
+        for r in &placement.rows {
+            h.push_str(&format!(
+                "<tr><td>{}</td><td>{}</td><td class=t>{}</td><td>{}</td><td class=t>{}</td><td>{:.3} → {:.3}</td><td>{:.3} / {:.3}</td></tr>",
+                r.camera,
+                fmt(&r.measured_before),
+                fmt(&r.truth_before),
+                fmt(&r.measured_after),
+                fmt(&r.truth_after),
+                r.true_offset_before_mm,
+                r.true_offset_after_mm,
+                r.final_rotation_error_deg,
+                r.final_position_error_mm
+            ));
+        }
+        h.push_str("</table>");
+        let residual = placement
+            .rows
+            .iter()
+            .map(|r| r.residual_px)
+            .fold(0.0, f64::max);
+        h.push_str(&format!("<p class=note>Edge-fit residual at most {residual:.3} px. The paper reports offsets of about 0.035 mm after the same loop.</p>"));
+        h.push_str(
+            "<h3>Mixing ratios α from controlled illumination</h3><table><tr><th>camera</th>",
+        );
+        for r in &placement.rows {
+            h.push_str(&format!("<th>{}</th>", r.camera));
+        }
+        h.push_str("</tr><tr><td>mean |α − α<sub>true</sub>| in the bands</td>");
+        for (_, m) in &alpha.maps {
+            h.push_str(&format!("<td>{m:.4}</td>"));
+        }
+        h.push_str("</tr></table>");
+        // 3. Panoramas.
+        h.push_str(&format!(
+            "<h2>3 · Panoramas (§4, §5)</h2><p>The scene rendered through the placed rig with f/2 apertures ({} samples per pixel), stitched with the calibrated rig. Equirectangular {}×{}: <b>WS-PSNR {:.2} dB</b> against the truth without compensation, <b>{:.2} dB</b> with it; in the mixing bands ({} px) <b>{:.2} → {:.2} dB</b>; in ±4 px around every cell boundary <b>{:.2} dB</b>. The per-frame remap with compensation took {:.1} ms here.</p>",
+            st.samples,
+            st.width, st.height, st.ws_off, st.ws_on, st.band_pixels, st.band_off, st.band_on, st.seam_on, st.stitch_ms
+        ));
+        h.push_str(&format!(
+            "<p>Pinhole renders of the same scene through the same placed rig isolate the geometry (calibration and stitching): <b>WS-PSNR {:.2} dB</b>, <b>{:.2} dB</b> within ±4 px of the seams.</p>",
+            st.ws_geometry, st.seam_geometry
+        ));
+        if st.band_on <= st.band_off {
+            h.push_str(&format!(
+                "<p class=note>On this scene compensation does not raise the band PSNR ({:.2} → {:.2} dB; {:.2} dB with the simulator's true α): eq. (15) assumes I and I<sub>n</sub> constant over the window, and sharp edges crossing a band break that assumption — the limit the paper names. Scenes that are smooth across the bands (an environment map: <code>--scene data/hdri/city.exr</code>) show the gain.</p>",
+                st.band_off, st.band_on, st.band_on_true_alpha
+            ));
+        }
+        h.push_str(&img(
+            "panorama/equirect-pinhole.png",
+            "Equirectangular panorama of pinhole renders (geometry only)",
+        ));
+        h.push_str(&img("panorama/equirect-mixing-on.png", "Equirectangular panorama, mixing compensation on (360° × the rig's field; panorama/equirect.jpg carries GPano metadata for 360° viewers)"));
+        h.push_str(&img(
+            "panorama/equirect-mixing-off.png",
+            "The same without compensation: the mixing bands draw the cell outlines",
+        ));
+        h.push_str(&img(
+            "panorama/equirect-truth.png",
+            "Ground truth: the scene from the single viewpoint O",
+        ));
+        h.push_str(
+            "<h3>Mixing bands before and after (as the paper's Fig. 13d)</h3><div class=grid3>",
+        );
+        h.push_str(&img("panorama/crop-mixing-off.png", "compensation off"));
+        h.push_str(&img(
+            "panorama/crop-mixing-on.png",
+            "compensation on (eq. 15, 3 × 3 window)",
+        ));
+        h.push_str(&img("panorama/crop-truth.png", "truth"));
+        h.push_str("</div><h3>Error against the truth (|difference| × 4)</h3><div class=grid2>");
+        h.push_str(&img(
+            "panorama/error-mixing-off.png",
+            "mixing compensation off",
+        ));
+        h.push_str(&img(
+            "panorama/error-mixing-on.png",
+            "mixing compensation on",
+        ));
+        h.push_str("</div><h3>Frontal fisheye view (as the paper's Fig. 14) and the virtual pyramid</h3><div class=grid3>");
+        h.push_str(&img(
+            "panorama/fisheye-mixing-off.png",
+            "fisheye, 140° top to bottom, compensation off",
+        ));
+        h.push_str(&img(
+            "panorama/fisheye-mixing-on.png",
+            "fisheye, compensation on",
+        ));
+        h.push_str(&img("panorama/pyramid-atlas.png", "the truncated pyramid's faces as one atlas (panorama/pyramid.glb: the textured pyramid for any glTF viewer)"));
+        h.push_str("</div>");
+        // 4. Uniformity.
+        h.push_str(&format!(
+            "<h2>4 · Beyond the paper: how uniformly the pixels are spent</h2><p>Pixels per degree of arc along azimuth and along elevation, over the same 360° field from {:.0}° elevation to the zenith, for HEM and for the designs the paper argues against. The fisheyes and the parabolic mirror image the whole field on one sensor, their image circle inscribed in it; the parabolic camera's own reflection hides the {:.0}° around its axis (an assumption: a small camera close to the mirror). The mirror-less cluster has HEM's cameras and so HEM's resolution, but no common viewpoint: its optical centres sit {:.0} mm out from O (camera bodies), so a point on a seam is seen from two places — the parallax is the double image or gap at the seam. HEM's own seam parallax comes from the placement's residual position error. Colour scale 0 … {:.0} px/° for every map.</p>",
+            uni.min_elevation_deg,
+            uni.blind_deg,
+            uni.body_radius_mm,
+            uni.range.1
+        ));
+        h.push_str("<table><tr><th>imager</th><th>sensors</th><th>min px/°</th><th>max px/°</th><th>min/max</th><th>mean px/° (az / el)</th><th>blind</th><th>seam parallax at 1 m / 3 m</th></tr>");
+        for r in &uni.rows {
+            let s = &r.s;
+            h.push_str(&format!(
+                "<tr><td>{}</td><td>{}</td><td>{:.2}</td><td>{:.2}</td><td><b>{:.2}</b></td><td>{:.2} / {:.2}</td><td>{:.1} %</td><td>{}</td></tr>",
+                esc(&r.name), r.sensors, s.min_ppd, s.max_ppd, s.uniformity, s.mean_azimuth, s.mean_elevation,
+                100.0 * s.blind_fraction,
+                match r.parallax {
+                    Some([a, b]) => format!("{a:.3} / {b:.3} px"),
+                    None => "— (one sensor, no seams)".into(),
+                }
+            ));
+        }
+        h.push_str("</table><div class=grid2>");
+        for r in uni.rows.iter().take(uni.rows.len() - 1) {
+            h.push_str(&img(&r.maps[0], &format!("{}: along azimuth", r.name)));
+            h.push_str(&img(&r.maps[1], &format!("{}: along elevation", r.name)));
+        }
+        h.push_str("</div>");
+        // Timings.
+        h.push_str("<h2>Timings</h2><table><tr><th>stage</th><th>seconds</th></tr>");
+        for (n, s) in &t.0 {
+            h.push_str(&format!("<tr><td>{n}</td><td>{s:.1}</td></tr>"));
+        }
+        h.push_str(&format!(
+            "<tr><td><b>total</b></td><td><b>{total_s:.1}</b></td></tr></table>"
+        ));
+        h.push_str("<h2>Files</h2><p><code>rig-ideal.toml</code>, <code>rig-actual.toml</code> (the truth after the placement loop is not written: it is the simulator's secret), <code>rig-calibrated.toml</code> with <code>alpha/camK.exr</code>, <code>frames/camK.png</code>, <code>panorama/</code>, <code>uniformity/</code>, <code>summary.json</code>.</p>");
+        h.push_str("<footer>Made by <code>hemicam demo</code>.</footer></main></body></html>\n");
+        h
+    }
+}
+
+const CSS: &str = "body{font:15px/1.5 system-ui,-apple-system,'Segoe UI',sans-serif;color:#1d1d1f;background:#f6f6f4;margin:0}\
+main{max-width:1180px;margin:0 auto;padding:24px 32px 60px;background:#fff}\
+h1{font-size:28px;margin:8px 0 4px}h2{margin-top:40px;border-bottom:2px solid #e5e5e0;padding-bottom:4px}\
+.lede{color:#444;font-size:16px}code{background:#f0f0ec;padding:1px 4px;border-radius:3px}\
+.cards{display:grid;grid-template-columns:repeat(3,1fr);gap:12px;margin:20px 0}\
+.cards div{background:#f3f6fa;border-radius:8px;padding:12px 14px;color:#444}.cards b{display:block;font-size:22px;color:#0b3d91}\
+table{border-collapse:collapse;margin:10px 0;font-size:13.5px}th,td{border:1px solid #ddd;padding:4px 8px;text-align:right;vertical-align:top}\
+th{background:#f3f3ef}td:first-child,th:first-child{text-align:left}.t{color:#777}.note{color:#666;font-size:13px}\
+figure{margin:8px 0}figure img{width:100%;height:auto;border:1px solid #ddd;image-rendering:auto}figcaption{font-size:13px;color:#555}\
+.grid2{display:grid;grid-template-columns:1fr 1fr;gap:14px}.grid3{display:grid;grid-template-columns:1fr 1fr 1fr;gap:14px}\
+footer{margin-top:40px;color:#888;font-size:12px}";

@@ -1,0 +1,124 @@
+//! `hemicam demo --quick`: the whole pipeline, its report and its summary.
+
+mod common;
+use common::{fails, hemicam, ok};
+
+use std::path::Path;
+
+/// Every `src="…"` and `href="…"` of the report that is a relative path.
+fn links(html: &str) -> Vec<String> {
+    let mut out = Vec::new();
+    for attr in ["src=\"", "href=\""] {
+        let mut rest = html;
+        while let Some(i) = rest.find(attr) {
+            rest = &rest[i + attr.len()..];
+            let end = rest.find('"').expect("closed attribute");
+            let link = &rest[..end];
+            if !link.starts_with("http") && !link.starts_with('#') {
+                out.push(link.to_string());
+            }
+            rest = &rest[end..];
+        }
+    }
+    out
+}
+
+fn summary(dir: &Path) -> serde_json::Value {
+    serde_json::from_slice(&std::fs::read(dir.join("summary.json")).unwrap()).unwrap()
+}
+
+#[test]
+fn quick_demo_writes_a_complete_report_whose_figures_follow_the_inputs() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    let stdout = ok(&hemicam(&["demo", "--quick", "--out", "a"], d));
+    assert!(
+        stdout.contains("report") && stdout.contains("WS-PSNR"),
+        "{stdout}"
+    );
+    let html = std::fs::read_to_string(d.join("a/report.html")).unwrap();
+    let links = links(&html);
+    assert!(links.len() >= 20, "only {} links", links.len());
+    for l in &links {
+        let p = d.join("a").join(l);
+        assert!(p.is_file(), "report links to missing {l}");
+        if l.ends_with(".png") {
+            let img = image::open(&p).unwrap_or_else(|e| panic!("{l}: {e}"));
+            assert!(img.width() > 10 && img.height() > 10, "{l}");
+        }
+    }
+    for section in ["Design", "Placement", "Panoramas", "uniformly", "Timings"] {
+        assert!(html.contains(section), "no {section} section");
+    }
+    let a = summary(&d.join("a"));
+    // The computed figures are plausible…
+    let ws = a["panorama"]["ws_psnr_db_pinhole"].as_f64().unwrap();
+    assert!(ws > 18.0 && ws < 60.0, "{ws}");
+    let tilt = a["design"]["tilt_deg"].as_f64().unwrap();
+    assert!((tilt - 40.897).abs() < 0.01, "{tilt}");
+    let uni = &a["uniformity"];
+    assert!(uni[0]["blind_fraction"].as_f64().unwrap() < 0.01);
+    // …and follow the inputs: a larger misplacement changes the placement figures and
+    // the stitched panorama's.
+    ok(&hemicam(
+        &[
+            "demo",
+            "--quick",
+            "--out",
+            "b",
+            "--perturb-mm",
+            "2.5",
+            "--seed",
+            "11",
+        ],
+        d,
+    ));
+    let b = summary(&d.join("b"));
+    for (section, key) in [
+        ("placement", "before_mm_max"),
+        ("placement", "after_mm_max"),
+        ("panorama", "ws_psnr_db_mixing_off"),
+    ] {
+        let (x, y) = (
+            a[section][key].as_f64().unwrap(),
+            b[section][key].as_f64().unwrap(),
+        );
+        assert!((x - y).abs() > 1e-6, "{section}.{key} unchanged: {x}");
+    }
+    assert!(
+        b["placement"]["before_mm_max"].as_f64().unwrap()
+            > a["placement"]["before_mm_max"].as_f64().unwrap()
+    );
+}
+
+#[test]
+fn demo_refuses_bad_input_and_leaves_nothing_behind() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    fails(
+        &hemicam(
+            &[
+                "demo",
+                "--quick",
+                "--scene",
+                "builtin:mirror-light",
+                "--out",
+                "x",
+            ],
+            d,
+        ),
+        &["builtin:mirror-light", "scene"],
+    );
+    fails(
+        &hemicam(&["demo", "--quick", "--scene", "nope.exr", "--out", "x"], d),
+        &["nope.exr"],
+    );
+    fails(
+        &hemicam(&["demo", "--quick", "--perturb-mm", "9", "--out", "x"], d),
+        &["--perturb-mm"],
+    );
+    assert!(
+        std::fs::read_dir(d).unwrap().next().is_none(),
+        "something was written"
+    );
+}
