@@ -188,7 +188,23 @@ impl Blocks {
                     let Some(p) = source_pixel(rig, views, camera as usize, &d) else {
                         return exact;
                     };
+                    // Far outside any image (a direction nearly behind the camera):
+                    // not a block to interpolate, and the fixed point must not overflow.
+                    if !(p.x.abs() < 16384.0 && p.y.abs() < 16384.0) {
+                        return exact;
+                    }
                     corners[c] = [fixed(p.x), fixed(p.y)];
+                }
+                // Corners of a smooth block lie a few pixels apart; this also keeps
+                // every product in `row_start_step` inside i32.
+                let near =
+                    |a: [i32; 2], b: [i32; 2]| (0..2).all(|k| (a[k] - b[k]).abs() < (64 << FRAC));
+                if !(near(corners[0], corners[1])
+                    && near(corners[0], corners[2])
+                    && near(corners[1], corners[3])
+                    && near(corners[2], corners[3]))
+                {
+                    return exact;
                 }
                 for j in 0..BLOCK {
                     let (start, step) = row_start_step(&corners, j);
