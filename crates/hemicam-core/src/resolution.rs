@@ -256,15 +256,10 @@ pub fn residual_parallax_px(rig: &Rig, offset_mm: f64, depth_mm: f64) -> f64 {
     (offset_mm / depth_mm).atan() * fs
 }
 
-/// The lowest elevation a rig's cells reach at the middle of a side cell (rad).
-pub fn rig_min_elevation(rig: &Rig) -> f64 {
-    (rig.design.tilt_deg - 0.5 * rig.design.side_vfov_deg).to_radians()
-}
-
 /// Angle from the axis (rad) that corresponds to the rig's lowest elevation: the
 /// `max_theta` to give the single-sensor alternatives for the same field.
 pub fn rig_max_theta(rig: &Rig) -> f64 {
-    FRAC_PI_2 - rig_min_elevation(rig)
+    FRAC_PI_2 - rig.design.min_elevation_deg().to_radians()
 }
 
 #[cfg(test)]

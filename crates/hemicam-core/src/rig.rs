@@ -51,9 +51,13 @@ impl RigDesign {
             self.centre_vfov(),
         )
     }
+    /// Lowest elevation the side cells reach on their centre lines, θ − φ/2 (degrees).
+    pub fn min_elevation_deg(&self) -> f64 {
+        self.tilt_deg - 0.5 * self.side_vfov_deg
+    }
     /// Overall vertical FOV 180° − 2(θ − φ/2) (degrees).
     pub fn total_vfov_deg(&self) -> f64 {
-        180.0 - 2.0 * (self.tilt_deg - 0.5 * self.side_vfov_deg)
+        180.0 - 2.0 * self.min_elevation_deg()
     }
 }
 
@@ -707,7 +711,7 @@ impl RigSpec {
         let top = height_at((90.0 - 0.5 * d.centre_vfov_deg).to_radians());
         let bottom_elev = self
             .mirror_bottom_elevation_deg
-            .unwrap_or(d.tilt_deg - 0.5 * d.side_vfov_deg);
+            .unwrap_or(d.min_elevation_deg());
         let bottom = height_at(bottom_elev.to_radians());
         let prism = Prism {
             faces: d.faces,

@@ -130,6 +130,19 @@ impl Projection {
         }
     }
 
+    /// The native equirectangular width of a rig: 2π·f_s (even), the side cameras'
+    /// pixels per radian all the way round.
+    pub fn native_equirect_width(rig: &hemicam_core::Rig) -> u32 {
+        let (fs, _) = rig.native_focal_lengths();
+        ((std::f64::consts::TAU * fs / 2.0).round() as u32) * 2
+    }
+
+    /// The equirectangular projection of a rig's field: 360° × from the zenith down to
+    /// the side cells' lowest elevation.
+    pub fn rig_equirect(rig: &hemicam_core::Rig, width: u32) -> Self {
+        Projection::equirect(width, rig.design.min_elevation_deg().to_radians())
+    }
+
     /// The pyramid atlas of a rig: each camera's ideal virtual camera, at its focal
     /// length, on a tile of its sensor's size.
     pub fn pyramid(rig: &hemicam_core::Rig) -> Self {

@@ -53,8 +53,7 @@ fn equirect_psnr(rendered_rig: &Rig, stitch_rig: &Rig, scene: &Scene, width: u32
         .map(|k| render_camera(rendered_rig, k, &world, &settings).image)
         .collect();
     let refs: Vec<&Image<Rgb>> = frames.iter().collect();
-    let min_el = (stitch_rig.design.tilt_deg - 0.5 * stitch_rig.design.side_vfov_deg).to_radians();
-    let proj = Projection::equirect(width, min_el);
+    let proj = Projection::rig_equirect(stitch_rig, width);
     let table = RemapTable::build(stitch_rig, &proj);
     let out = table.apply_f32(&refs);
     let truth_full = truth_panorama(scene, width, 2);
@@ -114,8 +113,7 @@ fn seams_are_invisible() {
 #[test]
 fn equirect_of_an_hdri_matches_the_truth() {
     let rig = RigSpec::prototype().build().unwrap();
-    let (fs, _) = rig.native_focal_lengths();
-    let width = ((std::f64::consts::TAU * fs / 2.0).round() as u32) * 2;
+    let width = Projection::native_equirect_width(&rig);
     let scene = env_scene("city");
     let ideal = equirect_psnr(&rig, &rig, &scene, width);
     let lobby_db = equirect_psnr(&rig, &rig, &lobby(), width);

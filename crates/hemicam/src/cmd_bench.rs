@@ -123,7 +123,6 @@ fn bench_stitch(
     json: bool,
 ) -> Result<()> {
     use hemicam_core::image::srgb8_from_linear;
-    use hemicam_sim::scene::Illumination;
     use hemicam_stitch::mixing::{Compensator, MixingSettings};
     use hemicam_stitch::{Projection, RemapTable};
     let rig = RigSpec::prototype().build()?;
@@ -136,7 +135,6 @@ fn bench_stitch(
     let renders: Vec<_> = (0..rig.cameras.len())
         .map(|k| render_camera(&rig, k, &world, &settings))
         .collect();
-    let _ = Illumination::AlphaMirror { level: 1.0 };
     let inputs: Vec<Vec<u8>> = renders
         .iter()
         .map(|r| {
@@ -147,10 +145,7 @@ fn bench_stitch(
                 .collect()
         })
         .collect();
-    let (fs, _) = rig.native_focal_lengths();
-    let width = ((std::f64::consts::TAU * fs / 2.0).round() as u32) * 2;
-    let min_el = (rig.design.tilt_deg - 0.5 * rig.design.side_vfov_deg).to_radians();
-    let projection = Projection::equirect(width, min_el);
+    let projection = Projection::rig_equirect(&rig, Projection::native_equirect_width(&rig));
     let table = RemapTable::build(&rig, &projection);
     let used = table.source_usage();
     let comps: Vec<Compensator> = renders

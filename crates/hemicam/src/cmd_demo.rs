@@ -598,9 +598,8 @@ fn stitch_scene(
         o
     };
     let (fs, _) = calibrated.native_focal_lengths();
-    let native = ((std::f64::consts::TAU * fs / 2.0).round() as u32) * 2;
-    let width = native / budget.shrink;
-    let proj = Projection::equirect(width, resolution::rig_min_elevation(calibrated));
+    let width = Projection::native_equirect_width(calibrated) / budget.shrink;
+    let proj = Projection::rig_equirect(calibrated, width);
     let table = RemapTable::build(calibrated, &proj);
     let (w, h) = proj.size();
     let off = apply(&table, &frames8);
@@ -784,7 +783,7 @@ fn resolution_analysis(
     budget: &Budget,
     out: &OutputDir,
 ) -> Result<Uniformity> {
-    let min_el = resolution::rig_min_elevation(rig).to_degrees();
+    let min_el = rig.design.min_elevation_deg();
     let max_theta = resolution::rig_max_theta(rig);
     let blind_deg = 10.0f64;
     let body_radius_mm = 15.0;

@@ -83,7 +83,7 @@ const MAX_OUTPUT_PIXELS: u64 = 100_000_000;
 pub fn run(a: StitchArgs) -> Result<()> {
     let rig = read_rig(&a.rig)?;
     let (fs, _) = rig.native_focal_lengths();
-    let native = ((std::f64::consts::TAU * fs / 2.0).round() as u32) * 2;
+    let native = Projection::native_equirect_width(&rig);
     let view = ViewAngles {
         yaw: a.yaw.to_radians(),
         pitch: a.pitch.to_radians(),
@@ -91,12 +91,12 @@ pub fn run(a: StitchArgs) -> Result<()> {
     };
     let projection = match a.projection {
         ProjectionKind::Equirect => {
-            let min_el = if a.full_sphere {
-                -std::f64::consts::FRAC_PI_2
+            let width = a.width.unwrap_or(native);
+            if a.full_sphere {
+                Projection::equirect(width, -std::f64::consts::FRAC_PI_2)
             } else {
-                (rig.design.tilt_deg - 0.5 * rig.design.side_vfov_deg).to_radians()
-            };
-            Projection::equirect(a.width.unwrap_or(native), min_el)
+                Projection::rig_equirect(&rig, width)
+            }
         }
         ProjectionKind::Perspective => {
             let fov = a.fov_deg.unwrap_or(90.0);
@@ -125,7 +125,7 @@ pub fn run(a: StitchArgs) -> Result<()> {
             }
         }
         ProjectionKind::Cylindrical => {
-            let min_el = (rig.design.tilt_deg - 0.5 * rig.design.side_vfov_deg).to_radians();
+            let min_el = rig.design.min_elevation_deg().to_radians();
             let max_el = a.fov_deg.unwrap_or(70.0).to_radians();
             if !(max_el > min_el && max_el < 89f64.to_radians()) {
                 bail!("--fov-deg {}: the cylinder's top elevation must lie between the cells' lowest elevation and 89°", max_el.to_degrees());
