@@ -2,7 +2,6 @@
 
 use hemicam_calib::corners::find_chessboard;
 use hemicam_calib::intrinsics::{calibrate, Board};
-use hemicam_core::image::{srgb8_from_linear, Image};
 use hemicam_core::{Distortion, Pose, RigSpec};
 use hemicam_sim::board::BoardScene;
 use hemicam_sim::render::render_bare;
@@ -47,15 +46,7 @@ fn simulated_boards_give_back_the_true_intrinsics() {
                     ..settings.clone()
                 },
             );
-            let gray = Image {
-                width: img.width,
-                height: img.height,
-                data: img
-                    .data
-                    .iter()
-                    .map(|c| srgb8_from_linear(0.2126 * c[0] + 0.7152 * c[1] + 0.0722 * c[2]))
-                    .collect(),
-            };
+            let gray = img.gray8();
             let found = find_chessboard(&gray, 9, 6).unwrap_or_else(|e| panic!("view {i}: {e}"));
             // Against the true projections (up to the board's 180° symmetry).
             let truth: Vec<_> = board

@@ -55,7 +55,27 @@ impl<T: Copy> Image<T> {
     }
 }
 
+/// Rec. 709 luminance of linear RGB.
+#[inline]
+pub fn luma(c: Rgb) -> f32 {
+    0.2126 * c[0] + 0.7152 * c[1] + 0.0722 * c[2]
+}
+
 impl Image<Rgb> {
+    /// The image as interleaved 8-bit sRGB bytes (clamped to 0…1 first), the layout of
+    /// the stitcher's frames and of PNG encoders.
+    pub fn srgb8_interleaved(&self) -> Vec<u8> {
+        self.data
+            .iter()
+            .flat_map(|c| c.map(srgb8_from_linear))
+            .collect()
+    }
+
+    /// Luminance as 8-bit sRGB: what a monochrome camera would record.
+    pub fn gray8(&self) -> Image<u8> {
+        self.map(|c| srgb8_from_linear(luma(c)))
+    }
+
     /// Bilinear sample at continuous pixel coordinates (pixel centres at integers),
     /// clamped at the borders, with the x coordinate wrapping when `wrap_x`.
     pub fn sample_bilinear(&self, x: f64, y: f64, wrap_x: bool) -> Rgb {

@@ -7,7 +7,7 @@
 use std::io::Cursor;
 use std::path::Path;
 
-use hemicam_core::image::{linear_from_srgb8_table, srgb8_from_linear, Image, Rgb};
+use hemicam_core::image::{linear_from_srgb8_table, Image, Rgb};
 use image::{DynamicImage, ImageFormat};
 
 use crate::atomic::write_atomic;
@@ -119,18 +119,7 @@ pub fn read_gray8(path: &Path) -> Result<Image<u8>, IoError> {
 
 /// PNG bytes of linear radiance: exposure-free clamp to 0…1, then sRGB.
 pub fn png_from_linear(img: &Image<Rgb>) -> Result<Vec<u8>, String> {
-    let bytes: Vec<u8> = img
-        .data
-        .iter()
-        .flat_map(|c| {
-            [
-                srgb8_from_linear(c[0]),
-                srgb8_from_linear(c[1]),
-                srgb8_from_linear(c[2]),
-            ]
-        })
-        .collect();
-    crate::plot::png_from_rgb(&bytes, img.width, img.height)
+    crate::plot::png_from_rgb(&img.srgb8_interleaved(), img.width, img.height)
 }
 
 /// Writes linear radiance as an 8-bit sRGB PNG, atomically.

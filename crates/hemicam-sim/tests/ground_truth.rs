@@ -61,7 +61,7 @@ fn sample_truth(truth: &Image<Rgb>, d: &Vector3<f64>) -> Rgb {
 }
 
 fn luma(c: Rgb) -> f64 {
-    (0.2126 * c[0] + 0.7152 * c[1] + 0.0722 * c[2]) as f64
+    hemicam_core::image::luma(c) as f64
 }
 
 /// A small camera (a crop of the prototype's cam1 around its centre) to keep tests fast.

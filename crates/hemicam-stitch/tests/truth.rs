@@ -3,7 +3,7 @@
 use std::path::PathBuf;
 use std::sync::Arc;
 
-use hemicam_core::image::{srgb8_from_linear, Image, Rgb};
+use hemicam_core::image::{Image, Rgb};
 use hemicam_core::rig::Rig;
 use hemicam_core::RigSpec;
 use hemicam_sim::perturb::{perturb, Perturbation};
@@ -33,13 +33,6 @@ fn env_scene(name: &str) -> Scene {
     }
 }
 
-fn to8(img: &Image<Rgb>) -> Vec<u8> {
-    img.data
-        .iter()
-        .flat_map(|c| c.map(srgb8_from_linear))
-        .collect()
-}
-
 /// WS-PSNR of the stitched equirect of `rendered_rig`'s frames, stitched with
 /// `stitch_rig`, against the truth.
 fn equirect_psnr(rendered_rig: &Rig, stitch_rig: &Rig, scene: &Scene, width: u32) -> f64 {
@@ -67,8 +60,8 @@ fn equirect_psnr(rendered_rig: &Rig, stitch_rig: &Rig, scene: &Scene, width: u32
         unreachable!()
     };
     ws_psnr(
-        &to8(&out),
-        &to8(&truth),
+        &out.srgb8_interleaved(),
+        &truth.srgb8_interleaved(),
         w,
         h,
         std::f64::consts::FRAC_PI_2,
@@ -102,9 +95,14 @@ fn seams_are_invisible() {
     };
     let seams = hemicam_stitch::quality::seam_mask(&table, 4);
     let n = seams.iter().filter(|&&s| s).count();
-    let seam_db = hemicam_stitch::quality::psnr(&to8(&out), &to8(&truth), &|i| seams[i]);
+    let seam_db =
+        hemicam_stitch::quality::psnr(&out.srgb8_interleaved(), &truth.srgb8_interleaved(), &|i| {
+            seams[i]
+        });
     let rest_db =
-        hemicam_stitch::quality::psnr(&to8(&out), &to8(&truth), &|i| table.covered(i) && !seams[i]);
+        hemicam_stitch::quality::psnr(&out.srgb8_interleaved(), &truth.srgb8_interleaved(), &|i| {
+            table.covered(i) && !seams[i]
+        });
     println!("seams: PSNR {seam_db:.2} dB in the ±4 px band around every cell boundary ({n} px), {rest_db:.2} dB elsewhere");
     assert!(n > 10_000);
     assert!(seam_db >= 33.0, "seam band {seam_db} dB");
@@ -155,7 +153,7 @@ fn fast_apply_matches_the_scalar_oracle() {
     let frames: Vec<Image<Rgb>> = (0..7)
         .map(|k| render_camera(&rig, k, &world, &settings).image)
         .collect();
-    let frames8: Vec<Vec<u8>> = frames.iter().map(to8).collect();
+    let frames8: Vec<Vec<u8>> = frames.iter().map(|f| f.srgb8_interleaved()).collect();
     let table = RemapTable::build(&rig, &Projection::equirect(1024, 20f64.to_radians()));
     let mut fast = vec![0u8; (table.width * table.height * 3) as usize];
     let refs8: Vec<&[u8]> = frames8.iter().map(|f| f.as_slice()).collect();
@@ -341,10 +339,22 @@ fn mixing_compensation_recovers_the_bands() {
         a > 0.02 && a < 0.98
     };
     let n = (0..(w * h) as usize).filter(|&i| in_band(i)).count();
-    let p_off = psnr(&to8(&off), &to8(&truth), &in_band);
-    let p_on = psnr(&to8(&on), &to8(&truth), &in_band);
-    let all_off = psnr(&to8(&off), &to8(&truth), &|i| table.covered(i));
-    let all_on = psnr(&to8(&on), &to8(&truth), &|i| table.covered(i));
+    let p_off = psnr(
+        &off.srgb8_interleaved(),
+        &truth.srgb8_interleaved(),
+        &in_band,
+    );
+    let p_on = psnr(
+        &on.srgb8_interleaved(),
+        &truth.srgb8_interleaved(),
+        &in_band,
+    );
+    let all_off = psnr(&off.srgb8_interleaved(), &truth.srgb8_interleaved(), &|i| {
+        table.covered(i)
+    });
+    let all_on = psnr(&on.srgb8_interleaved(), &truth.srgb8_interleaved(), &|i| {
+        table.covered(i)
+    });
     println!("mixing bands ({n} px): PSNR {p_off:.2} dB off, {p_on:.2} dB on; whole panorama {all_off:.2} / {all_on:.2} dB");
     assert!(n > 5000, "{n} band pixels");
     assert!(

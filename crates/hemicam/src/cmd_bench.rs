@@ -122,7 +122,6 @@ fn bench_stitch(
     export: Option<std::path::PathBuf>,
     json: bool,
 ) -> Result<()> {
-    use hemicam_core::image::srgb8_from_linear;
     use hemicam_stitch::mixing::{Compensator, MixingSettings};
     use hemicam_stitch::{Projection, RemapTable};
     let rig = RigSpec::prototype().build()?;
@@ -137,13 +136,7 @@ fn bench_stitch(
         .collect();
     let inputs: Vec<Vec<u8>> = renders
         .iter()
-        .map(|r| {
-            r.image
-                .data
-                .iter()
-                .flat_map(|c| c.map(srgb8_from_linear))
-                .collect()
-        })
+        .map(|r| r.image.srgb8_interleaved())
         .collect();
     let projection = Projection::rig_equirect(&rig, Projection::native_equirect_width(&rig));
     let table = RemapTable::build(&rig, &projection);

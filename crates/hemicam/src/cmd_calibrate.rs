@@ -197,7 +197,7 @@ fn gray_of(
     k: &hemicam_core::Intrinsics,
     name: &str,
 ) -> Result<hemicam_core::image::Image<f32>> {
-    Ok(frame_of(path, k, name)?.map(|c| 0.2126 * c[0] + 0.7152 * c[1] + 0.0722 * c[2]))
+    Ok(frame_of(path, k, name)?.map(hemicam_core::image::luma))
 }
 
 fn placement_json(

@@ -9,7 +9,7 @@ use std::time::Instant;
 
 use anyhow::{bail, Context, Result};
 use clap::Args;
-use hemicam_core::image::{srgb8_from_linear, Image, Rgb};
+use hemicam_core::image::{Image, Rgb};
 use hemicam_core::resolution::{self, Imager, ResolutionSummary};
 use hemicam_core::{Rig, RigSpec};
 use hemicam_sim::board::{Board, BoardScene};
@@ -75,13 +75,6 @@ impl Timings {
         self.0.push((name, t.elapsed().as_secs_f64()));
         Ok(r)
     }
-}
-
-fn to8(img: &Image<Rgb>) -> Vec<u8> {
-    img.data
-        .iter()
-        .flat_map(|c| c.map(srgb8_from_linear))
-        .collect()
 }
 
 fn rgb8(w: u32, h: u32, bytes: &[u8]) -> Image<[u8; 3]> {
@@ -355,15 +348,7 @@ fn calibrate_intrinsics(
                 ..Default::default()
             };
             let img = render_bare(&k, hemicam_core::Pose::identity(), &board.scene(pose), &s);
-            let gray = Image {
-                width: img.width,
-                height: img.height,
-                data: img
-                    .data
-                    .iter()
-                    .map(|c| srgb8_from_linear(0.2126 * c[0] + 0.7152 * c[1] + 0.0722 * c[2]))
-                    .collect(),
-            };
+            let gray = img.gray8();
             if let Ok(c) = hemicam_calib::corners::find_chessboard(&gray, board.cols, board.rows) {
                 views.push(c);
             }
@@ -547,7 +532,10 @@ fn stitch_scene(
         })
         .collect();
     progress.finish();
-    let frames8: Vec<Vec<u8>> = renders.iter().map(|r| to8(&r.image)).collect();
+    let frames8: Vec<Vec<u8>> = renders
+        .iter()
+        .map(|r| r.image.srgb8_interleaved())
+        .collect();
     // Pinhole renders of the same scene through the same rig: the geometry alone
     // (calibration and stitching), without the apertures' blur and mixing.
     let pinhole8: Vec<Vec<u8>> = (0..n)
@@ -558,7 +546,9 @@ fn stitch_scene(
                 seed: seed.wrapping_add(5000 + k as u64),
                 ..Default::default()
             };
-            to8(&render_camera(actual, k, &world, &s).image)
+            render_camera(actual, k, &world, &s)
+                .image
+                .srgb8_interleaved()
         })
         .collect();
     let frames_dir = out.path("frames")?;
@@ -610,11 +600,12 @@ fn stitch_scene(
     let on_true = apply(&table, &compensate_with(&table, &true_alpha));
     let geometry = apply(&table, &pinhole8);
     let truth_full = truth_panorama(scene, w, 2);
-    let truth = to8(&Image {
+    let truth = Image {
         width: w,
         height: h,
         data: truth_full.data[..(w * h) as usize].to_vec(),
-    });
+    }
+    .srgb8_interleaved();
     let Projection::Equirect { min_elevation, .. } = proj else {
         unreachable!("built as equirect")
     };
