@@ -65,6 +65,17 @@ pub struct Compensator {
 impl Compensator {
     /// Prepares the compensation for a camera with mixing-ratio map `alpha`.
     pub fn new(alpha: &Image<f32>, s: &MixingSettings) -> Self {
+        Self::prepare(alpha, s, None)
+    }
+
+    /// The compensation of only the band pixels with `used[index]` (those a remap
+    /// table reads; see [`crate::RemapTable::source_usage`]): the others never reach the
+    /// panorama, so they are neither prepared nor corrected per frame.
+    pub fn for_pixels(alpha: &Image<f32>, s: &MixingSettings, used: &[bool]) -> Self {
+        Self::prepare(alpha, s, Some(used))
+    }
+
+    fn prepare(alpha: &Image<f32>, s: &MixingSettings, used: Option<&[bool]>) -> Self {
         let (w, h) = (alpha.width as i64, alpha.height as i64);
         let half = (s.window.max(1) / 2) as i64;
         let at = |x: i64, y: i64| alpha.data[(y.clamp(0, h - 1) * w + x.clamp(0, w - 1)) as usize];
@@ -72,8 +83,10 @@ impl Compensator {
         let mut coefs = Vec::new();
         for y in 0..h {
             for x in 0..w {
-                let a = alpha.data[(y * w + x) as usize];
-                if !(a >= s.alpha_min && a < s.alpha_max) {
+                let index = (y * w + x) as usize;
+                let a = alpha.data[index];
+                let wanted = used.is_none_or(|u| u.get(index).copied().unwrap_or(false));
+                if !(wanted && a >= s.alpha_min && a < s.alpha_max) {
                     continue;
                 }
                 let (mut g00, mut g01, mut g11) = (0.0f64, 0.0f64, 0.0f64);
@@ -105,7 +118,7 @@ impl Compensator {
                     }
                 }
                 band.push(BandPixel {
-                    index: (y * w + x) as u32,
+                    index: index as u32,
                     ginv,
                     alpha: a,
                 });
@@ -123,22 +136,6 @@ impl Compensator {
                 .map(|i| srgb8_from_linear(i as f32 / (ENCODE_STEPS - 1) as f32))
                 .collect(),
         }
-    }
-
-    /// Keeps only the band pixels with `used[index]` (those a remap table reads; see
-    /// [`crate::RemapTable::source_usage`]): the others never reach the panorama.
-    pub fn retain_used(&mut self, used: &[bool]) {
-        let n = (2 * self.half + 1).pow(2) as usize;
-        let mut coefs = Vec::with_capacity(self.coefs.len());
-        let mut band = Vec::with_capacity(self.band.len());
-        for (b, c) in self.band.iter().zip(self.coefs.chunks_exact(n)) {
-            if used.get(b.index as usize).copied().unwrap_or(false) {
-                band.push(*b);
-                coefs.extend_from_slice(c);
-            }
-        }
-        self.band = band;
-        self.coefs = coefs;
     }
 
     /// Number of pixels compensated per frame.

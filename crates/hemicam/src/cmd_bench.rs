@@ -144,11 +144,7 @@ fn bench_stitch(
     let comps: Vec<Compensator> = renders
         .iter()
         .zip(&used)
-        .map(|(r, u)| {
-            let mut c = Compensator::new(&r.alpha, &MixingSettings::default());
-            c.retain_used(u);
-            c
-        })
+        .map(|(r, u)| Compensator::for_pixels(&r.alpha, &MixingSettings::default(), u))
         .collect();
     let (w, h) = projection.size();
     let mut out = vec![0u8; (w * h * 3) as usize];

@@ -571,8 +571,7 @@ fn stitch_scene(
             .zip(alphas)
             .zip(&used)
             .map(|((f, a), u)| {
-                let mut c = Compensator::new(a, &settings);
-                c.retain_used(u);
+                let c = Compensator::for_pixels(a, &settings, u);
                 let mut f = f.clone();
                 let mut scratch = Vec::new();
                 c.apply_rgb8(&mut f, &mut scratch);

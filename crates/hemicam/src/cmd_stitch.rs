@@ -242,8 +242,7 @@ pub fn run(a: StitchArgs) -> Result<()> {
         }
         let used = table.source_usage();
         for ((alpha, frame), used) in alphas.iter().zip(frames.iter_mut()).zip(&used) {
-            let mut comp = hemicam_stitch::mixing::Compensator::new(alpha, &settings);
-            comp.retain_used(used);
+            let comp = hemicam_stitch::mixing::Compensator::for_pixels(alpha, &settings, used);
             let mut scratch = Vec::with_capacity(comp.band_pixels() * 3);
             comp.apply_rgb8(frame, &mut scratch);
         }
