@@ -87,6 +87,27 @@ unsafe fn blend(src: &[u8], b: usize, stride: usize, w: [u32; 4]) -> [u8; 3] {
     [rb as u8, g as u8, (rb >> 16) as u8]
 }
 
+/// The top-left source pixel and the bilinear weights (summing to [`WEIGHT_ONE`]) of
+/// a 16.16 fixed-point source position, with 8-bit sub-pixel fractions.
+#[inline(always)]
+fn fixed_tap(px: i32, py: i32) -> ((usize, usize), [u32; 4]) {
+    let fx = ((px >> (FRAC - 8)) & 255) as u32;
+    let fy = ((py >> (FRAC - 8)) & 255) as u32;
+    let w11 = (fx * fy + 128) >> 8;
+    (
+        ((px >> FRAC) as usize, (py >> FRAC) as usize),
+        [256 + w11 - fx - fy, fx - w11, fy - w11, w11],
+    )
+}
+
+/// Writes a blended pixel through a camera's gain table.
+#[inline(always)]
+fn put(o: &mut [u8], lut: &[u8; 256], v: [u8; 3]) {
+    o[0] = lut[v[0] as usize];
+    o[1] = lut[v[1] as usize];
+    o[2] = lut[v[2] as usize];
+}
+
 /// Side of a block of the blocked table.
 pub const BLOCK: u32 = 8;
 
@@ -620,17 +641,11 @@ impl RemapTable {
                                 let (start, step) = row_start_step(&corners, j as u32);
                                 let (mut px, mut py) = (start[0], start[1]);
                                 for out_px in o.chunks_exact_mut(3) {
-                                    let (sx, sy) = ((px >> FRAC) as usize, (py >> FRAC) as usize);
-                                    let fx = ((px >> (FRAC - 8)) & 255) as u32;
-                                    let fy = ((py >> (FRAC - 8)) & 255) as u32;
-                                    let w11 = (fx * fy + 128) >> 8;
-                                    let w = [256 + w11 - fx - fy, fx - w11, fy - w11, w11];
+                                    let ((sx, sy), w) = fixed_tap(px, py);
                                     // SAFETY: the build checked this 2 × 2 block to lie in
                                     // the image (`readable`).
                                     let v = unsafe { blend(src, sy * stride + sx * 3, stride, w) };
-                                    out_px[0] = lut[v[0] as usize];
-                                    out_px[1] = lut[v[1] as usize];
-                                    out_px[2] = lut[v[2] as usize];
+                                    put(out_px, lut, v);
                                     px += step[0];
                                     py += step[1];
                                 }
@@ -680,10 +695,7 @@ impl RemapTable {
                 t.weights.map(|v| v as u32),
             )
         };
-        let lut = &luts[cam];
-        o[0] = lut[v[0] as usize];
-        o[1] = lut[v[1] as usize];
-        o[2] = lut[v[2] as usize];
+        put(o, &luts[cam], v);
     }
 
     /// Applies the exact per-pixel table (no blocks) to 8-bit frames: the reference the
@@ -722,16 +734,14 @@ impl RemapTable {
                         let w = self.sources[camera as usize].0;
                         let (start, step) = row_start_step(&corners, j as u32);
                         for (i, t) in row.iter_mut().enumerate() {
-                            let (px, py) =
-                                (start[0] + step[0] * i as i32, start[1] + step[1] * i as i32);
-                            let fx = ((px >> (FRAC - 8)) & 255) as u32;
-                            let fy = ((py >> (FRAC - 8)) & 255) as u32;
-                            let w11 = (fx * fy + 128) >> 8;
+                            let ((sx, sy), weights) = fixed_tap(
+                                start[0] + step[0] * i as i32,
+                                start[1] + step[1] * i as i32,
+                            );
                             *t = Tap {
                                 camera,
-                                index: (py >> FRAC) as u32 * w + (px >> FRAC) as u32,
-                                weights: [256 + w11 - fx - fy, fx - w11, fy - w11, w11]
-                                    .map(|v| v as u16),
+                                index: sy as u32 * w + sx as u32,
+                                weights: weights.map(|v| v as u16),
                             };
                         }
                     }
