@@ -22,7 +22,9 @@ pub mod rng;
 pub mod scene;
 pub mod trace;
 
-pub use render::{render_camera, truth_panorama, CameraImage, Noise, RenderSettings};
+pub use render::{
+    render_camera, truth_panorama, truth_panorama_rows, CameraImage, Noise, RenderSettings,
+};
 pub use scene::{Illumination, Scene, World};
 
 /// Errors of the simulator.

@@ -410,11 +410,23 @@ pub fn render_bare(
 /// The ideal panorama from O: what a perfect single-viewpoint camera would record, as
 /// an equirectangular image (row 0 the zenith). `samples` per axis per pixel.
 pub fn truth_panorama(scene: &Scene, width: u32, samples_per_axis: u32) -> Image<Rgb> {
+    truth_panorama_rows(scene, width, width / 2, samples_per_axis)
+}
+
+/// The first `rows` rows (from the zenith) of [`truth_panorama`]: the truth on the
+/// grid of an equirect that stops above the nadir, such as a rig's field of view.
+pub fn truth_panorama_rows(
+    scene: &Scene,
+    width: u32,
+    rows: u32,
+    samples_per_axis: u32,
+) -> Image<Rgb> {
     let height = width / 2;
+    let rows = rows.min(height);
     let n = samples_per_axis.max(1);
     let o = Point3::origin();
     let scene = scene.prepare();
-    let mut data = vec![[0.0f32; 3]; (width * height) as usize];
+    let mut data = vec![[0.0f32; 3]; (width * rows) as usize];
     data.par_chunks_mut(width as usize)
         .enumerate()
         .for_each(|(y, row)| {
@@ -441,7 +453,7 @@ pub fn truth_panorama(scene: &Scene, width: u32, samples_per_axis: u32) -> Image
         });
     Image {
         width,
-        height,
+        height: rows,
         data,
     }
 }

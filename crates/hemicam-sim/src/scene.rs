@@ -292,6 +292,18 @@ pub struct Scene {
 }
 
 impl Scene {
+    /// A scene that is only an environment map (linear RGB, row 0 the zenith).
+    pub fn from_environment(image: Image<Rgb>) -> Scene {
+        Scene {
+            objects: Vec::new(),
+            environment: Some(Environment {
+                image: Arc::new(image),
+                intensity: 1.0,
+            }),
+            background: [0.0; 3],
+        }
+    }
+
     /// True when some object moves.
     pub fn is_animated(&self) -> bool {
         self.objects.iter().any(|o| o.orbit.is_some())

@@ -8,7 +8,7 @@ use hemicam_core::rig::Rig;
 use hemicam_core::{Pose, RigSpec};
 use hemicam_sim::perturb::{perturb, Perturbation};
 use hemicam_sim::render::{pixel_path, render_bare};
-use hemicam_sim::scene::{lobby, Environment, Illumination, Scene};
+use hemicam_sim::scene::{lobby, Illumination, Scene};
 use hemicam_sim::{render_camera, truth_panorama, Noise, RenderSettings, World};
 use nalgebra::{Point2, Vector3};
 
@@ -18,29 +18,11 @@ fn data(rel: &str) -> PathBuf {
         .join(rel)
 }
 
+/// The simulator crate has no I/O; its tests read maps with hemicam-io.
 fn env_scene(name: &str) -> Scene {
-    let image = hemicam_io_free_exr(&data(&format!("hdri/{name}.exr")));
-    Scene {
-        objects: vec![],
-        environment: Some(Environment {
-            image: Arc::new(image),
-            intensity: 1.0,
-        }),
-        background: [0.0; 3],
-    }
-}
-
-/// The simulator crate has no I/O; the test reads the map with the `image` crate.
-fn hemicam_io_free_exr(path: &std::path::Path) -> Image<Rgb> {
-    let img = image::open(path).unwrap().into_rgb32f();
-    Image {
-        width: img.width(),
-        height: img.height(),
-        data: img
-            .pixels()
-            .map(|p| [p[0].max(0.0), p[1].max(0.0), p[2].max(0.0)])
-            .collect(),
-    }
+    Scene::from_environment(
+        hemicam_io::images::read_linear(&data(&format!("hdri/{name}.exr"))).unwrap(),
+    )
 }
 
 fn pinhole() -> RenderSettings {

@@ -80,3 +80,21 @@ pub fn seam_mask(table: &crate::RemapTable, r: i64) -> Vec<bool> {
         })
         .collect()
 }
+
+/// Output pixels of `table` whose main source pixel has a mixing ratio strictly between
+/// 0.02 and 0.98 in its camera's map: the mixing bands, as the panorama shows them.
+pub fn band_mask(
+    table: &crate::RemapTable,
+    alphas: &[&hemicam_core::image::Image<f32>],
+) -> Vec<bool> {
+    table
+        .taps
+        .iter()
+        .map(|t| {
+            t.camera != crate::remap::NO_CAMERA && {
+                let a = alphas[t.camera as usize].data[t.index as usize];
+                a > 0.02 && a < 0.98
+            }
+        })
+        .collect()
+}

@@ -1,36 +1,20 @@
 //! Stitched panoramas against the simulator's ground truth.
 
 use std::path::PathBuf;
-use std::sync::Arc;
 
 use hemicam_core::image::{Image, Rgb};
 use hemicam_core::rig::Rig;
 use hemicam_core::RigSpec;
 use hemicam_sim::perturb::{perturb, Perturbation};
-use hemicam_sim::scene::{lobby, Environment, Scene};
-use hemicam_sim::{render_camera, truth_panorama, RenderSettings, World};
+use hemicam_sim::scene::{lobby, Scene};
+use hemicam_sim::{render_camera, truth_panorama_rows, RenderSettings, World};
 use hemicam_stitch::quality::ws_psnr;
 use hemicam_stitch::{Projection, RemapTable};
 
 fn env_scene(name: &str) -> Scene {
     let path =
         PathBuf::from(env!("CARGO_MANIFEST_DIR")).join(format!("../../data/hdri/{name}.exr"));
-    let img = image::open(path).unwrap().into_rgb32f();
-    Scene {
-        objects: vec![],
-        environment: Some(Environment {
-            image: Arc::new(Image {
-                width: img.width(),
-                height: img.height(),
-                data: img
-                    .pixels()
-                    .map(|p| [p[0].max(0.0), p[1].max(0.0), p[2].max(0.0)])
-                    .collect(),
-            }),
-            intensity: 1.0,
-        }),
-        background: [0.0; 3],
-    }
+    Scene::from_environment(hemicam_io::images::read_linear(&path).unwrap())
 }
 
 /// WS-PSNR of the stitched equirect of `rendered_rig`'s frames, stitched with
@@ -49,13 +33,8 @@ fn equirect_psnr(rendered_rig: &Rig, stitch_rig: &Rig, scene: &Scene, width: u32
     let proj = Projection::rig_equirect(stitch_rig, width);
     let table = RemapTable::build(stitch_rig, &proj);
     let out = table.apply_f32(&refs);
-    let truth_full = truth_panorama(scene, width, 2);
     let (w, h) = proj.size();
-    let truth = Image {
-        width: w,
-        height: h,
-        data: truth_full.data[..(w * h) as usize].to_vec(),
-    };
+    let truth = truth_panorama_rows(scene, w, h, 2);
     let Projection::Equirect { min_elevation, .. } = proj else {
         unreachable!()
     };
@@ -87,22 +66,14 @@ fn seams_are_invisible() {
     let table = RemapTable::build(&rig, &proj);
     let out = table.apply_f32(&frames.iter().collect::<Vec<_>>());
     let (w, h) = proj.size();
-    let truth_full = truth_panorama(&scene, w, 2);
-    let truth = Image {
-        width: w,
-        height: h,
-        data: truth_full.data[..(w * h) as usize].to_vec(),
-    };
+    let (out8, truth8) = (
+        out.srgb8_interleaved(),
+        truth_panorama_rows(&scene, w, h, 2).srgb8_interleaved(),
+    );
     let seams = hemicam_stitch::quality::seam_mask(&table, 4);
     let n = seams.iter().filter(|&&s| s).count();
-    let seam_db =
-        hemicam_stitch::quality::psnr(&out.srgb8_interleaved(), &truth.srgb8_interleaved(), &|i| {
-            seams[i]
-        });
-    let rest_db =
-        hemicam_stitch::quality::psnr(&out.srgb8_interleaved(), &truth.srgb8_interleaved(), &|i| {
-            table.covered(i) && !seams[i]
-        });
+    let seam_db = hemicam_stitch::quality::psnr(&out8, &truth8, &|i| seams[i]);
+    let rest_db = hemicam_stitch::quality::psnr(&out8, &truth8, &|i| table.covered(i) && !seams[i]);
     println!("seams: PSNR {seam_db:.2} dB in the ±4 px band around every cell boundary ({n} px), {rest_db:.2} dB elsewhere");
     assert!(n > 10_000);
     assert!(seam_db >= 33.0, "seam band {seam_db} dB");
@@ -323,38 +294,17 @@ fn mixing_compensation_recovers_the_bands() {
     let off = table.apply_f32(&plain.iter().collect::<Vec<_>>());
     let on = table.apply_f32(&compensated.iter().collect::<Vec<_>>());
     let (w, h) = proj.size();
-    let truth_full = truth_panorama(&scene, w, 2);
-    let truth = Image {
-        width: w,
-        height: h,
-        data: truth_full.data[..(w * h) as usize].to_vec(),
-    };
+    let truth8 = truth_panorama_rows(&scene, w, h, 2).srgb8_interleaved();
+    let (off8, on8) = (off.srgb8_interleaved(), on.srgb8_interleaved());
     // Output pixels whose main source tap has a true α inside the band.
-    let in_band = |i: usize| {
-        let t = table.taps[i];
-        if t.camera == hemicam_stitch::remap::NO_CAMERA {
-            return false;
-        }
-        let a = renders[t.camera as usize].alpha.data[t.index as usize];
-        a > 0.02 && a < 0.98
-    };
-    let n = (0..(w * h) as usize).filter(|&i| in_band(i)).count();
-    let p_off = psnr(
-        &off.srgb8_interleaved(),
-        &truth.srgb8_interleaved(),
-        &in_band,
-    );
-    let p_on = psnr(
-        &on.srgb8_interleaved(),
-        &truth.srgb8_interleaved(),
-        &in_band,
-    );
-    let all_off = psnr(&off.srgb8_interleaved(), &truth.srgb8_interleaved(), &|i| {
-        table.covered(i)
-    });
-    let all_on = psnr(&on.srgb8_interleaved(), &truth.srgb8_interleaved(), &|i| {
-        table.covered(i)
-    });
+    let alphas: Vec<&Image<f32>> = renders.iter().map(|r| &r.alpha).collect();
+    let band = hemicam_stitch::quality::band_mask(&table, &alphas);
+    let in_band = |i: usize| band[i];
+    let n = band.iter().filter(|&&b| b).count();
+    let p_off = psnr(&off8, &truth8, &in_band);
+    let p_on = psnr(&on8, &truth8, &in_band);
+    let all_off = psnr(&off8, &truth8, &|i| table.covered(i));
+    let all_on = psnr(&on8, &truth8, &|i| table.covered(i));
     println!("mixing bands ({n} px): PSNR {p_off:.2} dB off, {p_on:.2} dB on; whole panorama {all_off:.2} / {all_on:.2} dB");
     assert!(n > 5000, "{n} band pixels");
     assert!(

@@ -16,9 +16,9 @@ use hemicam_sim::board::{Board, BoardScene};
 use hemicam_sim::perturb::{perturb, Perturbation};
 use hemicam_sim::render::render_bare;
 use hemicam_sim::scene::{Illumination, Scene};
-use hemicam_sim::{render_camera, truth_panorama, Noise, RenderSettings, World};
+use hemicam_sim::{render_camera, truth_panorama_rows, Noise, RenderSettings, World};
 use hemicam_stitch::mixing::{Compensator, MixingSettings};
-use hemicam_stitch::quality::{psnr, seam_mask, ws_psnr};
+use hemicam_stitch::quality::{band_mask, psnr, seam_mask, ws_psnr};
 use hemicam_stitch::remap::NO_CAMERA;
 use hemicam_stitch::{Projection, RemapTable, ViewAngles};
 use serde_json::json;
@@ -598,13 +598,7 @@ fn stitch_scene(
     let stitch_ms = t.elapsed().as_secs_f64() * 1e3;
     let on_true = apply(&table, &compensate_with(&table, &true_alpha));
     let geometry = apply(&table, &pinhole8);
-    let truth_full = truth_panorama(scene, w, 2);
-    let truth = Image {
-        width: w,
-        height: h,
-        data: truth_full.data[..(w * h) as usize].to_vec(),
-    }
-    .srgb8_interleaved();
+    let truth = truth_panorama_rows(scene, w, h, 2).srgb8_interleaved();
     let Projection::Equirect { min_elevation, .. } = proj else {
         unreachable!("built as equirect")
     };
@@ -621,16 +615,7 @@ fn stitch_scene(
         )
     };
     // Mixing bands: output pixels whose source pixel has a true α inside (0.02, 0.98).
-    let band: Vec<bool> = table
-        .taps
-        .iter()
-        .map(|t| {
-            t.camera != NO_CAMERA && {
-                let a = renders[t.camera as usize].alpha.data[t.index as usize];
-                a > 0.02 && a < 0.98
-            }
-        })
-        .collect();
+    let band = band_mask(&table, &true_alpha);
     let seams = seam_mask(&table, 4);
     let result = Stitched {
         width: w,

@@ -1,7 +1,6 @@
 //! `hemicam simulate`: ray-traced images of every camera of a rig, with ground truth.
 
 use std::path::{Path, PathBuf};
-use std::sync::Arc;
 use std::time::Instant;
 
 use anyhow::{bail, Context, Result};
@@ -11,7 +10,7 @@ use hemicam_core::Rig;
 use hemicam_sim::board::{Board, BoardScene};
 use hemicam_sim::perturb::{perturb, Perturbation};
 use hemicam_sim::render::{render_bare, render_camera_with_progress, truth_panorama};
-use hemicam_sim::scene::{self, Environment, Illumination, Scene};
+use hemicam_sim::scene::{self, Illumination, Scene};
 use hemicam_sim::{Noise, RenderSettings, World};
 use serde_json::json;
 
@@ -137,14 +136,7 @@ pub fn load_scene(spec: &str) -> Result<SceneSpec> {
                 SceneSpec::World(World::Scene(scene))
             } else {
                 let image = hemicam_io::images::read_linear(p)?;
-                SceneSpec::World(World::Scene(Scene {
-                    objects: Vec::new(),
-                    environment: Some(Environment {
-                        image: Arc::new(image),
-                        intensity: 1.0,
-                    }),
-                    background: [0.0; 3],
-                }))
+                SceneSpec::World(World::Scene(Scene::from_environment(image)))
             }
         }
     })
