@@ -1,7 +1,8 @@
 //! Placement from mirror-light images of perturbed rigs, against the rig rendered.
 
-use hemicam_calib::placement::{estimate_placement, report};
+use hemicam_calib::placement::{estimate_placement, report, Placement};
 use hemicam_core::image::Image;
+use hemicam_core::rig::Rig;
 use hemicam_core::RigSpec;
 use hemicam_sim::perturb::{perturb, Perturbation};
 use hemicam_sim::scene::Illumination;
@@ -12,10 +13,28 @@ fn median(mut v: Vec<f64>) -> f64 {
     v[v.len() / 2]
 }
 
+/// Renders camera `index` of `actual` under mirror light (16 samples, sensor noise) and
+/// places it against `ideal`.
+fn place_from_render(ideal: &Rig, actual: &Rig, index: usize, seed: u64) -> Placement {
+    let world = World::Calibration(Illumination::MirrorLight { level: 0.9 });
+    let settings = RenderSettings {
+        samples: 16,
+        noise: Some(Noise::default()),
+        seed,
+        ..Default::default()
+    };
+    let r = render_camera(actual, index, &world, &settings);
+    let gray = Image {
+        width: r.image.width,
+        height: r.image.height,
+        data: r.image.data.iter().map(|c| c[1]).collect(),
+    };
+    estimate_placement(ideal, index, &gray).unwrap_or_else(|e| panic!("seed {seed}: {e}"))
+}
+
 #[test]
 fn perturbed_rigs_are_recovered_from_their_mirror_edges() {
     let ideal = RigSpec::prototype().build().unwrap();
-    let world = World::Calibration(Illumination::MirrorLight { level: 0.9 });
     let rigs: usize = std::env::var("HEMICAM_PLACEMENT_RIGS")
         .ok()
         .and_then(|s| s.parse().ok())
@@ -31,20 +50,7 @@ fn perturbed_rigs_are_recovered_from_their_mirror_edges() {
                     seed: 100 + seed,
                 },
             );
-            let settings = RenderSettings {
-                samples: 16,
-                noise: Some(Noise::default()),
-                seed,
-                ..Default::default()
-            };
-            let r = render_camera(&actual, index, &world, &settings);
-            let gray = Image {
-                width: r.image.width,
-                height: r.image.height,
-                data: r.image.data.iter().map(|c| c[1]).collect(),
-            };
-            let est = estimate_placement(&ideal, index, &gray)
-                .unwrap_or_else(|e| panic!("rig {seed}: {e}"));
+            let est = place_from_render(&ideal, &actual, index, seed);
             let truth = actual.cameras[index].rig_from_cam;
             rot.push(
                 (truth.rotation.inverse() * est.rig_from_cam.rotation)
@@ -81,23 +87,10 @@ fn the_placement_loop_brings_the_camera_into_place() {
             seed: 77,
         },
     );
-    let world = World::Calibration(Illumination::MirrorLight { level: 0.9 });
     let index = 2;
     let mut offsets = Vec::new();
     for round in 0..3u64 {
-        let settings = RenderSettings {
-            samples: 16,
-            noise: Some(Noise::default()),
-            seed: round,
-            ..Default::default()
-        };
-        let r = render_camera(&actual, index, &world, &settings);
-        let gray = Image {
-            width: r.image.width,
-            height: r.image.height,
-            data: r.image.data.iter().map(|c| c[1]).collect(),
-        };
-        let est = estimate_placement(&ideal, index, &gray).unwrap();
+        let est = place_from_render(&ideal, &actual, index, round);
         let rep = report(&ideal, index, &est.rig_from_cam);
         let true_offset = (actual.cameras[index].rig_from_cam.translation
             - ideal.cameras[index].rig_from_cam.translation)
