@@ -352,18 +352,23 @@ pub fn write_figure(fig: Figure, dir: &Path, aspect: f64) -> Result<[PathBuf; 2]
 
 /// PNG bytes of an 8-bit RGB buffer.
 pub fn png_from_rgb(rgb: &[u8], width: u32, height: u32) -> Result<Vec<u8>, String> {
-    let mut out = Vec::new();
-    image::codecs::png::PngEncoder::new(&mut out)
-        .write_image(rgb, width, height, image::ExtendedColorType::Rgb8)
-        .map_err(|e| e.to_string())?;
-    Ok(out)
+    png_encode(rgb, width, height, image::ExtendedColorType::Rgb8)
 }
 
 /// PNG bytes of an 8-bit RGBA buffer (straight alpha).
 pub fn png_from_rgba(rgba: &[u8], width: u32, height: u32) -> Result<Vec<u8>, String> {
+    png_encode(rgba, width, height, image::ExtendedColorType::Rgba8)
+}
+
+fn png_encode(
+    bytes: &[u8],
+    width: u32,
+    height: u32,
+    color: image::ExtendedColorType,
+) -> Result<Vec<u8>, String> {
     let mut out = Vec::new();
     image::codecs::png::PngEncoder::new(&mut out)
-        .write_image(rgba, width, height, image::ExtendedColorType::Rgba8)
+        .write_image(bytes, width, height, color)
         .map_err(|e| e.to_string())?;
     Ok(out)
 }

@@ -221,10 +221,10 @@ pub fn run(a: DemoArgs) -> Result<()> {
             "cy_error_px": k.cy - truth.cy,
         })).collect::<Vec<_>>(),
         "placement": {
-            "before_mm_max": placement.rows.iter().map(|r| r.true_offset_before_mm).fold(0.0, f64::max),
-            "after_mm_max": placement.rows.iter().map(|r| r.true_offset_after_mm).fold(0.0, f64::max),
-            "rotation_error_deg_max": placement.rows.iter().map(|r| r.final_rotation_error_deg).fold(0.0, f64::max),
-            "position_error_mm_max": placement.rows.iter().map(|r| r.final_position_error_mm).fold(0.0, f64::max),
+            "before_mm_max": placement.worst(|r| r.true_offset_before_mm),
+            "after_mm_max": placement.worst(|r| r.true_offset_after_mm),
+            "rotation_error_deg_max": placement.worst(|r| r.final_rotation_error_deg),
+            "position_error_mm_max": placement.worst(|r| r.final_position_error_mm),
         },
         "alpha_mae_in_bands": alpha.maps.iter().map(|(_, m)| *m).collect::<Vec<_>>(),
         "panorama": {
@@ -279,10 +279,10 @@ pub fn run(a: DemoArgs) -> Result<()> {
     }
     println!(
         "  placement   offsets from the ideal {:.3} mm → {:.3} mm after one move; final estimate within {:.3}° / {:.3} mm of the truth",
-        summary["placement"]["before_mm_max"].as_f64().unwrap_or(0.0),
-        summary["placement"]["after_mm_max"].as_f64().unwrap_or(0.0),
-        summary["placement"]["rotation_error_deg_max"].as_f64().unwrap_or(0.0),
-        summary["placement"]["position_error_mm_max"].as_f64().unwrap_or(0.0),
+        placement.worst(|r| r.true_offset_before_mm),
+        placement.worst(|r| r.true_offset_after_mm),
+        placement.worst(|r| r.final_rotation_error_deg),
+        placement.worst(|r| r.final_position_error_mm),
     );
     println!(
         "  α maps      mean |error| in the bands {:.4} (worst camera)",
@@ -378,6 +378,13 @@ struct PlacementRow {
 
 struct PlacementResult {
     rows: Vec<PlacementRow>,
+}
+
+impl PlacementResult {
+    /// The largest value of `f` over the cameras.
+    fn worst(&self, f: impl Fn(&PlacementRow) -> f64) -> f64 {
+        self.rows.iter().map(f).fold(0.0, f64::max)
+    }
 }
 
 /// Measures every camera's pose from its mirror edges, moves it by the reported offset
@@ -821,11 +828,7 @@ fn resolution_analysis(
     std::fs::create_dir_all(&dir)?;
     // Seam parallax. HEM: the placement's residual viewpoint error; the cluster: the
     // same cameras pushed out of O by their bodies.
-    let residual_mm = placement
-        .rows
-        .iter()
-        .map(|r| r.final_position_error_mm)
-        .fold(0.0, f64::max);
+    let residual_mm = placement.worst(|r| r.final_position_error_mm);
     let hem_parallax =
         [1000.0, 3000.0].map(|d| resolution::residual_parallax_px(rig, residual_mm, d));
     let seams = [
@@ -942,11 +945,7 @@ impl Report {
             if a.quick { " <b>Quick run</b>: fewer samples and views, half-size panoramas." } else { "" }
         ));
         // Summary cards.
-        let pos_max = placement
-            .rows
-            .iter()
-            .map(|r| r.final_position_error_mm)
-            .fold(0.0, f64::max);
+        let pos_max = placement.worst(|r| r.final_position_error_mm);
         h.push_str(&format!(
             "<section class=\"cards\">\
              <div><b>{:.2} dB</b>WS-PSNR of the stitched panorama (pinhole renders)</div>\
@@ -1013,11 +1012,7 @@ impl Report {
             ));
         }
         h.push_str("</table>");
-        let residual = placement
-            .rows
-            .iter()
-            .map(|r| r.residual_px)
-            .fold(0.0, f64::max);
+        let residual = placement.worst(|r| r.residual_px);
         h.push_str(&format!("<p class=note>Edge-fit residual at most {residual:.3} px. The paper reports offsets of about 0.035 mm after the same loop.</p>"));
         h.push_str(
             "<h3>Mixing ratios α from controlled illumination</h3><table><tr><th>camera</th>",
