@@ -3,6 +3,16 @@
 mod common;
 use common::{fails, hemicam, ok};
 
+use std::path::Path;
+use std::process::Output;
+
+/// `hemicam stitch --rig rig.toml --frames f EXTRA…` in `d`.
+fn stitch(d: &Path, extra: &[&str]) -> Output {
+    let mut args = vec!["stitch", "--rig", "rig.toml", "--frames", "f"];
+    args.extend_from_slice(extra);
+    hemicam(&args, d)
+}
+
 #[test]
 fn stitches_projections_and_refuses_bad_frames() {
     let dir = tempfile::tempdir().unwrap();
@@ -22,32 +32,16 @@ fn stitches_projections_and_refuses_bad_frames() {
         ],
         d,
     ));
-    ok(&hemicam(
-        &[
-            "stitch", "--rig", "rig.toml", "--frames", "f", "--out", "pano.png",
-        ],
-        d,
-    ));
+    ok(&stitch(d, &["--out", "pano.png"]));
     let p = image::open(d.join("pano.png")).unwrap();
     // Native: 2π·f_s wide, 360° × 70° of elevation (20° … 90°).
     assert_eq!(p.width(), 3396);
     assert!((p.height() as f64 - 3396.0 * 70.0 / 360.0).abs() <= 1.0);
     // The full sphere: 2:1, opaque where a camera sees (above 20° of elevation, i.e.
     // the top 70/180 of the rows), transparent below.
-    ok(&hemicam(
-        &[
-            "stitch",
-            "--rig",
-            "rig.toml",
-            "--frames",
-            "f",
-            "--width",
-            "720",
-            "--full-sphere",
-            "--out",
-            "sphere.png",
-        ],
+    ok(&stitch(
         d,
+        &["--width", "720", "--full-sphere", "--out", "sphere.png"],
     ));
     let s = image::open(d.join("sphere.png")).unwrap().to_rgba8();
     assert_eq!((s.width(), s.height()), (720, 360));
@@ -56,13 +50,9 @@ fn stitches_projections_and_refuses_bad_frames() {
     assert_eq!(opaque(360 * 70 / 180 - 3), 720, "just above 20° elevation");
     assert!(opaque(360 * 70 / 180 + 3) < 720, "just below: gaps");
     assert_eq!(opaque(300), 0);
-    ok(&hemicam(
+    ok(&stitch(
+        d,
         &[
-            "stitch",
-            "--rig",
-            "rig.toml",
-            "--frames",
-            "f",
             "--projection",
             "fisheye",
             "--width",
@@ -70,15 +60,10 @@ fn stitches_projections_and_refuses_bad_frames() {
             "--out",
             "fish.png",
         ],
-        d,
     ));
-    ok(&hemicam(
+    ok(&stitch(
+        d,
         &[
-            "stitch",
-            "--rig",
-            "rig.toml",
-            "--frames",
-            "f",
             "--projection",
             "perspective",
             "--pitch",
@@ -88,39 +73,16 @@ fn stitches_projections_and_refuses_bad_frames() {
             "--out",
             "p.png",
         ],
-        d,
     ));
     fails(
-        &hemicam(
-            &[
-                "stitch", "--rig", "rig.toml", "--frames", "f", "--width", "200000", "--out",
-                "huge.png",
-            ],
-            d,
-        ),
+        &stitch(d, &["--width", "200000", "--out", "huge.png"]),
         &["GB"],
     );
     image::RgbImage::new(320, 240)
         .save(d.join("f/cam4.png"))
         .unwrap();
-    fails(
-        &hemicam(
-            &[
-                "stitch", "--rig", "rig.toml", "--frames", "f", "--out", "x.png",
-            ],
-            d,
-        ),
-        &["cam4", "320×240"],
-    );
+    fails(&stitch(d, &["--out", "x.png"]), &["cam4", "320×240"]);
     std::fs::remove_file(d.join("f/cam4.png")).unwrap();
-    fails(
-        &hemicam(
-            &[
-                "stitch", "--rig", "rig.toml", "--frames", "f", "--out", "x.png",
-            ],
-            d,
-        ),
-        &["cam4"],
-    );
+    fails(&stitch(d, &["--out", "x.png"]), &["cam4"]);
     assert!(!d.join("x.png").exists() && !d.join("huge.png").exists());
 }
