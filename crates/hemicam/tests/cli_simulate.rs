@@ -1,6 +1,7 @@
 //! `hemicam simulate` as a user runs it: outputs, sequences, checkerboards, bad input.
 
 use std::path::Path;
+use std::process::Output;
 
 mod common;
 use common::{fails, hemicam, ok};
@@ -20,15 +21,20 @@ fn entries(dir: &Path) -> Vec<String> {
     v
 }
 
+/// `hemicam simulate --rig rig.toml EXTRA…` in `d`.
+fn simulate(d: &Path, extra: &[&str]) -> Output {
+    let mut args = vec!["simulate", "--rig", "rig.toml"];
+    args.extend_from_slice(extra);
+    hemicam(&args, d)
+}
+
 #[test]
 fn writes_views_truth_alpha_and_the_actual_rig() {
     let dir = setup();
     let d = dir.path();
-    let v: serde_json::Value = serde_json::from_str(&ok(&hemicam(
+    let v: serde_json::Value = serde_json::from_str(&ok(&simulate(
+        d,
         &[
-            "simulate",
-            "--rig",
-            "rig.toml",
             "--out",
             "sim",
             "--samples",
@@ -44,7 +50,6 @@ fn writes_views_truth_alpha_and_the_actual_rig() {
             "--exr",
             "--json",
         ],
-        d,
     )))
     .unwrap();
     assert!(v["camera_rays"].as_u64().unwrap() == 7 * 640 * 480 * 2);
@@ -76,11 +81,9 @@ fn writes_views_truth_alpha_and_the_actual_rig() {
 fn sequences_move_and_checkerboards_come_with_their_truth() {
     let dir = setup();
     let d = dir.path();
-    ok(&hemicam(
+    ok(&simulate(
+        d,
         &[
-            "simulate",
-            "--rig",
-            "rig.toml",
             "--out",
             "seq",
             "--samples",
@@ -94,7 +97,6 @@ fn sequences_move_and_checkerboards_come_with_their_truth() {
             "1,2",
             "--no-truth",
         ],
-        d,
     ));
     assert_eq!(
         entries(&d.join("seq/cam1")),
@@ -104,11 +106,9 @@ fn sequences_move_and_checkerboards_come_with_their_truth() {
     let f0 = std::fs::read(d.join("seq/cam1/000000.png")).unwrap();
     let f1 = std::fs::read(d.join("seq/cam1/000001.png")).unwrap();
     assert_ne!(f0, f1, "the orbiting sphere must move between frames");
-    ok(&hemicam(
+    ok(&simulate(
+        d,
         &[
-            "simulate",
-            "--rig",
-            "rig.toml",
             "--scene",
             "builtin:checkerboard",
             "--camera",
@@ -120,7 +120,6 @@ fn sequences_move_and_checkerboards_come_with_their_truth() {
             "--out",
             "boards",
         ],
-        d,
     ));
     let truth: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(d.join("boards/board-truth.json")).unwrap())
@@ -132,11 +131,9 @@ fn sequences_move_and_checkerboards_come_with_their_truth() {
     );
     assert!(d.join("boards/board_02.png").exists());
     // Given poses reproduce the same views.
-    ok(&hemicam(
+    ok(&simulate(
+        d,
         &[
-            "simulate",
-            "--rig",
-            "rig.toml",
             "--scene",
             "builtin:checkerboard",
             "--camera",
@@ -148,18 +145,15 @@ fn sequences_move_and_checkerboards_come_with_their_truth() {
             "--out",
             "again",
         ],
-        d,
     ));
     assert_eq!(
         std::fs::read(d.join("boards/board_01.png")).unwrap(),
         std::fs::read(d.join("again/board_01.png")).unwrap()
     );
     for scene in ["builtin:mirror-light", "builtin:alpha-direct"] {
-        ok(&hemicam(
+        ok(&simulate(
+            d,
             &[
-                "simulate",
-                "--rig",
-                "rig.toml",
                 "--scene",
                 scene,
                 "--cameras",
@@ -169,16 +163,13 @@ fn sequences_move_and_checkerboards_come_with_their_truth() {
                 "--out",
                 "cal",
             ],
-            d,
         ));
     }
     // An environment map and a scene file.
     let hdri = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../data/hdri/studio.exr");
-    ok(&hemicam(
+    ok(&simulate(
+        d,
         &[
-            "simulate",
-            "--rig",
-            "rig.toml",
             "--scene",
             hdri.to_str().unwrap(),
             "--cameras",
@@ -190,14 +181,11 @@ fn sequences_move_and_checkerboards_come_with_their_truth() {
             "--out",
             "env",
         ],
-        d,
     ));
     std::fs::write(d.join("scene.toml"), "[[objects]]\ntype = \"box\"\nmin_mm = [500, -100, 200]\nmax_mm = [700, 100, 400]\ntexture = { pattern = \"checker\", size_mm = 50, colors = [[1, 1, 1], [0, 0, 0]] }\n").unwrap();
-    ok(&hemicam(
+    ok(&simulate(
+        d,
         &[
-            "simulate",
-            "--rig",
-            "rig.toml",
             "--scene",
             "scene.toml",
             "--cameras",
@@ -209,7 +197,6 @@ fn sequences_move_and_checkerboards_come_with_their_truth() {
             "--out",
             "file",
         ],
-        d,
     ));
 }
 
@@ -219,90 +206,30 @@ fn bad_input_fails_before_rendering_and_leaves_nothing() {
     let d = dir.path();
     let before = entries(d);
     fails(
-        &hemicam(
-            &[
-                "simulate",
-                "--rig",
-                "rig.toml",
-                "--scene",
-                "nowhere.exr",
-                "--out",
-                "o1",
-            ],
-            d,
-        ),
+        &simulate(d, &["--scene", "nowhere.exr", "--out", "o1"]),
         &["nowhere.exr"],
     );
     std::fs::write(d.join("corrupt.exr"), b"definitely not an exr").unwrap();
     fails(
-        &hemicam(
-            &[
-                "simulate",
-                "--rig",
-                "rig.toml",
-                "--scene",
-                "corrupt.exr",
-                "--out",
-                "o2",
-            ],
-            d,
-        ),
+        &simulate(d, &["--scene", "corrupt.exr", "--out", "o2"]),
         &["corrupt.exr"],
     );
     std::fs::write(d.join("scene.gif"), b"GIF89a").unwrap();
     fails(
-        &hemicam(
-            &[
-                "simulate",
-                "--rig",
-                "rig.toml",
-                "--scene",
-                "scene.gif",
-                "--out",
-                "o3",
-            ],
-            d,
-        ),
+        &simulate(d, &["--scene", "scene.gif", "--out", "o3"]),
         &["scene.gif", "unsupported"],
     );
     std::fs::write(d.join("bad.toml"), "[[objects]]\ntype = \"sphere\"\ncenter_mm = [0, 0, 1]\nradius_mm = -1\ntexture = { pattern = \"solid\", color = [1, 1, 1] }\n").unwrap();
     fails(
-        &hemicam(
-            &[
-                "simulate", "--rig", "rig.toml", "--scene", "bad.toml", "--out", "o4",
-            ],
-            d,
-        ),
+        &simulate(d, &["--scene", "bad.toml", "--out", "o4"]),
         &["bad.toml", "radius_mm"],
     );
     fails(
-        &hemicam(
-            &[
-                "simulate",
-                "--rig",
-                "rig.toml",
-                "--scene",
-                "builtin:nothing",
-                "--out",
-                "o5",
-            ],
-            d,
-        ),
+        &simulate(d, &["--scene", "builtin:nothing", "--out", "o5"]),
         &["builtin:nothing"],
     );
     fails(
-        &hemicam(
-            &[
-                "simulate",
-                "--rig",
-                "rig.toml",
-                "--samples",
-                "0",
-                "--out",
-                "o6",
-            ],
-            d,
-        ),
+        &simulate(d, &["--samples", "0", "--out", "o6"]),
         &["--samples"],
     );
     let rig = std::fs::read_to_string(d.join("rig.toml")).unwrap();
@@ -316,12 +243,9 @@ fn bad_input_fails_before_rendering_and_leaves_nothing() {
         &["badrig.toml", "prism.reflectance"],
     );
     std::fs::write(d.join("a-file"), b"x").unwrap();
+    fails(&simulate(d, &["--out", "a-file/sub"]), &["a-file"]);
     fails(
-        &hemicam(&["simulate", "--rig", "rig.toml", "--out", "a-file/sub"], d),
-        &["a-file"],
-    );
-    fails(
-        &hemicam(&["simulate", "--rig", "rig.toml", "--out", "a-file"], d),
+        &simulate(d, &["--out", "a-file"]),
         &["a-file", "not a folder"],
     );
     let mut after = entries(d);
