@@ -37,6 +37,21 @@ pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<(), IoError> {
     Ok(())
 }
 
+/// As [`write_atomic`] without the flush to disk: for the frames of a video sequence,
+/// where a reader never sees a half-written file but a power cut may lose the latest.
+pub fn write_replace(path: &Path, bytes: &[u8]) -> Result<(), IoError> {
+    let tmp = temp_path(path);
+    let result = std::fs::write(&tmp, bytes).and_then(|()| std::fs::rename(&tmp, path));
+    if let Err(source) = result {
+        let _ = std::fs::remove_file(&tmp);
+        return Err(IoError::File {
+            path: path.to_path_buf(),
+            source,
+        });
+    }
+    Ok(())
+}
+
 /// Reads a whole file, naming it in the error.
 pub fn read(path: &Path) -> Result<Vec<u8>, IoError> {
     std::fs::read(path).map_err(|source| IoError::File {

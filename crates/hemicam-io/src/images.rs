@@ -262,47 +262,80 @@ pub fn jpeg_from_rgb8(
     gpano: Option<GPano>,
 ) -> Result<Vec<u8>, String> {
     let bytes: Vec<u8> = img.data.iter().flatten().copied().collect();
-    let mut out = Vec::new();
-    image::codecs::jpeg::JpegEncoder::new_with_quality(&mut out, quality)
-        .encode(
-            &bytes,
-            img.width,
-            img.height,
-            image::ExtendedColorType::Rgb8,
-        )
-        .map_err(|e| e.to_string())?;
-    let Some(g) = gpano else { return Ok(out) };
-    let xmp = format!(
-        concat!(
-            "<?xpacket begin=\"\u{feff}\" id=\"W5M0MpCehiHzreSzNTczkc9d\"?>",
-            "<x:xmpmeta xmlns:x=\"adobe:ns:meta/\"><rdf:RDF xmlns:rdf=\"http://www.w3.org/1999/02/22-rdf-syntax-ns#\">",
-            "<rdf:Description rdf:about=\"\" xmlns:GPano=\"http://ns.google.com/photos/1.0/panorama/\">",
-            "<GPano:UsePanoramaViewer>True</GPano:UsePanoramaViewer>",
-            "<GPano:ProjectionType>equirectangular</GPano:ProjectionType>",
-            "<GPano:FullPanoWidthPixels>{}</GPano:FullPanoWidthPixels>",
-            "<GPano:FullPanoHeightPixels>{}</GPano:FullPanoHeightPixels>",
-            "<GPano:CroppedAreaImageWidthPixels>{}</GPano:CroppedAreaImageWidthPixels>",
-            "<GPano:CroppedAreaImageHeightPixels>{}</GPano:CroppedAreaImageHeightPixels>",
-            "<GPano:CroppedAreaLeftPixels>0</GPano:CroppedAreaLeftPixels>",
-            "<GPano:CroppedAreaTopPixels>{}</GPano:CroppedAreaTopPixels>",
-            "<GPano:InitialViewHeadingDegrees>180</GPano:InitialViewHeadingDegrees>",
-            "</rdf:Description></rdf:RDF></x:xmpmeta><?xpacket end=\"w\"?>"
-        ),
-        g.full_width, g.full_height, img.width, img.height, g.top
-    );
-    let mut payload = b"http://ns.adobe.com/xap/1.0/\0".to_vec();
-    payload.extend_from_slice(xmp.as_bytes());
-    let len = payload.len() + 2;
-    if len > 0xFFFF {
-        return Err("XMP too large for one APP1 segment".into());
+    jpeg_from_rgb8_bytes(&bytes, img.width, img.height, quality, false, gpano)
+}
+
+/// JPEG bytes of interleaved 8-bit RGB, `subsample`d 4:2:0 (video frames, the live
+/// stream) or 4:4:4, with GPano XMP when given.
+pub fn jpeg_from_rgb8_bytes(
+    bytes: &[u8],
+    width: u32,
+    height: u32,
+    quality: u8,
+    subsample: bool,
+    gpano: Option<GPano>,
+) -> Result<Vec<u8>, String> {
+    if width > u16::MAX as u32 || height > u16::MAX as u32 {
+        return Err(format!(
+            "{width}×{height} is larger than JPEG allows (65535)"
+        ));
     }
-    // APP1 right after SOI.
-    let mut with = Vec::with_capacity(out.len() + len + 2);
-    with.extend_from_slice(&out[..2]);
-    with.extend_from_slice(&[0xFF, 0xE1, (len >> 8) as u8, (len & 0xFF) as u8]);
-    with.extend_from_slice(&payload);
-    with.extend_from_slice(&out[2..]);
-    Ok(with)
+    let mut out = Vec::with_capacity(bytes.len() / 8);
+    let mut enc = jpeg_encoder::Encoder::new(&mut out, quality);
+    if subsample {
+        enc.set_sampling_factor(jpeg_encoder::SamplingFactor::R_4_2_0);
+    }
+    if let Some(g) = gpano {
+        let xmp = format!(
+            concat!(
+                "<?xpacket begin=\"\u{feff}\" id=\"W5M0MpCehiHzreSzNTczkc9d\"?>",
+                "<x:xmpmeta xmlns:x=\"adobe:ns:meta/\"><rdf:RDF xmlns:rdf=\"http://www.w3.org/1999/02/22-rdf-syntax-ns#\">",
+                "<rdf:Description rdf:about=\"\" xmlns:GPano=\"http://ns.google.com/photos/1.0/panorama/\">",
+                "<GPano:UsePanoramaViewer>True</GPano:UsePanoramaViewer>",
+                "<GPano:ProjectionType>equirectangular</GPano:ProjectionType>",
+                "<GPano:FullPanoWidthPixels>{}</GPano:FullPanoWidthPixels>",
+                "<GPano:FullPanoHeightPixels>{}</GPano:FullPanoHeightPixels>",
+                "<GPano:CroppedAreaImageWidthPixels>{}</GPano:CroppedAreaImageWidthPixels>",
+                "<GPano:CroppedAreaImageHeightPixels>{}</GPano:CroppedAreaImageHeightPixels>",
+                "<GPano:CroppedAreaLeftPixels>0</GPano:CroppedAreaLeftPixels>",
+                "<GPano:CroppedAreaTopPixels>{}</GPano:CroppedAreaTopPixels>",
+                "<GPano:InitialViewHeadingDegrees>180</GPano:InitialViewHeadingDegrees>",
+                "</rdf:Description></rdf:RDF></x:xmpmeta><?xpacket end=\"w\"?>"
+            ),
+            g.full_width, g.full_height, width, height, g.top
+        );
+        let mut payload = b"http://ns.adobe.com/xap/1.0/\0".to_vec();
+        payload.extend_from_slice(xmp.as_bytes());
+        if payload.len() + 2 > 0xFFFF {
+            return Err("XMP too large for one APP1 segment".into());
+        }
+        enc.add_app_segment(1, &payload)
+            .map_err(|e| e.to_string())?;
+    }
+    enc.encode(
+        bytes,
+        width as u16,
+        height as u16,
+        jpeg_encoder::ColorType::Rgb,
+    )
+    .map_err(|e| e.to_string())?;
+    Ok(out)
+}
+
+/// PNG bytes of interleaved 8-bit RGB with fast compression: for video frames, where
+/// encoding time matters more than size.
+pub fn png_fast_from_rgb8_bytes(bytes: &[u8], width: u32, height: u32) -> Result<Vec<u8>, String> {
+    use image::ImageEncoder;
+    let mut out = Vec::with_capacity(bytes.len() / 2);
+    // The Sub filter: half the time of adaptive filtering, hardly larger files.
+    image::codecs::png::PngEncoder::new_with_quality(
+        &mut out,
+        image::codecs::png::CompressionType::Fast,
+        image::codecs::png::FilterType::Sub,
+    )
+    .write_image(bytes, width, height, image::ExtendedColorType::Rgb8)
+    .map_err(|e| e.to_string())?;
+    Ok(out)
 }
 
 /// Writes 8-bit RGB by the file's extension: PNG, JPEG (with GPano XMP when given) or
@@ -335,6 +368,44 @@ pub fn write_rgb8_by_extension(
             format!("unsupported output format {other:?} (use .png, .jpg or .exr)"),
         )),
     }
+}
+
+/// Reads an 8-bit RGB image as interleaved bytes into `buf` (reusing its memory), as
+/// [`read_rgb8_strict`] does but faster for PNG (the frames of video sequences);
+/// returns the size.
+pub fn read_rgb8_into(path: &Path, buf: &mut Vec<u8>) -> Result<(u32, u32), IoError> {
+    let bytes = crate::atomic::read(path)?;
+    if !bytes.starts_with(b"\x89PNG\r\n\x1a\n") {
+        let img = read_rgb8_strict(path)?;
+        buf.clear();
+        buf.extend(img.data.iter().flatten());
+        return Ok((img.width, img.height));
+    }
+    let mut dec = png::Decoder::new(std::io::Cursor::new(&bytes[..]));
+    dec.set_transformations(png::Transformations::EXPAND);
+    let mut reader = dec
+        .read_info()
+        .map_err(|e| image_err(path, format!("cannot decode: {e}")))?;
+    let (color, depth) = reader.output_color_type();
+    if color != png::ColorType::Rgb || depth != png::BitDepth::Eight {
+        return Err(image_err(
+            path,
+            format!(
+                "has {} channel(s) of {} bits, expected 3 channels of 8 bits (RGB)",
+                color.samples(),
+                depth as u8
+            ),
+        ));
+    }
+    let size = reader
+        .output_buffer_size()
+        .ok_or_else(|| image_err(path, "image too large"))?;
+    buf.resize(size, 0);
+    let info = reader
+        .next_frame(buf)
+        .map_err(|e| image_err(path, format!("cannot decode: {e}")))?;
+    buf.truncate(info.buffer_size());
+    Ok((info.width, info.height))
 }
 
 /// Reads an 8-bit RGB image, refusing other channel counts and depths (a grey or RGBA

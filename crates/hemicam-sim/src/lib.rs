@@ -16,12 +16,14 @@
 
 pub mod board;
 pub mod font;
+pub mod live;
 pub mod perturb;
 pub mod render;
 pub mod rng;
 pub mod scene;
 pub mod trace;
 
+pub use live::LiveScene;
 pub use render::{
     render_camera, truth_panorama, truth_panorama_rows, CameraImage, Noise, RenderSettings,
 };

@@ -192,19 +192,8 @@ fn path_radiance(
     path: &crate::trace::Path,
     reflectance: f32,
 ) -> Rgb {
-    const MATTE: f32 = 0.01; // the black-anodised body
     match world {
-        Prepared::Scene(scene) => {
-            if path.matte {
-                return [MATTE * 0.5; 3];
-            }
-            let c = scene.radiance(&path.origin, &path.dir);
-            if path.mirror.is_some() {
-                [c[0] * reflectance, c[1] * reflectance, c[2] * reflectance]
-            } else {
-                c
-            }
-        }
+        Prepared::Scene(scene) => scene_path_radiance(scene, path, reflectance),
         Prepared::Calibration(ill) => {
             if path.matte {
                 return [0.0; 3];
@@ -226,6 +215,25 @@ fn path_radiance(
             };
             [l; 3]
         }
+    }
+}
+
+/// Radiance of a finished path in an ordinary scene.
+#[inline]
+fn scene_path_radiance(
+    scene: &crate::scene::PreparedScene<'_>,
+    path: &crate::trace::Path,
+    reflectance: f32,
+) -> Rgb {
+    const MATTE: f32 = 0.01; // the black-anodised body
+    if path.matte {
+        return [MATTE * 0.5; 3];
+    }
+    let c = scene.radiance(&path.origin, &path.dir);
+    if path.mirror.is_some() {
+        [c[0] * reflectance, c[1] * reflectance, c[2] * reflectance]
+    } else {
+        c
     }
 }
 
@@ -376,6 +384,75 @@ fn render_with(
             height: h,
             data: alpha,
         },
+    }
+}
+
+/// Exactly what [`render_camera`] records at one pinhole sample per pixel (no vignetting,
+/// no noise), for single pixels: the live simulator re-renders only the pixels a moving
+/// object can reach.
+pub(crate) struct PinholePixels<'a> {
+    gen: RayGen<'a>,
+    tracer: PrismTracer,
+    exposure: f64,
+}
+
+impl<'a> PinholePixels<'a> {
+    pub(crate) fn new(cam: &'a Camera, rig: &Rig, exposure: f32) -> Self {
+        PinholePixels {
+            gen: RayGen::new(cam, false),
+            tracer: PrismTracer::new(&rig.prism),
+            exposure: exposure as f64,
+        }
+    }
+
+    /// The path of pixel (x, y)'s centre ray.
+    #[inline]
+    pub(crate) fn path(&self, x: u32, y: u32) -> crate::trace::Path {
+        let (o, d, _) = self.gen.ray(x as f64, y as f64, 0.5, 0.5);
+        self.tracer.follow(o, d)
+    }
+
+    /// Distance to the nearest object of `scene` along a path (∞ when none, or on
+    /// the matte body).
+    #[inline]
+    pub(crate) fn hit_distance(
+        &self,
+        scene: &crate::scene::PreparedScene<'_>,
+        path: &crate::trace::Path,
+    ) -> f64 {
+        if path.matte {
+            return f64::INFINITY;
+        }
+        scene
+            .hit(&path.origin, &path.dir)
+            .map_or(f64::INFINITY, |h| h.0)
+    }
+
+    /// Linear radiance after exposure of a path that meets an object of `scene` nearer
+    /// than `limit`, as the renderer computes it; `None` otherwise.
+    #[inline]
+    pub(crate) fn radiance_if_nearer(
+        &self,
+        scene: &crate::scene::PreparedScene<'_>,
+        path: &crate::trace::Path,
+        limit: f64,
+    ) -> Option<Rgb> {
+        if path.matte {
+            return None;
+        }
+        let (t, mut c) = scene.hit(&path.origin, &path.dir)?;
+        if t >= limit {
+            return None;
+        }
+        if path.mirror.is_some() {
+            let r = self.tracer.reflectance;
+            c = [c[0] * r, c[1] * r, c[2] * r];
+        }
+        Some([
+            (c[0] as f64 * self.exposure) as f32,
+            (c[1] as f64 * self.exposure) as f32,
+            (c[2] as f64 * self.exposure) as f32,
+        ])
     }
 }
 

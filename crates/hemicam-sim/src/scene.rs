@@ -446,6 +446,18 @@ impl PreparedScene<'_> {
     /// Radiance seen along a ray (as [`Scene::radiance`]).
     #[inline]
     pub fn radiance(&self, o: &Point3<f64>, d: &Vector3<f64>) -> Rgb {
+        match self.hit(o, d) {
+            Some((_, c)) => c,
+            None => match &self.scene.environment {
+                Some(env) => env.radiance(d),
+                None => self.scene.background,
+            },
+        }
+    }
+
+    /// The nearest object along a ray: its distance (in units of |d|) and radiance.
+    #[inline]
+    pub fn hit(&self, o: &Point3<f64>, d: &Vector3<f64>) -> Option<(f64, Rgb)> {
         let mut best_t = f64::INFINITY;
         // (object, u, v) of the nearest hit so far.
         let mut best: Option<(usize, f64, f64)> = None;
@@ -527,13 +539,7 @@ impl PreparedScene<'_> {
                 best = Some((i, az * radius, -el * radius));
             }
         }
-        match best {
-            Some((i, u, v)) => self.scene.objects[i].texture.eval(u, v),
-            None => match &self.scene.environment {
-                Some(env) => env.radiance(d),
-                None => self.scene.background,
-            },
-        }
+        best.map(|(i, u, v)| (best_t, self.scene.objects[i].texture.eval(u, v)))
     }
 }
 

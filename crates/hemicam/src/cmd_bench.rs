@@ -51,10 +51,61 @@ enum BenchWhat {
         #[arg(long)]
         json: bool,
     },
+    /// The video pipeline from frame folders: renders a sequence of the moving lobby
+    /// (sensor noise added, as real frames have) into camK/%06d.png, then stitches it
+    /// at the native equirectangular size into numbered PNGs, with the time of each
+    /// stage.
+    Video {
+        /// Length of the sequence (s).
+        #[arg(long, default_value_t = 10.0)]
+        seconds: f64,
+        /// Its frame rate.
+        #[arg(long, default_value_t = 30.0)]
+        fps: f64,
+        /// No sensor noise in the input frames (they compress, and decode, better).
+        #[arg(long)]
+        clean: bool,
+        /// Keep the input and output folders here (default: a temporary folder).
+        #[arg(long)]
+        keep: Option<std::path::PathBuf>,
+        /// Print JSON.
+        #[arg(long)]
+        json: bool,
+    },
+    /// The live server under load: the simulated lobby stitched at native size and
+    /// streamed at --stream-width, first alone, then with --clients MJPEG clients and
+    /// one client that stops reading, on loopback.
+    Serve {
+        /// MJPEG clients in the loaded phase.
+        #[arg(long, default_value_t = 50)]
+        clients: usize,
+        /// Length of each phase (s).
+        #[arg(long, default_value_t = 10.0)]
+        seconds: f64,
+        /// Width of the stream.
+        #[arg(long, default_value_t = 2048)]
+        stream_width: u32,
+        /// Print JSON.
+        #[arg(long)]
+        json: bool,
+    },
 }
 
 pub fn run(a: BenchArgs) -> Result<()> {
     match a.what {
+        BenchWhat::Video {
+            seconds,
+            fps,
+            clean,
+            keep,
+            json,
+        } => crate::bench_live::video(seconds, fps, !clean, keep, json),
+        BenchWhat::Serve {
+            clients,
+            seconds,
+            stream_width,
+            json,
+        } => crate::bench_live::serve(clients, seconds, stream_width, json),
         BenchWhat::Stitch {
             mixing,
             threads,

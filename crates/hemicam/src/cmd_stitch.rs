@@ -33,9 +33,30 @@ pub struct StitchArgs {
     /// The (calibrated) rig.
     #[arg(long)]
     rig: PathBuf,
-    /// Folder with cam0.png … camN.png.
+    /// Folder with cam0.png … camN.png (one panorama).
+    #[arg(long, required_unless_present = "video", conflicts_with = "video")]
+    frames: Option<PathBuf>,
+    /// Video in: a folder of frame folders (cam0/000000.png …), a folder of videos
+    /// (cam0.mp4 …, read with the system ffmpeg), or `sim:lobby` (the live simulator).
+    /// --out is then a folder (numbered frames), a video file (.mp4, .mkv, … through
+    /// ffmpeg) or http://127.0.0.1:8080 (the live server and viewer).
+    #[arg(long, value_name = "SOURCE")]
+    video: Option<String>,
+    /// Video: frames per second of the source (frame folders and sim:) and the output.
+    #[arg(long, default_value_t = 30.0)]
+    fps: f64,
+    /// Video: stop after this many frames (sim: sources never end by themselves).
     #[arg(long)]
-    frames: PathBuf,
+    max_frames: Option<u64>,
+    /// Video: the format of numbered output frames.
+    #[arg(long, value_enum, default_value = "png")]
+    format: FrameFormat,
+    /// Video: play at --fps in real time (a live source's missed instants are skipped).
+    #[arg(long)]
+    realtime: bool,
+    /// Video to http://…: width of the streamed panorama (0: the stitched width).
+    #[arg(long, default_value_t = 2048)]
+    stream_width: u32,
     /// Output projection.
     #[arg(long, value_enum, default_value = "equirect")]
     projection: ProjectionKind,
@@ -72,7 +93,15 @@ pub struct StitchArgs {
 }
 
 #[derive(Clone, Copy, PartialEq, Eq, ValueEnum)]
-enum Mixing {
+enum FrameFormat {
+    /// PNG, fast compression.
+    Png,
+    /// JPEG (4:2:0, quality 90; equirectangular frames carry GPano XMP).
+    Jpg,
+}
+
+#[derive(Clone, Copy, PartialEq, Eq, ValueEnum)]
+pub enum Mixing {
     Off,
     On,
 }
@@ -82,6 +111,108 @@ const MAX_OUTPUT_PIXELS: u64 = 100_000_000;
 
 pub fn run(a: StitchArgs) -> Result<()> {
     let rig = read_rig(&a.rig)?;
+    let projection = projection_of(&a, &rig)?;
+    if let Some(source) = &a.video {
+        return run_video(&a, &rig, projection, source);
+    }
+    let ext = a
+        .out
+        .extension()
+        .and_then(|e| e.to_str())
+        .unwrap_or("")
+        .to_ascii_lowercase();
+    let glb = ext == "glb";
+    if glb && !matches!(projection, Projection::Pyramid { .. }) {
+        bail!(
+            "{}: a .glb output is the textured pyramid: use --projection pyramid",
+            a.out.display()
+        );
+    }
+    if !glb && !["png", "jpg", "jpeg", "exr"].contains(&ext.as_str()) {
+        bail!(
+            "{}: unsupported output format (use .png, .jpg, .exr, or .glb with --projection pyramid)",
+            a.out.display()
+        );
+    }
+    let frames_dir = a
+        .frames
+        .as_ref()
+        .expect("clap requires --frames or --video");
+    // Every frame is checked before any work.
+    let mut frames = Vec::new();
+    for cam in &rig.cameras {
+        let path = frames_dir.join(format!("{}.png", cam.name));
+        let img = hemicam_io::images::read_rgb8_strict(&path)
+            .with_context(|| format!("frame of {}", cam.name))?;
+        let k = cam.intrinsics;
+        if (img.width, img.height) != (k.width, k.height) {
+            bail!(
+                "{}: {} is {}×{}, the rig says {}×{}",
+                path.display(),
+                cam.name,
+                img.width,
+                img.height,
+                k.width,
+                k.height
+            );
+        }
+        frames.push(img.data.iter().flatten().copied().collect::<Vec<u8>>());
+    }
+    let table = RemapTable::build(&rig, &projection);
+    let (w, h) = (table.width, table.height);
+    let comps = compensators(&a.rig, &rig, a.mixing, a.window, &table)?;
+    let mut stitcher = crate::video::Stitcher::new(table, comps);
+    let mut out = vec![0u8; (w * h * 3) as usize];
+    stitcher.stitch(&mut frames, &mut out);
+    let table = &stitcher.table;
+    let img = hemicam_core::image::Image {
+        width: w,
+        height: h,
+        data: out.chunks_exact(3).map(|c| [c[0], c[1], c[2]]).collect(),
+    };
+    let gpano = match projection {
+        Projection::Equirect { width, .. } => Some(hemicam_io::images::GPano {
+            full_width: width,
+            full_height: width / 2,
+            top: 0,
+        }),
+        _ => None,
+    };
+    if let (
+        true,
+        Projection::Pyramid {
+            tile_width,
+            tile_height,
+            ..
+        },
+    ) = (glb, &projection)
+    {
+        let bytes: Vec<u8> = img.data.iter().flatten().copied().collect();
+        let png = hemicam_io::plot::png_from_rgb(&bytes, w, h).map_err(anyhow::Error::msg)?;
+        let model =
+            hemicam_io::rig_model::pyramid_glb(&rig, png, (w, h), (*tile_width, *tile_height));
+        hemicam_io::atomic::write_atomic(&a.out, &model)?;
+    } else if a.full_sphere && ext == "png" {
+        let rgba = hemicam_core::image::Image {
+            width: w,
+            height: h,
+            data: img
+                .data
+                .iter()
+                .enumerate()
+                .map(|(i, c)| [c[0], c[1], c[2], if table.covered(i) { 255 } else { 0 }])
+                .collect(),
+        };
+        hemicam_io::images::write_png_rgba8(&a.out, &rgba)?;
+    } else {
+        hemicam_io::images::write_rgb8_by_extension(&a.out, &img, gpano)?;
+    }
+    eprintln!("wrote {} ({w}×{h})", a.out.display());
+    Ok(())
+}
+
+/// The output projection the arguments ask for, checked.
+fn projection_of(a: &StitchArgs, rig: &hemicam_core::Rig) -> Result<Projection> {
     let (fs, _) = rig.native_focal_lengths();
     let native = Projection::native_equirect_width(&rig);
     let view = ViewAngles {
@@ -171,90 +302,107 @@ pub fn run(a: StitchArgs) -> Result<()> {
             MAX_OUTPUT_PIXELS / 1_000_000
         );
     }
-    let ext = a
-        .out
-        .extension()
-        .and_then(|e| e.to_str())
-        .unwrap_or("")
-        .to_ascii_lowercase();
-    let glb = ext == "glb";
-    if glb && !matches!(projection, Projection::Pyramid { .. }) {
-        bail!(
-            "{}: a .glb output is the textured pyramid: use --projection pyramid",
-            a.out.display()
-        );
+    Ok(projection)
+}
+
+/// The mixing compensation of every camera (empty when off), from the rig's α maps,
+/// prepared for the pixels `table` reads.
+pub fn compensators(
+    rig_path: &std::path::Path,
+    rig: &hemicam_core::Rig,
+    mixing: Mixing,
+    window: u32,
+    table: &RemapTable,
+) -> Result<Vec<hemicam_stitch::mixing::Compensator>> {
+    if mixing == Mixing::Off {
+        return Ok(Vec::new());
     }
-    if !glb && !["png", "jpg", "jpeg", "exr"].contains(&ext.as_str()) {
-        bail!(
-            "{}: unsupported output format (use .png, .jpg, .exr, or .glb with --projection pyramid)",
-            a.out.display()
-        );
+    if window.is_multiple_of(2) || window > 15 {
+        bail!("--window {window}: must be odd and at most 15");
     }
-    // Every frame is checked before any work.
-    let mut frames = Vec::new();
+    let settings = hemicam_stitch::mixing::MixingSettings {
+        window,
+        ..Default::default()
+    };
+    let base = rig_path.parent().unwrap_or(std::path::Path::new("."));
+    let mut alphas = Vec::new();
     for cam in &rig.cameras {
-        let path = a.frames.join(format!("{}.png", cam.name));
-        let img = hemicam_io::images::read_rgb8_strict(&path)
-            .with_context(|| format!("frame of {}", cam.name))?;
+        let rel = cam.alpha_map.as_ref().with_context(|| {
+            format!("--mixing on: {} has no α map in {} (make one with `hemicam calibrate rig … --alpha-mirror DIR`)", cam.name, rig_path.display())
+        })?;
+        let alpha = hemicam_io::images::read_exr_gray(&base.join(rel))?;
         let k = cam.intrinsics;
-        if (img.width, img.height) != (k.width, k.height) {
+        if (alpha.width, alpha.height) != (k.width, k.height) {
             bail!(
-                "{}: {} is {}×{}, the rig says {}×{}",
-                path.display(),
+                "{}: the α map of {} is {}×{}, the camera {}×{}",
+                rel,
                 cam.name,
-                img.width,
-                img.height,
+                alpha.width,
+                alpha.height,
                 k.width,
                 k.height
             );
         }
-        frames.push(img.data.iter().flatten().copied().collect::<Vec<u8>>());
+        alphas.push(alpha);
     }
-    let table = RemapTable::build(&rig, &projection);
-    if a.mixing == Mixing::On {
-        if a.window.is_multiple_of(2) || a.window > 15 {
-            bail!("--window {}: must be odd and at most 15", a.window);
-        }
-        let settings = hemicam_stitch::mixing::MixingSettings {
-            window: a.window,
-            ..Default::default()
-        };
-        let base = a.rig.parent().unwrap_or(std::path::Path::new("."));
-        let mut alphas = Vec::new();
-        for cam in &rig.cameras {
-            let rel = cam.alpha_map.as_ref().with_context(|| {
-                format!("--mixing on: {} has no α map in {} (make one with `hemicam calibrate rig … --alpha-mirror DIR`)", cam.name, a.rig.display())
-            })?;
-            let alpha = hemicam_io::images::read_exr_gray(&base.join(rel))?;
-            let k = cam.intrinsics;
-            if (alpha.width, alpha.height) != (k.width, k.height) {
-                bail!(
-                    "{}: the α map of {} is {}×{}, the camera {}×{}",
-                    rel,
-                    cam.name,
-                    alpha.width,
-                    alpha.height,
-                    k.width,
-                    k.height
-                );
-            }
-            alphas.push(alpha);
-        }
-        let used = table.source_usage();
-        for ((alpha, frame), used) in alphas.iter().zip(frames.iter_mut()).zip(&used) {
-            let comp = hemicam_stitch::mixing::Compensator::for_pixels(alpha, &settings, used);
-            let mut scratch = Vec::with_capacity(comp.band_pixels() * 3);
-            comp.apply_rgb8(frame, &mut scratch);
-        }
+    let used = table.source_usage();
+    Ok(alphas
+        .iter()
+        .zip(&used)
+        .map(|(alpha, used)| {
+            hemicam_stitch::mixing::Compensator::for_pixels(alpha, &settings, used)
+        })
+        .collect())
+}
+
+/// The kind of sink an --out names in video mode.
+pub enum SinkKind {
+    Server(String),
+    Video(PathBuf),
+    Frames(PathBuf),
+}
+
+pub fn sink_kind(out: &std::path::Path) -> Result<SinkKind> {
+    let text = out.to_string_lossy();
+    if let Some(addr) = text.strip_prefix("http://") {
+        return Ok(SinkKind::Server(addr.trim_end_matches('/').to_string()));
     }
-    let mut out = vec![0u8; (w * h * 3) as usize];
-    let refs: Vec<&[u8]> = frames.iter().map(|f| f.as_slice()).collect();
-    table.apply_into(&refs, [0, 0, 0], &mut out);
-    let img = hemicam_core::image::Image {
-        width: w,
-        height: h,
-        data: out.chunks_exact(3).map(|c| [c[0], c[1], c[2]]).collect(),
-    };
+    let ext = out
+        .extension()
+        .and_then(|e| e.to_str())
+        .unwrap_or("")
+        .to_ascii_lowercase();
+    if ["mp4", "mkv", "webm", "avi", "mov", "m4v"].contains(&ext.as_str()) {
+        return Ok(SinkKind::Video(out.to_path_buf()));
+    }
+    if !ext.is_empty() && ["png", "jpg", "jpeg", "exr", "glb"].contains(&ext.as_str()) {
+        bail!(
+            "{}: with --video, --out is a folder for numbered frames (--format png|jpg), a video file (.mp4, .mkv, …) or http://ADDR",
+            out.display()
+        );
+    }
+    Ok(SinkKind::Frames(out.to_path_buf()))
+}
+
+fn run_video(
+    a: &StitchArgs,
+    rig: &hemicam_core::Rig,
+    projection: Projection,
+    source: &str,
+) -> Result<()> {
+    if !(a.fps.is_finite() && a.fps > 0.0 && a.fps <= 1000.0) {
+        bail!("--fps {}: must be in (0, 1000]", a.fps);
+    }
+    if a.max_frames == Some(0) {
+        bail!("--max-frames must be at least 1");
+    }
+    let kind = sink_kind(&a.out)?;
+    crate::video::install_ctrl_c();
+    let src = crate::video::open_source(source, rig, a.fps)?;
+    let table = RemapTable::build(rig, &projection);
+    let (w, h) = (table.width, table.height);
+    let comps = compensators(&a.rig, rig, a.mixing, a.window, &table)?;
+    let mut stitcher = crate::video::Stitcher::new(table, comps);
     let gpano = match projection {
         Projection::Equirect { width, .. } => Some(hemicam_io::images::GPano {
             full_width: width,
@@ -263,35 +411,56 @@ pub fn run(a: StitchArgs) -> Result<()> {
         }),
         _ => None,
     };
-    if let (
-        true,
-        Projection::Pyramid {
-            tile_width,
-            tile_height,
-            ..
+    let live = matches!(kind, SinkKind::Server(_));
+    let sink: Box<dyn crate::video::Sink> = match &kind {
+        SinkKind::Frames(dir) => Box::new(crate::video::ImageSequenceSink::create(
+            dir,
+            a.format == FrameFormat::Jpg,
+            (w, h),
+            gpano,
+        )?),
+        SinkKind::Video(path) => Box::new(crate::video::FfmpegSink::create(path, (w, h), a.fps)?),
+        SinkKind::Server(addr) => {
+            let min_el = match projection {
+                Projection::Equirect { min_elevation, .. } => min_elevation,
+                _ => bail!("http:// output streams the equirectangular panorama: use --projection equirect"),
+            };
+            let stream = crate::cmd_serve::stream_size((w, h), a.stream_width);
+            let hub = crate::server::Hub::new(crate::server::rig_json(rig, (w, h), stream, min_el));
+            let bound = crate::server::start(addr, hub.clone())?;
+            eprintln!("serving the live panorama at http://{bound}/ (Ctrl-C stops)");
+            Box::new(crate::server::ServerSink::new(hub, (w, h), stream, 80))
+        }
+    };
+    eprintln!(
+        "stitching {} → {} ({w}×{h})",
+        src.describe(),
+        a.out.display()
+    );
+    let report = crate::video::run_pipeline(
+        src,
+        &mut stitcher,
+        sink,
+        rig.cameras.len(),
+        &crate::video::PipelineOptions {
+            max_frames: a.max_frames,
+            realtime: a.realtime || live,
+            looping: live,
+            progress: true,
         },
-    ) = (glb, &projection)
-    {
-        let bytes: Vec<u8> = img.data.iter().flatten().copied().collect();
-        let png = hemicam_io::plot::png_from_rgb(&bytes, w, h).map_err(anyhow::Error::msg)?;
-        let model =
-            hemicam_io::rig_model::pyramid_glb(&rig, png, (w, h), (*tile_width, *tile_height));
-        hemicam_io::atomic::write_atomic(&a.out, &model)?;
-    } else if a.full_sphere && ext == "png" {
-        let rgba = hemicam_core::image::Image {
-            width: w,
-            height: h,
-            data: img
-                .data
-                .iter()
-                .enumerate()
-                .map(|(i, c)| [c[0], c[1], c[2], if table.covered(i) { 255 } else { 0 }])
-                .collect(),
-        };
-        hemicam_io::images::write_png_rgba8(&a.out, &rgba)?;
-    } else {
-        hemicam_io::images::write_rgb8_by_extension(&a.out, &img, gpano)?;
-    }
-    eprintln!("wrote {} ({w}×{h})", a.out.display());
+    )?;
+    eprintln!(
+        "{}{}: {:.1} frames/s (per frame: decode {:.1} ms, stitch {:.1} ms, encode {:.1} ms)",
+        report.output,
+        if report.interrupted {
+            " (stopped by Ctrl-C)"
+        } else {
+            ""
+        },
+        report.frames_per_s,
+        report.ms_per_frame.decode,
+        report.ms_per_frame.stitch,
+        report.ms_per_frame.encode
+    );
     Ok(())
 }

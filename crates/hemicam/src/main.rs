@@ -1,15 +1,19 @@
 //! `hemicam`: the command-line tool of the HEM hemispherical camera.
 
+mod bench_live;
 mod cmd_bench;
 mod cmd_calibrate;
 mod cmd_demo;
 mod cmd_design;
 mod cmd_rig;
+mod cmd_serve;
 mod cmd_simulate;
 mod cmd_stitch;
 mod files;
 mod outdir;
 mod progress;
+mod server;
+mod video;
 
 use std::process::ExitCode;
 
@@ -34,8 +38,10 @@ enum Command {
     Rig(Box<cmd_rig::RigArgs>),
     /// Ray-trace what every camera of a rig records, with the ground truth beside it.
     Simulate(Box<cmd_simulate::SimulateArgs>),
-    /// Stitch seven frames into a panorama (equirect, perspective, fisheye).
+    /// Stitch seven frames, or seven streams, into panoramas (equirect, fisheye, pyramid …).
     Stitch(Box<cmd_stitch::StitchArgs>),
+    /// Serve the live panorama and a WebGL viewer (default: the simulated lobby).
+    Serve(Box<cmd_serve::ServeArgs>),
     /// Calibrate cameras: intrinsics from checkerboards.
     Calibrate(cmd_calibrate::CalibrateArgs),
     /// Benchmarks at the real sizes (7 × 640 × 480).
@@ -55,6 +61,7 @@ fn main() -> ExitCode {
         Command::Calibrate(args) => cmd_calibrate::run(args),
         Command::Stitch(args) => cmd_stitch::run(*args),
         Command::Bench(args) => cmd_bench::run(args),
+        Command::Serve(args) => cmd_serve::run(*args),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

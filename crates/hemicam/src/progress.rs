@@ -28,3 +28,34 @@ impl Progress {
         self.bar.finish_and_clear();
     }
 }
+
+/// Frames done and frames per second, with a bar when the total is known.
+pub struct FrameProgress {
+    bar: ProgressBar,
+}
+
+impl FrameProgress {
+    pub fn new(total: Option<u64>) -> Self {
+        let bar = ProgressBar::with_draw_target(total, ProgressDrawTarget::stderr());
+        let template = if total.is_some() {
+            "{msg:>10} [{bar:40}] {pos}/{len} frames {per_sec:.1} {elapsed_precise} eta {eta}"
+        } else {
+            "{msg:>10} {pos} frames {per_sec:.1} {elapsed_precise} (Ctrl-C stops)"
+        };
+        bar.set_style(
+            ProgressStyle::with_template(template)
+                .unwrap_or_else(|_| ProgressStyle::default_bar())
+                .progress_chars("=> "),
+        );
+        bar.set_message("stitching");
+        FrameProgress { bar }
+    }
+
+    pub fn inc(&self) {
+        self.bar.inc(1);
+    }
+
+    pub fn clear(&self) {
+        self.bar.finish_and_clear();
+    }
+}

@@ -1,0 +1,117 @@
+//! `hemicam serve`: the live hemispherical view in a browser.
+
+use std::path::PathBuf;
+
+use anyhow::{bail, Result};
+use clap::Args;
+use hemicam_stitch::{Projection, RemapTable};
+
+use crate::cmd_stitch::Mixing;
+
+#[derive(Args)]
+pub struct ServeArgs {
+    /// The (calibrated) rig; default: the paper's prototype, ideally placed.
+    #[arg(long)]
+    rig: Option<PathBuf>,
+    /// What to show: `sim:lobby` (the live simulator, the default), a folder of frame
+    /// folders (cam0/000000.png …, played in a loop) or of videos (cam0.mp4 …, played
+    /// once through ffmpeg).
+    #[arg(long, default_value = "sim:lobby")]
+    source: String,
+    /// Where to listen. Loopback unless you say otherwise (0.0.0.0:8080 shows the
+    /// camera to the whole network).
+    #[arg(long, default_value = "127.0.0.1:8080")]
+    addr: String,
+    /// Frames per second of the source.
+    #[arg(long, default_value_t = 30.0)]
+    fps: f64,
+    /// Width of the streamed panorama (the stitching runs at the native size; 0 streams
+    /// that).
+    #[arg(long, default_value_t = 2048)]
+    stream_width: u32,
+    /// JPEG quality of the stream.
+    #[arg(long, default_value_t = 80)]
+    quality: u8,
+    /// Mixing compensation (needs a rig with α maps).
+    #[arg(long, value_enum, default_value = "off")]
+    mixing: Mixing,
+    /// Stop after this many frames (default: until Ctrl-C).
+    #[arg(long)]
+    max_frames: Option<u64>,
+}
+
+/// The stream's size for a panorama of `pano` and a requested width (0: unchanged).
+pub fn stream_size(pano: (u32, u32), width: u32) -> (u32, u32) {
+    if width == 0 || width >= pano.0 {
+        return pano;
+    }
+    let h = ((pano.1 as f64 * width as f64 / pano.0 as f64).round() as u32).max(1);
+    (width, h)
+}
+
+/// The rig of `--rig`, or the ideal prototype.
+pub fn rig_or_prototype(path: Option<&PathBuf>) -> Result<(hemicam_core::Rig, PathBuf)> {
+    Ok(match path {
+        Some(p) => (crate::files::read_rig(p)?, p.clone()),
+        None => (
+            hemicam_core::RigSpec::prototype().build()?,
+            PathBuf::from("prototype.toml"),
+        ),
+    })
+}
+
+pub fn run(a: ServeArgs) -> Result<()> {
+    if !(a.fps.is_finite() && a.fps > 0.0 && a.fps <= 240.0) {
+        bail!("--fps {}: must be in (0, 240]", a.fps);
+    }
+    if !(1..=100).contains(&a.quality) {
+        bail!("--quality {}: must be 1…100", a.quality);
+    }
+    let (rig, rig_path) = rig_or_prototype(a.rig.as_ref())?;
+    let projection = Projection::rig_equirect(&rig, Projection::native_equirect_width(&rig));
+    let Projection::Equirect { min_elevation, .. } = projection else {
+        unreachable!("rig_equirect is equirectangular")
+    };
+    crate::video::install_ctrl_c();
+    let table = RemapTable::build(&rig, &projection);
+    let pano = (table.width, table.height);
+    let comps = crate::cmd_stitch::compensators(&rig_path, &rig, a.mixing, 3, &table)?;
+    let mut stitcher = crate::video::Stitcher::new(table, comps);
+    let stream = stream_size(pano, a.stream_width);
+    let hub = crate::server::Hub::new(crate::server::rig_json(&rig, pano, stream, min_elevation));
+    let bound = crate::server::start(&a.addr, hub.clone())?;
+    let source = crate::video::open_source(&a.source, &rig, a.fps)?;
+    if !bound.ip().is_loopback() {
+        eprintln!("hemicam: note: listening on {bound}, reachable from other machines");
+    }
+    eprintln!(
+        "serving {} at http://{bound}/ — panorama {}×{} stitched, streamed {}×{} (Ctrl-C stops)",
+        source.describe(),
+        pano.0,
+        pano.1,
+        stream.0,
+        stream.1
+    );
+    let sink = Box::new(crate::server::ServerSink::new(hub, pano, stream, a.quality));
+    let report = crate::video::run_pipeline(
+        source,
+        &mut stitcher,
+        sink,
+        rig.cameras.len(),
+        &crate::video::PipelineOptions {
+            max_frames: a.max_frames,
+            realtime: true,
+            looping: true,
+            progress: true,
+        },
+    )?;
+    eprintln!(
+        "{}: {:.1} frames/s (per frame: source {:.1} ms, stitch {:.1} ms, encode {:.1} ms)",
+        report.output,
+        report.frames_per_s,
+        report.ms_per_frame.decode,
+        report.ms_per_frame.stitch,
+        report.ms_per_frame.encode
+    );
+    Ok(())
+}

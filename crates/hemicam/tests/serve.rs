@@ -1,0 +1,142 @@
+//! `hemicam serve`: the API over loopback, with the live simulator as the source.
+
+mod common;
+use common::*;
+
+use std::io::{BufRead, BufReader, Read, Write};
+use std::time::Duration;
+
+fn decode(jpeg: &[u8]) -> image::RgbImage {
+    image::load_from_memory(jpeg).expect("a JPEG").to_rgb8()
+}
+
+#[test]
+fn serve_api_streams_the_live_panorama() {
+    let d = tempfile::tempdir().unwrap();
+    let server = serve(&["--stream-width", "1024"], d.path());
+    let (status, head, rig) = http(server.addr, "GET", "/api/rig", None);
+    assert_eq!(status, 200, "{head}");
+    let rig: serde_json::Value = serde_json::from_slice(&rig).unwrap();
+    assert_eq!(rig["cells"].as_array().unwrap().len(), 7);
+    assert_eq!(rig["panorama"]["stream_width"], 1024);
+    let (sw, sh) = (
+        rig["panorama"]["stream_width"].as_u64().unwrap() as u32,
+        rig["panorama"]["stream_height"].as_u64().unwrap() as u32,
+    );
+    // The native panorama is wider than the stream, at the native height ratio.
+    let (pw, ph) = (
+        rig["panorama"]["width"].as_u64().unwrap(),
+        rig["panorama"]["height"].as_u64().unwrap(),
+    );
+    assert!(pw > 3000 && (sh as f64 - 1024.0 * ph as f64 / pw as f64).abs() <= 1.0);
+
+    // Two frames of the live stream: newer frames differ (the sphere orbits).
+    let (status, head, a) = http(server.addr, "GET", "/api/frame.jpg", None);
+    assert_eq!(status, 200, "{head}");
+    let seq: u64 = head
+        .lines()
+        .find_map(|l| l.strip_prefix("X-Frame-Seq: "))
+        .unwrap()
+        .trim()
+        .parse()
+        .unwrap();
+    let (status, _, b) = http(
+        server.addr,
+        "GET",
+        &format!("/api/frame.jpg?after={}", seq + 10),
+        None,
+    );
+    assert_eq!(status, 200);
+    let (ia, ib) = (decode(&a), decode(&b));
+    assert_eq!(ia.dimensions(), (sw, sh));
+    let differ = ia
+        .pixels()
+        .zip(ib.pixels())
+        .filter(|(p, q)| p.0.iter().zip(q.0).any(|(x, y)| x.abs_diff(y) > 40))
+        .count();
+    assert!(
+        differ > 200,
+        "frames 11 apart differ in only {differ} pixels"
+    );
+    // Not blank: the lobby's stripes span the whole range.
+    let lum: Vec<u8> = ia.pixels().map(|p| p.0[1]).collect();
+    assert!(lum.iter().any(|&v| v < 40) && lum.iter().any(|&v| v > 200));
+
+    // MJPEG: two parts, each a JPEG, in order.
+    let mut s = std::net::TcpStream::connect(server.addr).unwrap();
+    s.set_read_timeout(Some(Duration::from_secs(30))).unwrap();
+    s.write_all(b"GET /api/stream.mjpg HTTP/1.1\r\nHost: t\r\n\r\n")
+        .unwrap();
+    let mut r = BufReader::new(s);
+    let mut line = String::new();
+    r.read_line(&mut line).unwrap();
+    assert!(line.contains("200"), "{line}");
+    let mut seqs = Vec::new();
+    let mut ctype = String::new();
+    while seqs.len() < 2 {
+        line.clear();
+        r.read_line(&mut line).unwrap();
+        if line
+            .to_ascii_lowercase()
+            .starts_with("content-type: multipart")
+        {
+            ctype = line.clone();
+        }
+        if let Some(v) = line.strip_prefix("X-Frame-Seq: ") {
+            seqs.push(v.trim().parse::<u64>().unwrap());
+        }
+        if let Some(v) = line.strip_prefix("Content-Length: ") {
+            let n: usize = v.trim().parse().unwrap();
+            let mut skip = String::new();
+            // X-Frame-Seq and the blank line come first.
+            while skip != "\r\n" {
+                skip.clear();
+                r.read_line(&mut skip).unwrap();
+                if let Some(v) = skip.strip_prefix("X-Frame-Seq: ") {
+                    seqs.push(v.trim().parse::<u64>().unwrap());
+                }
+            }
+            let mut body = vec![0u8; n];
+            r.read_exact(&mut body).unwrap();
+            assert_eq!(&body[..2], &[0xFF, 0xD8], "a part is not a JPEG");
+        }
+    }
+    assert!(ctype.contains("x-mixed-replace"), "{ctype}");
+    assert!(seqs[1] > seqs[0], "{seqs:?}");
+
+    // Stats see the stitcher running and the stream client.
+    let (_, _, stats) = http(server.addr, "GET", "/api/stats", None);
+    let stats: serde_json::Value = serde_json::from_slice(&stats).unwrap();
+    assert!(stats["frames"].as_u64().unwrap() > 10, "{stats}");
+    assert!(stats["frames_per_s"].as_f64().unwrap() > 1.0, "{stats}");
+    drop(r);
+
+    // Only its own assets and the API; GET only.
+    let (status, _, page) = http(server.addr, "GET", "/", None);
+    assert_eq!(status, 200);
+    assert!(String::from_utf8_lossy(&page).contains("viewer.js"));
+    assert_eq!(http(server.addr, "GET", "/viewer.js", None).0, 200);
+    assert_eq!(http(server.addr, "GET", "/../Cargo.toml", None).0, 404);
+    assert_eq!(http(server.addr, "GET", "/etc/passwd", None).0, 404);
+    assert_eq!(http(server.addr, "POST", "/api/rig", Some("{}")).0, 405);
+}
+
+#[test]
+fn serve_refuses_bad_sources_in_one_line() {
+    let d = tempfile::tempdir().unwrap();
+    let run = |args: &[&str]| {
+        let mut all = vec!["serve", "--addr", "127.0.0.1:0"];
+        all.extend_from_slice(args);
+        hemicam(&all, d.path())
+    };
+    fails(&run(&["--source", "nowhere"]), &["nowhere", "not found"]);
+    fails(
+        &run(&["--source", "sim:builtin:mirror-light"]),
+        &["ordinary scenes"],
+    );
+    fails(&run(&["--fps", "0"]), &["--fps"]);
+    fails(
+        &hemicam(&["serve", "--addr", "256.1.1.1:80"], d.path()),
+        &["--addr", "256.1.1.1:80"],
+    );
+}
