@@ -300,11 +300,11 @@ mod tests {
                 .sum();
             assert!(traced > 0 && traced < total / 5, "{traced} of {total}");
             let world = World::Scene(scene.at_time(t));
-            for k in 0..rig.cameras.len() {
+            for (k, frame) in frames.iter().enumerate() {
                 let full = crate::render_camera(&rig, k, &world, &settings)
                     .image
                     .srgb8_interleaved();
-                let diff = full.iter().zip(&frames[k]).filter(|(a, b)| a != b).count();
+                let diff = full.iter().zip(frame).filter(|(a, b)| a != b).count();
                 assert_eq!(diff, 0, "camera {k} at t = {t}: {diff} bytes differ");
                 moved += full
                     .iter()

@@ -211,7 +211,7 @@ fn mjpeg_client(
 }
 
 pub fn serve(clients: usize, seconds: f64, stream_width: u32, json: bool) -> Result<()> {
-    if !(seconds >= 1.0 && seconds <= 600.0) || clients > 200 {
+    if !(1.0..=600.0).contains(&seconds) || clients > 200 {
         bail!("--seconds must be 1…600 and --clients at most 200");
     }
     let rig = RigSpec::prototype().build()?;

@@ -214,7 +214,7 @@ pub fn run(a: StitchArgs) -> Result<()> {
 /// The output projection the arguments ask for, checked.
 fn projection_of(a: &StitchArgs, rig: &hemicam_core::Rig) -> Result<Projection> {
     let (fs, _) = rig.native_focal_lengths();
-    let native = Projection::native_equirect_width(&rig);
+    let native = Projection::native_equirect_width(rig);
     let view = ViewAngles {
         yaw: a.yaw.to_radians(),
         pitch: a.pitch.to_radians(),
@@ -226,7 +226,7 @@ fn projection_of(a: &StitchArgs, rig: &hemicam_core::Rig) -> Result<Projection> 
             if a.full_sphere {
                 Projection::equirect(width, -std::f64::consts::FRAC_PI_2)
             } else {
-                Projection::rig_equirect(&rig, width)
+                Projection::rig_equirect(rig, width)
             }
         }
         ProjectionKind::Perspective => {
@@ -245,7 +245,7 @@ fn projection_of(a: &StitchArgs, rig: &hemicam_core::Rig) -> Result<Projection> 
                 view,
             }
         }
-        ProjectionKind::Pyramid => Projection::pyramid(&rig),
+        ProjectionKind::Pyramid => Projection::pyramid(rig),
         ProjectionKind::Cubemap => {
             // Native: a face spans 90°, at the side cameras' pixels per radian.
             Projection::Cubemap {

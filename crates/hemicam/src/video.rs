@@ -395,14 +395,13 @@ impl SimSource {
         } else {
             spec.to_string()
         };
-        let scene = match crate::cmd_simulate::load_scene(&full)
-            .with_context(|| format!("sim:{spec}"))?
-        {
-            crate::cmd_simulate::SceneSpec::World(hemicam_sim::World::Scene(s)) => s,
-            _ => bail!(
+        let scene =
+            match crate::cmd_simulate::load_scene(&full).with_context(|| format!("sim:{spec}"))? {
+                crate::cmd_simulate::SceneSpec::World(hemicam_sim::World::Scene(s)) => s,
+                _ => bail!(
                 "sim:{spec}: the live simulator renders ordinary scenes, not calibration set-ups"
             ),
-        };
+            };
         let t = Instant::now();
         let live = hemicam_sim::LiveScene::new(rig, &scene, 1.0);
         eprintln!(
@@ -586,12 +585,16 @@ impl FfmpegSink {
         if let Some(mut s) = self.child.stderr.take() {
             let _ = s.read_to_string(&mut err);
         }
+        let kept = if self.partial.exists() {
+            format!("; what it wrote is kept as {}", self.partial.display())
+        } else {
+            String::new()
+        };
         anyhow!(
-            "{}: ffmpeg {what} ({status}) after {} frames: {}; what it wrote is kept as {}",
+            "{}: ffmpeg {what} ({status}) after {} frames: {}{kept}",
             self.target.display(),
             self.written,
             err.lines().last().unwrap_or("no message").trim(),
-            self.partial.display()
         )
     }
 }

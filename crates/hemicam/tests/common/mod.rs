@@ -105,19 +105,46 @@ pub fn http(
         body.len()
     )
     .unwrap();
+    // Headers, then the body by its Content-Length (servers may keep the connection
+    // open), to the end of the stream otherwise.
     let mut all = Vec::new();
-    s.read_to_end(&mut all).expect("response");
-    let split = all
-        .windows(4)
-        .position(|w| w == b"\r\n\r\n")
-        .expect("header end");
+    let mut buf = [0u8; 65536];
+    let split = loop {
+        if let Some(p) = all.windows(4).position(|w| w == b"\r\n\r\n") {
+            break p;
+        }
+        let n = s.read(&mut buf).expect("response");
+        assert!(
+            n > 0,
+            "{method} {path}: connection closed before the headers"
+        );
+        all.extend_from_slice(&buf[..n]);
+    };
     let head = String::from_utf8_lossy(&all[..split]).into_owned();
     let status = head
         .split_whitespace()
         .nth(1)
         .and_then(|c| c.parse().ok())
         .unwrap_or(0);
+    let length = head.lines().find_map(|l| {
+        let (k, v) = l.split_once(':')?;
+        k.eq_ignore_ascii_case("content-length")
+            .then(|| v.trim().parse::<usize>().ok())?
+    });
     let mut payload = all[split + 4..].to_vec();
+    match length {
+        Some(n) => {
+            while payload.len() < n {
+                let k = s.read(&mut buf).expect("body");
+                assert!(k > 0, "{method} {path}: body cut short");
+                payload.extend_from_slice(&buf[..k]);
+            }
+            payload.truncate(n);
+        }
+        None => {
+            s.read_to_end(&mut payload).expect("body");
+        }
+    }
     if head
         .to_ascii_lowercase()
         .contains("transfer-encoding: chunked")
@@ -141,5 +168,21 @@ fn dechunk(mut b: &[u8]) -> Vec<u8> {
         }
         out.extend_from_slice(&b[eol + 2..eol + 2 + size]);
         b = &b[eol + 2 + size + 2..];
+    }
+}
+
+/// Asserts failure at run time: progress lines may come first, the error is the last
+/// line, one line, and contains every `needles`.
+pub fn fails_last(out: &Output, needles: &[&str]) {
+    assert!(!out.status.success(), "expected failure, got success");
+    let err = String::from_utf8_lossy(&out.stderr);
+    let last = err
+        .lines()
+        .rfind(|l| !l.trim().is_empty())
+        .unwrap_or_default();
+    assert!(last.starts_with("hemicam: error: "), "{err:?}");
+    assert_eq!(err.matches("hemicam: error").count(), 1, "{err:?}");
+    for n in needles {
+        assert!(last.contains(n), "error {last:?} does not mention {n:?}");
     }
 }
