@@ -325,16 +325,18 @@ pub fn jpeg_from_rgb8_bytes(
 /// PNG bytes of interleaved 8-bit RGB with fast compression: for video frames, where
 /// encoding time matters more than size.
 pub fn png_fast_from_rgb8_bytes(bytes: &[u8], width: u32, height: u32) -> Result<Vec<u8>, String> {
-    use image::ImageEncoder;
     let mut out = Vec::with_capacity(bytes.len() / 2);
-    // The Sub filter: half the time of adaptive filtering, hardly larger files.
-    image::codecs::png::PngEncoder::new_with_quality(
-        &mut out,
-        image::codecs::png::CompressionType::Fast,
-        image::codecs::png::FilterType::Sub,
-    )
-    .write_image(bytes, width, height, image::ExtendedColorType::Rgb8)
-    .map_err(|e| e.to_string())?;
+    {
+        let mut enc = png::Encoder::new(&mut out, width, height);
+        enc.set_color(png::ColorType::Rgb);
+        enc.set_depth(png::BitDepth::Eight);
+        // The fastest deflate and the Sub filter: a fraction of the default's time,
+        // files hardly larger on camera images.
+        enc.set_compression(png::Compression::Fastest);
+        enc.set_filter(png::Filter::Sub);
+        let mut w = enc.write_header().map_err(|e| e.to_string())?;
+        w.write_image_data(bytes).map_err(|e| e.to_string())?;
+    }
     Ok(out)
 }
 

@@ -13,7 +13,7 @@ const state = {
   yaw: 0, pitch: 50, fov: 90,          // perspective (degrees)
   fishYaw: 0, fishPitch: 90, fishFov: 140,
   panYaw: 0, panZoom: 1,               // equirect
-  orbitYaw: 30, orbitPitch: -25, orbitDist: 4.0, // pyramid
+  orbitYaw: 30, orbitPitch: -30, orbitDist: 2.6, // pyramid
   cells: false,
   seq: 0, framesReceived: 0, framesDrawn: 0, rig: null, error: null,
 };

@@ -30,6 +30,7 @@ pub fn video(
     seconds: f64,
     fps: f64,
     noise: bool,
+    jpeg: bool,
     keep: Option<std::path::PathBuf>,
     json: bool,
 ) -> Result<()> {
@@ -94,11 +95,16 @@ pub fn video(
     let (w, h) = (table.width, table.height);
     let mut stitcher = Stitcher::new(table, Vec::new());
     let source = video::open_source(&input.to_string_lossy(), &rig, fps)?;
+    let gpano = Some(hemicam_io::images::GPano {
+        full_width: w,
+        full_height: w / 2,
+        top: 0,
+    });
     let sink = Box::new(video::ImageSequenceSink::create(
         &output,
-        false,
+        jpeg,
         (w, h),
-        None,
+        gpano,
     )?);
     let report = video::run_pipeline(
         source,
@@ -119,7 +125,7 @@ pub fn video(
     let threads = rayon::current_num_threads();
     if json {
         print_json(&json!({
-            "bench": "video", "source": "frame folders (camK/%06d.png)", "sink": "numbered PNG",
+            "bench": "video", "source": "frame folders (camK/%06d.png)", "sink": if jpeg { "numbered JPEG (4:2:0, quality 90, GPano)" } else { "numbered PNG (fast compression)" },
             "frames": report.frames, "fps_of_sequence": fps, "seconds_of_sequence": seconds,
             "noise": noise, "width": w, "height": h, "threads": threads,
             "frames_per_s": report.frames_per_s, "wall_s": report.seconds,
@@ -129,9 +135,10 @@ pub fn video(
         }))
     } else {
         println!(
-            "video: {} frames of 7 × 640 × 480 PNG{} → {w}×{h} PNG in {:.1} s: {:.1} frames/s on {threads} threads; per frame decode {:.1} ms, stitch {:.1} ms, encode {:.1} ms (stages overlap)",
+            "video: {} frames of 7 × 640 × 480 PNG{} → {w}×{h} {} in {:.1} s: {:.1} frames/s on {threads} threads; per frame decode {:.1} ms, stitch {:.1} ms, encode {:.1} ms (stages overlap)",
             report.frames,
             if noise { " (with sensor noise)" } else { "" },
+            if jpeg { "JPEG" } else { "PNG" },
             report.seconds,
             report.frames_per_s,
             report.ms_per_frame.decode,

@@ -65,6 +65,9 @@ enum BenchWhat {
         /// No sensor noise in the input frames (they compress, and decode, better).
         #[arg(long)]
         clean: bool,
+        /// Format of the numbered output frames.
+        #[arg(long, value_parser = ["png", "jpg"], default_value = "png")]
+        format: String,
         /// Keep the input and output folders here (default: a temporary folder).
         #[arg(long)]
         keep: Option<std::path::PathBuf>,
@@ -97,9 +100,10 @@ pub fn run(a: BenchArgs) -> Result<()> {
             seconds,
             fps,
             clean,
+            format,
             keep,
             json,
-        } => crate::bench_live::video(seconds, fps, !clean, keep, json),
+        } => crate::bench_live::video(seconds, fps, !clean, format == "jpg", keep, json),
         BenchWhat::Serve {
             clients,
             seconds,

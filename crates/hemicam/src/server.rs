@@ -311,7 +311,28 @@ fn handle(mut stream: TcpStream, hub: &Hub) -> Result<()> {
 
 const BOUNDARY: &str = "hemicamframe";
 
+/// Bytes the kernel may queue for one stream client: a few frames. A client that
+/// stops reading then blocks the write at once and is dropped after [`WRITE_TIMEOUT`],
+/// instead of after megabytes of autotuned buffer.
+const STREAM_SEND_BUFFER: libc::c_int = 512 * 1024;
+
+fn limit_send_buffer(s: &TcpStream) {
+    use std::os::fd::AsRawFd;
+    let size = STREAM_SEND_BUFFER;
+    // SAFETY: a valid socket descriptor and a c_int option value of the given length.
+    unsafe {
+        libc::setsockopt(
+            s.as_raw_fd(),
+            libc::SOL_SOCKET,
+            libc::SO_SNDBUF,
+            (&size as *const libc::c_int).cast(),
+            std::mem::size_of::<libc::c_int>() as libc::socklen_t,
+        );
+    }
+}
+
 fn stream_mjpeg(s: &mut TcpStream, hub: &Hub) -> Result<()> {
+    limit_send_buffer(s);
     s.write_all(
         format!(
             "HTTP/1.1 200 OK\r\nContent-Type: multipart/x-mixed-replace; boundary={BOUNDARY}\r\nCache-Control: no-store\r\nConnection: close\r\n\r\n"

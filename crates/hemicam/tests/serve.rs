@@ -140,3 +140,38 @@ fn serve_refuses_bad_sources_in_one_line() {
         &["--addr", "256.1.1.1:80"],
     );
 }
+
+#[test]
+fn clients_share_the_stream_and_a_stalled_one_is_dropped() {
+    // The bounded load test, small: every client gets frames, none errs, memory stays
+    // put, and the client that stops reading is dropped.
+    let d = tempfile::tempdir().unwrap();
+    let out = ok(&hemicam(
+        &[
+            "bench",
+            "serve",
+            "--clients",
+            "8",
+            "--seconds",
+            "6",
+            "--stream-width",
+            "2048",
+            "--json",
+        ],
+        d.path(),
+    ));
+    let v: serde_json::Value = serde_json::from_str(&out).unwrap();
+    assert_eq!(v["client_errors"], 0, "{v}");
+    assert!(v["client_frames_per_s_min"].as_f64().unwrap() > 1.0, "{v}");
+    assert!(
+        v["frames_per_s_with_clients"].as_f64().unwrap() > 1.0,
+        "{v}"
+    );
+    assert_eq!(v["stalled_client_dropped"], true, "{v}");
+    assert_eq!(
+        v["stream_clients_during_load"], 8,
+        "the stalled client is gone: {v}"
+    );
+    let grown = v["rss_mb_with_clients"].as_f64().unwrap() - v["rss_mb_alone"].as_f64().unwrap();
+    assert!(grown < 64.0, "memory grew by {grown:.0} MB: {v}");
+}
