@@ -100,6 +100,103 @@ fn fixed_tap(px: i32, py: i32) -> ((usize, usize), [u32; 4]) {
     )
 }
 
+/// The interpolated rows of smooth blocks, eight pixels at once with AVX2 gathers:
+/// the same integer arithmetic as [`fixed_tap`], [`blend`] and [`put`], so the same
+/// bytes (the blocked table's test compares the two bit for bit).
+#[cfg(target_arch = "x86_64")]
+mod simd {
+    use std::arch::x86_64::*;
+
+    /// Eight output pixels of a smooth block's row from 16.16 positions `start` +
+    /// k·`step`.
+    ///
+    /// # Safety
+    /// AVX2 must be available, `out` hold 24 bytes, and every pixel's 2 × 2 block lie
+    /// in `src` with `b + stride + 6 <= src.len()` as for [`super::blend`].
+    #[target_feature(enable = "avx2")]
+    pub(super) unsafe fn smooth_row8(
+        src: &[u8],
+        stride: usize,
+        start: [i32; 2],
+        step: [i32; 2],
+        lut: &[u8; 256],
+        out: &mut [u8],
+    ) {
+        debug_assert!(out.len() == 24);
+        let k = _mm256_setr_epi32(0, 1, 2, 3, 4, 5, 6, 7);
+        let px = _mm256_add_epi32(
+            _mm256_set1_epi32(start[0]),
+            _mm256_mullo_epi32(k, _mm256_set1_epi32(step[0])),
+        );
+        let py = _mm256_add_epi32(
+            _mm256_set1_epi32(start[1]),
+            _mm256_mullo_epi32(k, _mm256_set1_epi32(step[1])),
+        );
+        let m255 = _mm256_set1_epi32(255);
+        let fx = _mm256_and_si256(_mm256_srai_epi32::<8>(px), m255);
+        let fy = _mm256_and_si256(_mm256_srai_epi32::<8>(py), m255);
+        let w11 = _mm256_srli_epi32::<8>(_mm256_add_epi32(
+            _mm256_mullo_epi32(fx, fy),
+            _mm256_set1_epi32(128),
+        ));
+        let w00 = _mm256_sub_epi32(
+            _mm256_add_epi32(_mm256_set1_epi32(256), w11),
+            _mm256_add_epi32(fx, fy),
+        );
+        let w01 = _mm256_sub_epi32(fx, w11);
+        let w10 = _mm256_sub_epi32(fy, w11);
+        let sx = _mm256_srai_epi32::<16>(px);
+        let sy = _mm256_srai_epi32::<16>(py);
+        let b = _mm256_add_epi32(
+            _mm256_mullo_epi32(sy, _mm256_set1_epi32(stride as i32)),
+            _mm256_mullo_epi32(sx, _mm256_set1_epi32(3)),
+        );
+        let base = src.as_ptr() as *const i32;
+        let two = _mm256_set1_epi32(2);
+        let down = _mm256_set1_epi32(stride as i32);
+        // Four bytes at each pixel's offset: the left pixels as they are, the right ones
+        // loaded from one byte earlier and shifted (never past the image's last byte).
+        // SAFETY: the caller guarantees every offset + 5 lies in `src`.
+        let (p00, p01, p10, p11) = unsafe {
+            (
+                _mm256_i32gather_epi32::<1>(base, b),
+                _mm256_srli_epi32::<8>(_mm256_i32gather_epi32::<1>(base, _mm256_add_epi32(b, two))),
+                _mm256_i32gather_epi32::<1>(base, _mm256_add_epi32(b, down)),
+                _mm256_srli_epi32::<8>(_mm256_i32gather_epi32::<1>(
+                    base,
+                    _mm256_add_epi32(_mm256_add_epi32(b, down), two),
+                )),
+            )
+        };
+        let mrb = _mm256_set1_epi32(0x00ff_00ff);
+        let mut rb = _mm256_setzero_si256();
+        let mut g = _mm256_setzero_si256();
+        for (p, w) in [(p00, w00), (p01, w01), (p10, w10), (p11, w11)] {
+            rb = _mm256_add_epi32(rb, _mm256_mullo_epi32(_mm256_and_si256(p, mrb), w));
+            g = _mm256_add_epi32(
+                g,
+                _mm256_mullo_epi32(_mm256_and_si256(_mm256_srli_epi32::<8>(p), m255), w),
+            );
+        }
+        let rb = _mm256_and_si256(
+            _mm256_srli_epi32::<8>(_mm256_add_epi32(rb, _mm256_set1_epi32(0x0080_0080))),
+            mrb,
+        );
+        let g = _mm256_srli_epi32::<8>(_mm256_add_epi32(g, _mm256_set1_epi32(0x80)));
+        let (mut rbs, mut gs) = ([0u32; 8], [0u32; 8]);
+        // SAFETY: two 32-byte stores into 32-byte arrays.
+        unsafe {
+            _mm256_storeu_si256(rbs.as_mut_ptr().cast(), rb);
+            _mm256_storeu_si256(gs.as_mut_ptr().cast(), g);
+        }
+        for ((o, &rb), &g) in out.chunks_exact_mut(3).zip(&rbs).zip(&gs) {
+            o[0] = lut[(rb & 0xff) as usize];
+            o[1] = lut[g as usize];
+            o[2] = lut[(rb >> 16) as usize];
+        }
+    }
+}
+
 /// Writes a blended pixel through a camera's gain table.
 #[inline(always)]
 fn put(o: &mut [u8], lut: &[u8; 256], v: [u8; 3]) {
@@ -611,6 +708,8 @@ impl RemapTable {
         let width = self.width as usize;
         let luts = self.gain_tables();
         let blocks = &self.blocks;
+        #[cfg(target_arch = "x86_64")]
+        let avx2 = std::arch::is_x86_feature_detected!("avx2");
         out.par_chunks_mut(width * 3 * BLOCK as usize)
             .enumerate()
             .for_each(|(band, orows)| {
@@ -639,6 +738,13 @@ impl RemapTable {
                                 let stride = self.sources[camera as usize].0 as usize * 3;
                                 let lut = &luts[camera as usize];
                                 let (start, step) = row_start_step(&corners, j as u32);
+                                #[cfg(target_arch = "x86_64")]
+                                if avx2 && cols == BLOCK as usize {
+                                    // SAFETY: AVX2 is present; the build checked every
+                                    // 2 × 2 block this row reads to lie in the image.
+                                    unsafe { simd::smooth_row8(src, stride, start, step, lut, o) };
+                                    continue;
+                                }
                                 let (mut px, mut py) = (start[0], start[1]);
                                 for out_px in o.chunks_exact_mut(3) {
                                     let ((sx, sy), w) = fixed_tap(px, py);
