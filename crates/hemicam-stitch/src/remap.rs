@@ -704,12 +704,25 @@ impl RemapTable {
     /// # Panics
     /// If a frame is smaller than its camera's image.
     pub fn apply_into(&self, frames: &[&[u8]], background: [u8; 3], out: &mut [u8]) {
+        self.apply_blocked(frames, background, out, true);
+    }
+
+    /// [`RemapTable::apply_into`] without the SIMD path, whatever the CPU: what other
+    /// CPUs run, for the tests to compare.
+    #[doc(hidden)]
+    pub fn apply_into_scalar(&self, frames: &[&[u8]], background: [u8; 3], out: &mut [u8]) {
+        self.apply_blocked(frames, background, out, false);
+    }
+
+    fn apply_blocked(&self, frames: &[&[u8]], background: [u8; 3], out: &mut [u8], simd: bool) {
         self.check_frames(frames, out);
         let width = self.width as usize;
         let luts = self.gain_tables();
         let blocks = &self.blocks;
         #[cfg(target_arch = "x86_64")]
-        let avx2 = std::arch::is_x86_feature_detected!("avx2");
+        let avx2 = simd && std::arch::is_x86_feature_detected!("avx2");
+        #[cfg(not(target_arch = "x86_64"))]
+        let _ = simd;
         out.par_chunks_mut(width * 3 * BLOCK as usize)
             .enumerate()
             .for_each(|(band, orows)| {

@@ -259,6 +259,13 @@ fn blocked_table_stays_within_its_bound_of_the_exact_table() {
                 fast == slow,
                 "{proj:?}: the blocked loop differs from its taps"
             );
+            // The scalar path (what CPUs without AVX2 run) gives the same bytes.
+            let mut scalar = vec![0u8; fast.len()];
+            table.apply_into_scalar(&refs, [7, 8, 9], &mut scalar);
+            assert!(
+                scalar == slow,
+                "{proj:?}: the scalar loop differs from its taps"
+            );
             println!(
                 "{:?}…: {:.1} % interpolated, worst position {worst:.4} px",
                 format!("{proj:?}").chars().take(20).collect::<String>(),
