@@ -208,6 +208,12 @@ pub fn run(a: DemoArgs) -> Result<()> {
         resolution_analysis(&calibrated, &placement, &budget, &out)
     })?;
 
+    // 6. Live video: the moving scene through the placed rig, stitched frame after
+    // frame by the video pipeline with the calibrated rig.
+    let video = t.time("live video", || {
+        live_video(&scene, &actual, &calibrated, &budget, &out)
+    })?;
+
     let total_s = t_all.elapsed().as_secs_f64();
     let summary = json!({
         "scene": a.scene,
@@ -240,6 +246,11 @@ pub fn run(a: DemoArgs) -> Result<()> {
             "imager": r.name, "min_ppd": r.s.min_ppd, "max_ppd": r.s.max_ppd, "uniformity": r.s.uniformity,
             "blind_fraction": r.s.blind_fraction, "seam_parallax_px_1m": r.parallax.map(|p| p[0]), "seam_parallax_px_3m": r.parallax.map(|p| p[1]),
         })).collect::<Vec<_>>(),
+        "video": {
+            "frames": video.report.frames, "width": video.width, "height": video.height,
+            "frames_per_s": video.report.frames_per_s, "ms_per_frame": video.report.ms_per_frame,
+            "moving": video.moving,
+        },
         "timings_s": t.0.iter().map(|(n, s)| json!({"stage": n, "seconds": s})).collect::<Vec<_>>(),
         "total_s": total_s,
         "report": a.out.join("report.html"),
@@ -252,6 +263,7 @@ pub fn run(a: DemoArgs) -> Result<()> {
         &alpha,
         &stitched,
         &uniformity,
+        &video,
         &t,
         total_s,
     );
@@ -310,8 +322,87 @@ pub fn run(a: DemoArgs) -> Result<()> {
             100.0 * r.s.blind_fraction
         );
     }
+    println!(
+        "  live video  {} frames of {}×{} at {:.1} frames/s (render {:.1} ms, stitch {:.1} ms, encode {:.1} ms per frame); watch live: hemicam serve",
+        video.report.frames,
+        video.width,
+        video.height,
+        video.report.frames_per_s,
+        video.report.ms_per_frame.decode,
+        video.report.ms_per_frame.stitch,
+        video.report.ms_per_frame.encode
+    );
     println!("  report      {}", dir.join("report.html").display());
     Ok(())
+}
+
+/// What the live-video stage measured.
+struct LiveVideo {
+    report: crate::video::PipelineReport,
+    width: u32,
+    height: u32,
+    moving: bool,
+    /// Frames shown in the report: (path, caption).
+    shown: Vec<(String, String)>,
+}
+
+/// The moving scene through the placed rig, `video/NNNNNN.jpg` at the demo's panorama
+/// width, by the video pipeline.
+fn live_video(
+    scene: &Scene,
+    actual: &Rig,
+    calibrated: &Rig,
+    budget: &Budget,
+    out: &OutputDir,
+) -> Result<LiveVideo> {
+    let frames: u64 = if budget.shrink > 1 { 30 } else { 90 };
+    let fps = 30.0;
+    let width = Projection::native_equirect_width(calibrated) / budget.shrink;
+    let projection = Projection::rig_equirect(calibrated, width);
+    let table = RemapTable::build(calibrated, &projection);
+    let (w, h) = (table.width, table.height);
+    let mut stitcher = crate::video::Stitcher::new(table, Vec::new());
+    let source = Box::new(crate::video::SimSource::from_scene(actual, scene, fps));
+    let dir = out.path("video")?;
+    let gpano = Some(hemicam_io::images::GPano {
+        full_width: w,
+        full_height: w / 2,
+        top: 0,
+    });
+    let sink = Box::new(crate::video::ImageSequenceSink::create(
+        &dir,
+        true,
+        (w, h),
+        gpano,
+    )?);
+    let report = crate::video::run_pipeline(
+        source,
+        &mut stitcher,
+        sink,
+        actual.cameras.len(),
+        &crate::video::PipelineOptions {
+            max_frames: Some(frames),
+            realtime: false,
+            looping: false,
+            progress: false,
+        },
+    )?;
+    let shown = [0, frames / 3, 2 * frames / 3]
+        .iter()
+        .map(|&k| {
+            (
+                format!("video/{k:06}.jpg"),
+                format!("frame {k} (t = {:.2} s)", k as f64 / fps),
+            )
+        })
+        .collect();
+    Ok(LiveVideo {
+        report,
+        width: w,
+        height: h,
+        moving: scene.is_animated(),
+        shown,
+    })
 }
 
 /// Calibrates each distinct lens of the rig (the centre camera's, a side camera's) from
@@ -930,6 +1021,7 @@ impl Report {
         alpha: &AlphaResult,
         st: &Stitched,
         uni: &Uniformity,
+        video: &LiveVideo,
         t: &Timings,
         total_s: f64,
     ) -> String {
@@ -1110,6 +1202,22 @@ impl Report {
             h.push_str(&img(&r.maps[1], &format!("{}: along elevation", r.name)));
         }
         h.push_str("</div>");
+        // Live video.
+        h.push_str(&format!(
+            "<h2>5 · Live video</h2><p>{} frames of the scene{} through the placed rig (one pinhole sample per pixel, only what moves re-traced each frame), stitched at {}×{} with the calibrated rig by the video pipeline (reader, stitcher and writer threads, bounded): <b>{:.1} frames/s</b> here, per frame {:.1} ms rendering, {:.1} ms stitching, {:.1} ms encoding (the stages overlap). Watch it live in a browser with <code>hemicam serve --rig rig-calibrated.toml</code>.</p><div class=grid3>",
+            video.report.frames,
+            if video.moving { "" } else { " (which has no moving objects)" },
+            video.width,
+            video.height,
+            video.report.frames_per_s,
+            video.report.ms_per_frame.decode,
+            video.report.ms_per_frame.stitch,
+            video.report.ms_per_frame.encode
+        ));
+        for (src, caption) in &video.shown {
+            h.push_str(&img(src, caption));
+        }
+        h.push_str("</div>");
         // Timings.
         h.push_str("<h2>Timings</h2><table><tr><th>stage</th><th>seconds</th></tr>");
         for (n, s) in &t.0 {
@@ -1118,7 +1226,7 @@ impl Report {
         h.push_str(&format!(
             "<tr><td><b>total</b></td><td><b>{total_s:.1}</b></td></tr></table>"
         ));
-        h.push_str("<h2>Files</h2><p><code>rig-ideal.toml</code>, <code>rig-actual.toml</code> (the truth after the placement loop is not written: it is the simulator's secret), <code>rig-calibrated.toml</code> with <code>alpha/camK.exr</code>, <code>frames/camK.png</code>, <code>panorama/</code>, <code>uniformity/</code>, <code>summary.json</code>.</p>");
+        h.push_str("<h2>Files</h2><p><code>rig-ideal.toml</code>, <code>rig-actual.toml</code> (the truth after the placement loop is not written: it is the simulator's secret), <code>rig-calibrated.toml</code> with <code>alpha/camK.exr</code>, <code>frames/camK.png</code>, <code>panorama/</code>, <code>uniformity/</code>, <code>video/</code> (the live frames), <code>summary.json</code>.</p>");
         h.push_str("<footer>Made by <code>hemicam demo</code>.</footer></main></body></html>\n");
         h
     }

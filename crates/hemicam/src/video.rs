@@ -403,7 +403,8 @@ impl SimSource {
             ),
             };
         let t = Instant::now();
-        let live = hemicam_sim::LiveScene::new(rig, &scene, 1.0);
+        let source = SimSource::from_scene(rig, &scene, fps);
+        let live = &source.live;
         eprintln!(
             "live simulator: sim:{spec} ready in {:.1} s ({:.1} % of the pixels can see motion)",
             t.elapsed().as_secs_f64(),
@@ -415,10 +416,18 @@ impl SimSource {
                     .sum::<f64>()
         );
         Ok(SimSource {
-            live,
-            fps,
             name: spec.to_string(),
+            ..source
         })
+    }
+
+    /// The live simulator of an ordinary scene through `rig`, quietly.
+    pub fn from_scene(rig: &Rig, scene: &hemicam_sim::Scene, fps: f64) -> Self {
+        SimSource {
+            live: hemicam_sim::LiveScene::new(rig, scene, 1.0),
+            fps,
+            name: "scene".into(),
+        }
     }
 }
 

@@ -42,12 +42,19 @@ fn quick_demo_writes_a_complete_report_whose_figures_follow_the_inputs() {
     for l in &links {
         let p = d.join("a").join(l);
         assert!(p.is_file(), "report links to missing {l}");
-        if l.ends_with(".png") {
+        if l.ends_with(".png") || l.ends_with(".jpg") {
             let img = image::open(&p).unwrap_or_else(|e| panic!("{l}: {e}"));
             assert!(img.width() > 10 && img.height() > 10, "{l}");
         }
     }
-    for section in ["Design", "Placement", "Panoramas", "uniformly", "Timings"] {
+    for section in [
+        "Design",
+        "Placement",
+        "Panoramas",
+        "uniformly",
+        "Live video",
+        "Timings",
+    ] {
         assert!(html.contains(section), "no {section} section");
     }
     let a = summary(&d.join("a"));
@@ -58,6 +65,23 @@ fn quick_demo_writes_a_complete_report_whose_figures_follow_the_inputs() {
     assert!((tilt - 40.897).abs() < 0.01, "{tilt}");
     let uni = &a["uniformity"];
     assert!(uni[0]["blind_fraction"].as_f64().unwrap() < 0.01);
+    // The live video: every frame written, the lobby's sphere moving between them.
+    let v = &a["video"];
+    assert_eq!(v["frames"], 30);
+    assert_eq!(v["moving"], true);
+    let frame = |k: u32| {
+        image::open(d.join(format!("a/video/{k:06}.jpg")))
+            .unwrap()
+            .to_rgb8()
+    };
+    let (f0, f29) = (frame(0), frame(29));
+    assert_eq!(f0.width() as u64, v["width"].as_u64().unwrap());
+    let moved = f0
+        .pixels()
+        .zip(f29.pixels())
+        .filter(|(p, q)| p.0.iter().zip(q.0).any(|(x, y)| x.abs_diff(y) > 60))
+        .count();
+    assert!(moved > 100, "the live frames do not change: {moved}");
     // …and follow the inputs: a larger misplacement changes the placement figures and
     // the stitched panorama's.
     ok(&hemicam(
