@@ -186,3 +186,181 @@ pub fn fails_last(out: &Output, needles: &[&str]) {
         assert!(last.contains(n), "error {last:?} does not mention {n:?}");
     }
 }
+
+use serde_json::{json, Value};
+use std::time::{Duration, Instant};
+
+/// A chromedriver and one headless Chromium session (W3C WebDriver over HTTP).
+pub struct Driver {
+    child: std::process::Child,
+    addr: std::net::SocketAddr,
+    session: String,
+}
+
+impl Drop for Driver {
+    fn drop(&mut self) {
+        let _ = http(
+            self.addr,
+            "DELETE",
+            &format!("/session/{}", self.session),
+            None,
+        );
+        let _ = self.child.kill();
+        let _ = self.child.wait();
+    }
+}
+
+pub fn free_port() -> u16 {
+    std::net::TcpListener::bind("127.0.0.1:0")
+        .unwrap()
+        .local_addr()
+        .unwrap()
+        .port()
+}
+
+pub fn call(addr: std::net::SocketAddr, method: &str, path: &str, body: Option<Value>) -> Value {
+    let text = body.map(|b| b.to_string());
+    let (status, head, bytes) = http(addr, method, path, text.as_deref());
+    let v: Value =
+        serde_json::from_slice(&bytes).unwrap_or_else(|e| panic!("{method} {path}: {e}: {head}"));
+    assert_eq!(status, 200, "{method} {path}: {v}");
+    v["value"].clone()
+}
+
+impl Driver {
+    pub fn start() -> Driver {
+        let driver = std::env::var("CHROMEDRIVER").unwrap_or_else(|_| "chromedriver".into());
+        let port = free_port();
+        let child = std::process::Command::new(&driver)
+            .arg(format!("--port={port}"))
+            .stdout(std::process::Stdio::null())
+            .stderr(std::process::Stdio::null())
+            .spawn()
+            .unwrap_or_else(|e| {
+                panic!("{driver}: {e} (install Debian's chromium and chromium-driver)")
+            });
+        let addr: std::net::SocketAddr = format!("127.0.0.1:{port}").parse().unwrap();
+        let t = Instant::now();
+        while std::net::TcpStream::connect(addr).is_err() {
+            assert!(
+                t.elapsed() < Duration::from_secs(30),
+                "chromedriver did not start"
+            );
+            std::thread::sleep(Duration::from_millis(100));
+        }
+        let binary = std::env::var("CHROMIUM").unwrap_or_else(|_| "/usr/bin/chromium".into());
+        let caps = json!({"capabilities": {"alwaysMatch": {
+            "browserName": "chrome",
+            "goog:chromeOptions": {
+                "binary": binary,
+                "args": ["--headless=new", "--no-sandbox", "--disable-dev-shm-usage",
+                         "--use-angle=swiftshader", "--enable-unsafe-swiftshader",
+                         "--window-size=1200,700", "--hide-scrollbars"]
+            }
+        }}});
+        let v = call(addr, "POST", "/session", Some(caps));
+        let session = v["sessionId"].as_str().expect("session id").to_string();
+        Driver {
+            child,
+            addr,
+            session,
+        }
+    }
+
+    pub fn cmd(&self, method: &str, what: &str, body: Option<Value>) -> Value {
+        call(
+            self.addr,
+            method,
+            &format!("/session/{}/{what}", self.session),
+            body,
+        )
+    }
+
+    pub fn js(&self, script: &str) -> Value {
+        self.cmd(
+            "POST",
+            "execute/sync",
+            Some(json!({"script": script, "args": []})),
+        )
+    }
+
+    /// Waits until `script` returns true.
+    pub fn wait_for(&self, script: &str, what: &str) {
+        let t = Instant::now();
+        while self.js(script) != Value::Bool(true) {
+            let state = self.js("return JSON.stringify(window.hemicam ? {mode: hemicam.mode, got: hemicam.framesReceived, drawn: hemicam.framesDrawn, error: hemicam.error} : {result: window.result, error: window.error})");
+            assert!(
+                t.elapsed() < Duration::from_secs(90),
+                "timed out waiting for {what}: {state}"
+            );
+            std::thread::sleep(Duration::from_millis(250));
+        }
+    }
+
+    /// The canvas as a 48 × 27 grid of RGB samples, read back from WebGL.
+    pub fn samples(&self) -> Vec<[u8; 3]> {
+        let v = self.js(
+            "const c = document.querySelector('canvas');
+             const g = c.getContext('webgl2');
+             const px = new Uint8Array(4);
+             const out = [];
+             for (let j = 0; j < 27; j++) for (let i = 0; i < 48; i++) {
+               g.readPixels(Math.floor((i + 0.5) * c.width / 48), Math.floor((j + 0.5) * c.height / 27), 1, 1, g.RGBA, g.UNSIGNED_BYTE, px);
+               out.push([px[0], px[1], px[2]]);
+             }
+             return out;",
+        );
+        v.as_array()
+            .expect("samples")
+            .iter()
+            .map(|p| {
+                let a = p.as_array().unwrap();
+                [0, 1, 2].map(|k| a[k].as_u64().unwrap() as u8)
+            })
+            .collect()
+    }
+
+    /// Saves a screenshot as DIR/viewer-NAME.png when HEMICAM_SCREENSHOTS=DIR.
+    pub fn screenshot(&self, name: &str) {
+        if let Ok(dir) = std::env::var("HEMICAM_SCREENSHOTS") {
+            let png = self.cmd("GET", "screenshot", None);
+            let bytes = base64_decode(png.as_str().expect("base64 PNG"));
+            std::fs::write(format!("{dir}/viewer-{name}.png"), bytes).unwrap();
+        }
+    }
+
+    pub fn click(&self, css: &str) {
+        let el = self.cmd(
+            "POST",
+            "element",
+            Some(json!({"using": "css selector", "value": css})),
+        );
+        let id = el["element-6066-11e4-a52e-4f735466cecf"]
+            .as_str()
+            .expect("element")
+            .to_string();
+        self.cmd("POST", &format!("element/{id}/click"), Some(json!({})));
+    }
+}
+
+pub fn base64_decode(s: &str) -> Vec<u8> {
+    let val = |c: u8| match c {
+        b'A'..=b'Z' => c - b'A',
+        b'a'..=b'z' => c - b'a' + 26,
+        b'0'..=b'9' => c - b'0' + 52,
+        b'+' => 62,
+        _ => 63,
+    };
+    let clean: Vec<u8> = s
+        .bytes()
+        .filter(|&c| c != b'=' && !c.is_ascii_whitespace())
+        .collect();
+    let mut out = Vec::with_capacity(clean.len() * 3 / 4);
+    for chunk in clean.chunks(4) {
+        let v: Vec<u32> = chunk.iter().map(|&c| val(c) as u32).collect();
+        let n = v.iter().fold(0u32, |acc, &x| acc << 6 | x) << (6 * (4 - v.len()));
+        let bytes = [(n >> 16) as u8, (n >> 8) as u8, n as u8];
+        out.extend_from_slice(&bytes[..v.len() - 1]);
+    }
+    out
+}
