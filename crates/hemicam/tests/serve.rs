@@ -175,3 +175,48 @@ fn clients_share_the_stream_and_a_stalled_one_is_dropped() {
     let grown = v["rss_mb_with_clients"].as_f64().unwrap() - v["rss_mb_alone"].as_f64().unwrap();
     assert!(grown < 64.0, "memory grew by {grown:.0} MB: {v}");
 }
+
+#[test]
+fn stitch_video_streams_frame_folders_to_the_live_server() {
+    // `stitch --video DIR --out http://…`: the server as a sink, the folder played in a
+    // loop at --fps.
+    let d = tempfile::tempdir().unwrap();
+    ok(&hemicam(&["rig", "--out", "rig.toml"], d.path()));
+    ok(&hemicam(
+        &[
+            "simulate",
+            "--rig",
+            "rig.toml",
+            "--samples",
+            "1",
+            "--pinhole",
+            "--no-truth",
+            "--frames",
+            "3",
+            "--out",
+            "seq",
+        ],
+        d.path(),
+    ));
+    let server = spawn_server(
+        &[
+            "stitch",
+            "--rig",
+            "rig.toml",
+            "--video",
+            "seq",
+            "--stream-width",
+            "800",
+            "--out",
+            "http://127.0.0.1:0",
+        ],
+        d.path(),
+    );
+    let (_, _, rig) = http(server.addr, "GET", "/api/rig", None);
+    let rig: serde_json::Value = serde_json::from_slice(&rig).unwrap();
+    assert_eq!(rig["panorama"]["stream_width"], 800);
+    // More frames than the folder holds: it loops.
+    let (status, head, jpeg) = http(server.addr, "GET", "/api/frame.jpg?after=5", None);
+    assert_eq!(status, 200, "{head}");
+    assert_eq!(decode(&jpeg).width(), 800);
+}

@@ -52,9 +52,16 @@ impl Drop for Server {
 
 /// Starts `hemicam serve --addr 127.0.0.1:0 ARGS` in `dir` and waits for its address.
 pub fn serve(args: &[&str], dir: &Path) -> Server {
+    let mut all = vec!["serve", "--addr", "127.0.0.1:0"];
+    all.extend_from_slice(args);
+    spawn_server(&all, dir)
+}
+
+/// Starts `hemicam ARGS` (which serves HTTP) in `dir` and waits for the address it
+/// prints.
+pub fn spawn_server(args: &[&str], dir: &Path) -> Server {
     use std::io::BufRead;
     let mut child = Command::new(env!("CARGO_BIN_EXE_hemicam"))
-        .args(["serve", "--addr", "127.0.0.1:0"])
         .args(args)
         .current_dir(dir)
         .stderr(std::process::Stdio::piped())
