@@ -95,11 +95,7 @@ pub fn video(
     let (w, h) = (table.width, table.height);
     let mut stitcher = Stitcher::new(table, Vec::new());
     let source = video::open_source(&input.to_string_lossy(), &rig, fps)?;
-    let gpano = Some(hemicam_io::images::GPano {
-        full_width: w,
-        full_height: w / 2,
-        top: 0,
-    });
+    let gpano = crate::cmd_stitch::gpano_of(&projection);
     let sink = Box::new(video::ImageSequenceSink::create(
         &output,
         jpeg,

@@ -323,14 +323,12 @@ pub fn run(a: DemoArgs) -> Result<()> {
         );
     }
     println!(
-        "  live video  {} frames of {}×{} at {:.1} frames/s (render {:.1} ms, stitch {:.1} ms, encode {:.1} ms per frame); watch live: hemicam serve",
+        "  live video  {} frames of {}×{} at {:.1} frames/s ({} per frame); watch live: hemicam serve",
         video.report.frames,
         video.width,
         video.height,
         video.report.frames_per_s,
-        video.report.ms_per_frame.decode,
-        video.report.ms_per_frame.stitch,
-        video.report.ms_per_frame.encode
+        video.report.stages("render")
     );
     println!("  report      {}", dir.join("report.html").display());
     Ok(())
@@ -364,11 +362,7 @@ fn live_video(
     let mut stitcher = crate::video::Stitcher::new(table, Vec::new());
     let source = Box::new(crate::video::SimSource::from_scene(actual, scene, fps));
     let dir = out.path("video")?;
-    let gpano = Some(hemicam_io::images::GPano {
-        full_width: w,
-        full_height: w / 2,
-        top: 0,
-    });
+    let gpano = crate::cmd_stitch::gpano_of(&projection);
     let sink = Box::new(crate::video::ImageSequenceSink::create(
         &dir,
         true,
@@ -1204,15 +1198,13 @@ impl Report {
         h.push_str("</div>");
         // Live video.
         h.push_str(&format!(
-            "<h2>5 · Live video</h2><p>{} frames of the scene{} through the placed rig (one pinhole sample per pixel, only what moves re-traced each frame), stitched at {}×{} with the calibrated rig by the video pipeline (reader, stitcher and writer threads, bounded): <b>{:.1} frames/s</b> here, per frame {:.1} ms rendering, {:.1} ms stitching, {:.1} ms encoding (the stages overlap). Watch it live in a browser with <code>hemicam serve --rig rig-calibrated.toml</code>.</p><div class=grid3>",
+            "<h2>5 · Live video</h2><p>{} frames of the scene{} through the placed rig (one pinhole sample per pixel, only what moves re-traced each frame), stitched at {}×{} with the calibrated rig by the video pipeline (reader, stitcher and writer threads, bounded): <b>{:.1} frames/s</b> here; per frame {} (the stages overlap). Watch it live in a browser with <code>hemicam serve --rig rig-calibrated.toml</code>.</p><div class=grid3>",
             video.report.frames,
             if video.moving { "" } else { " (which has no moving objects)" },
             video.width,
             video.height,
             video.report.frames_per_s,
-            video.report.ms_per_frame.decode,
-            video.report.ms_per_frame.stitch,
-            video.report.ms_per_frame.encode
+            video.report.stages("render")
         ));
         for (src, caption) in &video.shown {
             h.push_str(&img(src, caption));

@@ -106,12 +106,10 @@ pub fn run(a: ServeArgs) -> Result<()> {
         },
     )?;
     eprintln!(
-        "{}: {:.1} frames/s (per frame: source {:.1} ms, stitch {:.1} ms, encode {:.1} ms)",
+        "{}: {:.1} frames/s (per frame: {})",
         report.output,
         report.frames_per_s,
-        report.ms_per_frame.decode,
-        report.ms_per_frame.stitch,
-        report.ms_per_frame.encode
+        report.stages("source")
     );
     Ok(())
 }

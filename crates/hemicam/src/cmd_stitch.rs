@@ -170,14 +170,7 @@ pub fn run(a: StitchArgs) -> Result<()> {
         height: h,
         data: out.chunks_exact(3).map(|c| [c[0], c[1], c[2]]).collect(),
     };
-    let gpano = match projection {
-        Projection::Equirect { width, .. } => Some(hemicam_io::images::GPano {
-            full_width: width,
-            full_height: width / 2,
-            top: 0,
-        }),
-        _ => None,
-    };
+    let gpano = gpano_of(&projection);
     if let (
         true,
         Projection::Pyramid {
@@ -403,14 +396,7 @@ fn run_video(
     let (w, h) = (table.width, table.height);
     let comps = compensators(&a.rig, rig, a.mixing, a.window, &table)?;
     let mut stitcher = crate::video::Stitcher::new(table, comps);
-    let gpano = match projection {
-        Projection::Equirect { width, .. } => Some(hemicam_io::images::GPano {
-            full_width: width,
-            full_height: width / 2,
-            top: 0,
-        }),
-        _ => None,
-    };
+    let gpano = gpano_of(&projection);
     let live = matches!(kind, SinkKind::Server(_));
     let sink: Box<dyn crate::video::Sink> = match &kind {
         SinkKind::Frames(dir) => Box::new(crate::video::ImageSequenceSink::create(
@@ -450,7 +436,7 @@ fn run_video(
         },
     )?;
     eprintln!(
-        "{}{}: {:.1} frames/s (per frame: decode {:.1} ms, stitch {:.1} ms, encode {:.1} ms)",
+        "{}{}: {:.1} frames/s (per frame: {})",
         report.output,
         if report.interrupted {
             " (stopped by Ctrl-C)"
@@ -458,9 +444,20 @@ fn run_video(
             ""
         },
         report.frames_per_s,
-        report.ms_per_frame.decode,
-        report.ms_per_frame.stitch,
-        report.ms_per_frame.encode
+        report.stages("decode")
     );
     Ok(())
+}
+
+/// Where an equirectangular output sits in the full sphere (it starts at the zenith),
+/// for GPano XMP; `None` for other projections.
+pub fn gpano_of(projection: &Projection) -> Option<hemicam_io::images::GPano> {
+    match *projection {
+        Projection::Equirect { width, .. } => Some(hemicam_io::images::GPano {
+            full_width: width,
+            full_height: width / 2,
+            top: 0,
+        }),
+        _ => None,
+    }
 }

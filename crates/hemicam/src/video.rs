@@ -696,6 +696,18 @@ pub struct PipelineReport {
     pub output: String,
 }
 
+impl PipelineReport {
+    /// "decode 1.2 ms, stitch 3.4 ms, encode 5.6 ms" per frame, naming the first stage
+    /// `first` (decoding files, or rendering for the simulator).
+    pub fn stages(&self, first: &str) -> String {
+        let m = &self.ms_per_frame;
+        format!(
+            "{first} {:.1} ms, stitch {:.1} ms, encode {:.1} ms",
+            m.decode, m.stitch, m.encode
+        )
+    }
+}
+
 struct Captured {
     index: u64,
     at: Instant,

@@ -56,22 +56,27 @@ fn viewer_shows_the_live_panorama_and_follows_the_mouse() {
         &format!("return hemicam.seq > {}", seq0 + 5),
         "newer frames",
     );
-    let (_, _, a) = http(server.addr, "GET", "/api/frame.jpg", None);
+    // Two of the server's frames ten apart (counted from the first one's own sequence
+    // number: the page may lag the server).
+    let (_, head, a) = http(server.addr, "GET", "/api/frame.jpg", None);
+    let seq_a: u64 = head
+        .lines()
+        .find_map(|l| l.strip_prefix("X-Frame-Seq: "))
+        .expect("X-Frame-Seq")
+        .trim()
+        .parse()
+        .unwrap();
     let (_, _, b) = http(
         server.addr,
         "GET",
-        &format!("/api/frame.jpg?after={}", seq0 + 15),
+        &format!("/api/frame.jpg?after={}", seq_a + 10),
         None,
     );
     let (ia, ib) = (
         image::load_from_memory(&a).unwrap().to_rgb8(),
         image::load_from_memory(&b).unwrap().to_rgb8(),
     );
-    let moved = ia
-        .pixels()
-        .zip(ib.pixels())
-        .filter(|(p, q)| p.0.iter().zip(q.0).any(|(x, y)| x.abs_diff(y) > 40))
-        .count();
+    let moved = pixels_differing(&ia, &ib, 40);
     assert!(
         moved > 200,
         "the stream's frames do not change: {moved} pixels"

@@ -1,7 +1,7 @@
 //! `hemicam demo --quick`: the whole pipeline, its report and its summary.
 
 mod common;
-use common::{fails, hemicam, ok};
+use common::{fails, hemicam, ok, pixels_differing};
 
 use std::path::Path;
 
@@ -76,11 +76,7 @@ fn quick_demo_writes_a_complete_report_whose_figures_follow_the_inputs() {
     };
     let (f0, f29) = (frame(0), frame(29));
     assert_eq!(f0.width() as u64, v["width"].as_u64().unwrap());
-    let moved = f0
-        .pixels()
-        .zip(f29.pixels())
-        .filter(|(p, q)| p.0.iter().zip(q.0).any(|(x, y)| x.abs_diff(y) > 60))
-        .count();
+    let moved = pixels_differing(&f0, &f29, 60);
     assert!(moved > 100, "the live frames do not change: {moved}");
     // …and follow the inputs: a larger misplacement changes the placement figures and
     // the stitched panorama's.

@@ -1,7 +1,7 @@
 //! `hemicam stitch` as a user runs it.
 
 mod common;
-use common::{fails, hemicam, ok};
+use common::{fails, hemicam, ok, rig_and_renders};
 
 use std::path::Path;
 use std::process::Output;
@@ -17,21 +17,7 @@ fn stitch(d: &Path, extra: &[&str]) -> Output {
 fn stitches_projections_and_refuses_bad_frames() {
     let dir = tempfile::tempdir().unwrap();
     let d = dir.path();
-    ok(&hemicam(&["rig", "--out", "rig.toml"], d));
-    ok(&hemicam(
-        &[
-            "simulate",
-            "--rig",
-            "rig.toml",
-            "--samples",
-            "1",
-            "--pinhole",
-            "--no-truth",
-            "--out",
-            "f",
-        ],
-        d,
-    ));
+    rig_and_renders(d, "f", &[]);
     ok(&stitch(d, &["--out", "pano.png"]));
     let p = image::open(d.join("pano.png")).unwrap();
     // Native: 2π·f_s wide, 360° × 70° of elevation (20° … 90°).

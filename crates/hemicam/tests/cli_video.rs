@@ -1,31 +1,13 @@
 //! `hemicam stitch --video`: streams in, panoramas out.
 
 mod common;
-use common::{fails, fails_last, hemicam, ok};
+use common::{fails, fails_last, hemicam, ok, rig_and_renders};
 
 use std::path::Path;
 
 /// A rig and a 4-frame sequence of the moving lobby in `d/seq`.
 fn setup(d: &Path) {
-    ok(&hemicam(&["rig", "--out", "rig.toml"], d));
-    ok(&hemicam(
-        &[
-            "simulate",
-            "--rig",
-            "rig.toml",
-            "--samples",
-            "1",
-            "--pinhole",
-            "--no-truth",
-            "--frames",
-            "4",
-            "--fps",
-            "10",
-            "--out",
-            "seq",
-        ],
-        d,
-    ));
+    rig_and_renders(d, "seq", &["--frames", "4", "--fps", "10"]);
 }
 
 fn video(d: &Path, source: &str, out: &str, extra: &[&str]) -> std::process::Output {

@@ -86,21 +86,7 @@ fn pyramid_glb_passes_the_validator_and_renders_in_three_js() {
     );
     let dir = tempfile::tempdir().unwrap();
     let d = dir.path();
-    ok(&hemicam(&["rig", "--out", "rig.toml"], d));
-    ok(&hemicam(
-        &[
-            "simulate",
-            "--rig",
-            "rig.toml",
-            "--samples",
-            "1",
-            "--pinhole",
-            "--no-truth",
-            "--out",
-            "f",
-        ],
-        d,
-    ));
+    rig_and_renders(d, "f", &[]);
     ok(&hemicam(
         &[
             "stitch",

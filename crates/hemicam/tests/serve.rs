@@ -49,11 +49,7 @@ fn serve_api_streams_the_live_panorama() {
     assert_eq!(status, 200);
     let (ia, ib) = (decode(&a), decode(&b));
     assert_eq!(ia.dimensions(), (sw, sh));
-    let differ = ia
-        .pixels()
-        .zip(ib.pixels())
-        .filter(|(p, q)| p.0.iter().zip(q.0).any(|(x, y)| x.abs_diff(y) > 40))
-        .count();
+    let differ = pixels_differing(&ia, &ib, 40);
     assert!(
         differ > 200,
         "frames 11 apart differ in only {differ} pixels"
@@ -181,23 +177,7 @@ fn stitch_video_streams_frame_folders_to_the_live_server() {
     // `stitch --video DIR --out http://…`: the server as a sink, the folder played in a
     // loop at --fps.
     let d = tempfile::tempdir().unwrap();
-    ok(&hemicam(&["rig", "--out", "rig.toml"], d.path()));
-    ok(&hemicam(
-        &[
-            "simulate",
-            "--rig",
-            "rig.toml",
-            "--samples",
-            "1",
-            "--pinhole",
-            "--no-truth",
-            "--frames",
-            "3",
-            "--out",
-            "seq",
-        ],
-        d.path(),
-    ));
+    rig_and_renders(d.path(), "seq", &["--frames", "3"]);
     let server = spawn_server(
         &[
             "stitch",

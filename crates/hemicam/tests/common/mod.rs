@@ -14,6 +14,34 @@ pub fn hemicam(args: &[&str], dir: &Path) -> Output {
         .expect("hemicam runs")
 }
 
+/// The prototype rig as `rig.toml` in `dir`, and its seven cameras' quick pinhole
+/// renders of the lobby (one sample, no truth) in `dir/out`; `extra` adds `simulate`
+/// options (`--frames 4` for a sequence).
+pub fn rig_and_renders(dir: &Path, out: &str, extra: &[&str]) {
+    ok(&hemicam(&["rig", "--out", "rig.toml"], dir));
+    let mut args = vec![
+        "simulate",
+        "--rig",
+        "rig.toml",
+        "--samples",
+        "1",
+        "--pinhole",
+        "--no-truth",
+        "--out",
+        out,
+    ];
+    args.extend_from_slice(extra);
+    ok(&hemicam(&args, dir));
+}
+
+/// Pixels of two same-size images that differ by more than `by` in some channel.
+pub fn pixels_differing(a: &image::RgbImage, b: &image::RgbImage, by: u8) -> usize {
+    a.pixels()
+        .zip(b.pixels())
+        .filter(|(p, q)| p.0.iter().zip(q.0).any(|(x, y)| x.abs_diff(y) > by))
+        .count()
+}
+
 /// Asserts success; returns stdout.
 pub fn ok(out: &Output) -> String {
     assert!(
