@@ -1198,7 +1198,7 @@ impl Report {
         h.push_str("</div>");
         // Live video.
         h.push_str(&format!(
-            "<h2>5 · Live video</h2><p>{} frames of the scene{} through the placed rig (one pinhole sample per pixel, only what moves re-traced each frame), stitched at {}×{} with the calibrated rig by the video pipeline (reader, stitcher and writer threads, bounded): <b>{:.1} frames/s</b> here; per frame {} (the stages overlap). Watch it live in a browser with <code>hemicam serve --rig rig-calibrated.toml</code>.</p><div class=grid3>",
+            "<h2>5 · Live video</h2><p>{} frames of the scene{} through the placed rig (one pinhole sample per pixel, only what moves re-traced each frame), stitched at {}×{} with the calibrated rig by the video pipeline (reader, stitcher and writer threads, bounded): <b>{:.1} frames/s</b> here; per frame {} (the stages overlap). Watch it live in a browser with <code>hemicam serve --rig rig-calibrated.toml</code>.</p><div>",
             video.report.frames,
             if video.moving { "" } else { " (which has no moving objects)" },
             video.width,
