@@ -108,41 +108,37 @@ impl LiveScene {
                     .srgb8_interleaved()
             })
             .collect();
-        // Ray origins lie on the mirrors or at the camera centres: their distance from O
-        // bounds the parallax against the nearest point an object can come to.
+        // Ray origins lie on the mirrors or at the camera centres: the farthest of those
+        // from O (the mirrors are convex polygons, so their corners bound them; a
+        // thousandth of a millimetre covers the step off the mirror) bounds the
+        // parallax against the nearest point an object can come to.
         let nearest = sweeps
             .iter()
             .map(|s| s.orbit.radius_mm.hypot(s.orbit.height_mm) - s.bound)
             .fold(f64::INFINITY, f64::min);
-        let mut parallax = 0.0f64;
+        let far = rig
+            .cameras
+            .iter()
+            .map(|c| c.rig_from_cam.translation.norm())
+            .chain(
+                (0..rig.faces()).flat_map(|f| rig.prism.face_polygon(f).map(|p| p.coords.norm())),
+            )
+            .fold(0.0, f64::max)
+            + 1e-3;
+        let parallax = if !nearest.is_finite() {
+            0.0
+        } else if far >= nearest {
+            std::f64::consts::PI
+        } else {
+            (far / nearest).asin()
+        };
+        let bands: Vec<(f64, f64)> = sweeps.iter().map(|s| s.band(parallax)).collect();
         let candidates = rig
             .cameras
             .iter()
             .map(|cam| {
                 let px = PinholePixels::new(cam, rig, exposure);
                 let (w, h) = (cam.intrinsics.width, cam.intrinsics.height);
-                let offsets: Vec<f64> = (0..h)
-                    .into_par_iter()
-                    .map(|y| {
-                        (0..w)
-                            .map(|x| px.path(x, y).origin.coords.norm())
-                            .fold(0.0, f64::max)
-                    })
-                    .collect();
-                let far = offsets.iter().copied().fold(0.0, f64::max);
-                if nearest.is_finite() {
-                    parallax = parallax.max(if far >= nearest {
-                        std::f64::consts::PI
-                    } else {
-                        (far / nearest).asin()
-                    });
-                }
-                (px, w, h)
-            })
-            .collect::<Vec<_>>()
-            .into_iter()
-            .map(|(px, w, h)| {
-                let bands: Vec<(f64, f64)> = sweeps.iter().map(|s| s.band(parallax)).collect();
                 let rows: Vec<Vec<(u16, u32, f64)>> = (0..h)
                     .into_par_iter()
                     .map(|y| {
