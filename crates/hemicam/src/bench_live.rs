@@ -224,16 +224,11 @@ pub fn serve(clients: usize, seconds: f64, stream_width: u32, json: bool) -> Res
     };
     let table = RemapTable::build(&rig, &projection);
     let pano = (table.width, table.height);
-    let stream = crate::cmd_serve::stream_size(pano, stream_width);
-    let hub = crate::server::Hub::new(crate::server::rig_json(&rig, pano, stream, min_elevation));
-    let addr = crate::server::start("127.0.0.1:0", hub.clone())?;
+    let (addr, sink) =
+        crate::server::start_live("127.0.0.1:0", &rig, pano, min_elevation, stream_width, 80)?;
+    let (hub, stream) = (sink.hub().clone(), sink.stream_size());
     let source = video::open_source("sim:lobby", &rig, 30.0)?;
-    let sink = Box::new(crate::server::ServerSink::new(
-        hub.clone(),
-        pano,
-        stream,
-        80,
-    ));
+    let sink = Box::new(sink);
     let cameras = rig.cameras.len();
     let pipeline = std::thread::spawn(move || {
         let mut stitcher = Stitcher::new(table, Vec::new());

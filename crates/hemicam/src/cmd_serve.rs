@@ -40,15 +40,6 @@ pub struct ServeArgs {
     max_frames: Option<u64>,
 }
 
-/// The stream's size for a panorama of `pano` and a requested width (0: unchanged).
-pub fn stream_size(pano: (u32, u32), width: u32) -> (u32, u32) {
-    if width == 0 || width >= pano.0 {
-        return pano;
-    }
-    let h = ((pano.1 as f64 * width as f64 / pano.0 as f64).round() as u32).max(1);
-    (width, h)
-}
-
 /// The rig of `--rig`, or the ideal prototype.
 pub fn rig_or_prototype(path: Option<&PathBuf>) -> Result<(hemicam_core::Rig, PathBuf)> {
     Ok(match path {
@@ -77,9 +68,15 @@ pub fn run(a: ServeArgs) -> Result<()> {
     let pano = (table.width, table.height);
     let comps = crate::cmd_stitch::compensators(&rig_path, &rig, a.mixing, 3, &table)?;
     let mut stitcher = crate::video::Stitcher::new(table, comps);
-    let stream = stream_size(pano, a.stream_width);
-    let hub = crate::server::Hub::new(crate::server::rig_json(&rig, pano, stream, min_elevation));
-    let bound = crate::server::start(&a.addr, hub.clone())?;
+    let (bound, sink) = crate::server::start_live(
+        &a.addr,
+        &rig,
+        pano,
+        min_elevation,
+        a.stream_width,
+        a.quality,
+    )?;
+    let stream = sink.stream_size();
     let source = crate::video::open_source(&a.source, &rig, a.fps)?;
     if !bound.ip().is_loopback() {
         eprintln!("hemicam: note: listening on {bound}, reachable from other machines");
@@ -92,7 +89,7 @@ pub fn run(a: ServeArgs) -> Result<()> {
         stream.0,
         stream.1
     );
-    let sink = Box::new(crate::server::ServerSink::new(hub, pano, stream, a.quality));
+    let sink = Box::new(sink);
     let report = crate::video::run_pipeline(
         source,
         &mut stitcher,

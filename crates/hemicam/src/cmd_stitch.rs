@@ -365,7 +365,7 @@ pub fn sink_kind(out: &std::path::Path) -> Result<SinkKind> {
         .and_then(|e| e.to_str())
         .unwrap_or("")
         .to_ascii_lowercase();
-    if ["mp4", "mkv", "webm", "avi", "mov", "m4v"].contains(&ext.as_str()) {
+    if crate::video::VIDEO_EXTENSIONS.contains(&ext.as_str()) {
         return Ok(SinkKind::Video(out.to_path_buf()));
     }
     if !ext.is_empty() && ["png", "jpg", "jpeg", "exr", "glb"].contains(&ext.as_str()) {
@@ -411,11 +411,10 @@ fn run_video(
                 Projection::Equirect { min_elevation, .. } => min_elevation,
                 _ => bail!("http:// output streams the equirectangular panorama: use --projection equirect"),
             };
-            let stream = crate::cmd_serve::stream_size((w, h), a.stream_width);
-            let hub = crate::server::Hub::new(crate::server::rig_json(rig, (w, h), stream, min_el));
-            let bound = crate::server::start(addr, hub.clone())?;
+            let (bound, sink) =
+                crate::server::start_live(addr, rig, (w, h), min_el, a.stream_width, 80)?;
             eprintln!("serving the live panorama at http://{bound}/ (Ctrl-C stops)");
-            Box::new(crate::server::ServerSink::new(hub, (w, h), stream, 80))
+            Box::new(sink)
         }
     };
     eprintln!(

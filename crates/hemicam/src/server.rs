@@ -163,6 +163,33 @@ impl Hub {
     }
 }
 
+/// The stream's size for a panorama of `pano` and a requested width (0: unchanged).
+pub fn stream_size(pano: (u32, u32), width: u32) -> (u32, u32) {
+    if width == 0 || width >= pano.0 {
+        return pano;
+    }
+    let h = ((pano.1 as f64 * width as f64 / pano.0 as f64).round() as u32).max(1);
+    (width, h)
+}
+
+/// The live server of a rig's equirectangular panoramas (`pano` pixels, down to
+/// `min_elevation`): the hub with its `/api/rig`, the HTTP thread on `addr`, and the
+/// pipeline's sink that shrinks every panorama to `stream_width` (0: as stitched) and
+/// publishes it. Returns the bound address and the sink.
+pub fn start_live(
+    addr: &str,
+    rig: &hemicam_core::Rig,
+    pano: (u32, u32),
+    min_elevation: f64,
+    stream_width: u32,
+    quality: u8,
+) -> Result<(SocketAddr, ServerSink)> {
+    let stream = stream_size(pano, stream_width);
+    let hub = Hub::new(rig_json(rig, pano, stream, min_elevation));
+    let bound = start(addr, hub.clone())?;
+    Ok((bound, ServerSink::new(hub, pano, stream, quality)))
+}
+
 /// Binds `addr` and serves `hub` from a background thread; returns the bound address.
 pub fn start(addr: &str, hub: Arc<Hub>) -> Result<SocketAddr> {
     let listener =
@@ -518,6 +545,16 @@ pub struct ServerSink {
 }
 
 impl ServerSink {
+    /// The hub it publishes to.
+    pub fn hub(&self) -> &Arc<Hub> {
+        &self.hub
+    }
+
+    /// The streamed panorama's size.
+    pub fn stream_size(&self) -> (u32, u32) {
+        self.size
+    }
+
     pub fn new(hub: Arc<Hub>, pano: (u32, u32), stream: (u32, u32), quality: u8) -> Self {
         ServerSink {
             hub,

@@ -36,8 +36,8 @@ pub fn install_ctrl_c() {
     });
 }
 
-/// File extensions read as videos through ffmpeg.
-const VIDEO_EXTENSIONS: [&str; 6] = ["mp4", "mkv", "webm", "avi", "mov", "m4v"];
+/// File extensions of videos, read and written through ffmpeg.
+pub const VIDEO_EXTENSIONS: [&str; 6] = ["mp4", "mkv", "webm", "avi", "mov", "m4v"];
 
 /// Where frames come from.
 pub trait Source: Send {
@@ -754,8 +754,6 @@ pub fn run_pipeline(
         free_in_tx.send(vec![Vec::new(); cameras]).expect("pool");
         free_out_tx.send(vec![0u8; pano_len]).expect("pool");
     }
-    let mut times = StageSeconds::default();
-    let mut frames_done = 0u64;
     let (reader_result, sink_result) = std::thread::scope(|s| {
         let failed = &failed;
         let reader = s.spawn(move || -> Result<()> {
@@ -867,17 +865,13 @@ pub fn run_pipeline(
     if let Some(p) = &progress {
         p.clear();
     }
-    let (output, n, t) = match (reader_result, sink_result) {
+    let (output, frames_done, times) = match (reader_result, sink_result) {
         (Err(e), Ok((n, _, _))) => {
             return Err(e.context(format!("after {n} panoramas (all of them kept)")));
         }
         (_, Err(e)) => return Err(e),
         (Ok(()), Ok((n, t, o))) => (o, n, t),
     };
-    frames_done += n;
-    times.decode += t.decode;
-    times.stitch += t.stitch;
-    times.encode += t.encode;
     let seconds = start.elapsed().as_secs_f64();
     let per = |x: f64| {
         if frames_done > 0 {
