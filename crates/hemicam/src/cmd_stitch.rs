@@ -142,21 +142,15 @@ pub fn run(a: StitchArgs) -> Result<()> {
     let mut frames = Vec::new();
     for cam in &rig.cameras {
         let path = frames_dir.join(format!("{}.png", cam.name));
-        let img = hemicam_io::images::read_rgb8_strict(&path)
-            .with_context(|| format!("frame of {}", cam.name))?;
         let k = cam.intrinsics;
-        if (img.width, img.height) != (k.width, k.height) {
-            bail!(
-                "{}: {} is {}×{}, the rig says {}×{}",
-                path.display(),
-                cam.name,
-                img.width,
-                img.height,
-                k.width,
-                k.height
-            );
-        }
-        frames.push(img.data.iter().flatten().copied().collect::<Vec<u8>>());
+        let mut frame = Vec::new();
+        crate::video::read_frame_into(
+            &path,
+            &format!("frame of {}", cam.name),
+            (k.width, k.height),
+            &mut frame,
+        )?;
+        frames.push(frame);
     }
     let table = RemapTable::build(&rig, &projection);
     let (w, h) = (table.width, table.height);

@@ -182,15 +182,7 @@ impl Source for ImageSequence {
             .zip(&self.sizes)
             .try_for_each(|((buf, files), (name, w, h))| -> Result<()> {
                 let path = &files[i];
-                let (fw, fh) = hemicam_io::images::read_rgb8_into(path, buf)
-                    .with_context(|| format!("frame {i} of {name}"))?;
-                if (fw, fh) != (*w, *h) {
-                    bail!(
-                        "{}: frame {i} of {name} is {fw}×{fh}, the rig says {w}×{h}",
-                        path.display()
-                    );
-                }
-                Ok(())
+                read_frame_into(path, &format!("frame {i} of {name}"), (*w, *h), buf)
             })?;
         Ok(true)
     }
@@ -202,6 +194,26 @@ impl Source for ImageSequence {
             self.files[0].len()
         )
     }
+}
+
+/// Reads one camera's frame into `buf` (interleaved RGB8), refusing other channel
+/// counts and sizes other than the rig's `(w, h)`; `what` names it in errors
+/// ("frame of cam3", "frame 12 of cam3").
+pub fn read_frame_into(
+    path: &Path,
+    what: &str,
+    (w, h): (u32, u32),
+    buf: &mut Vec<u8>,
+) -> Result<()> {
+    let (fw, fh) =
+        hemicam_io::images::read_rgb8_into(path, buf).with_context(|| what.to_string())?;
+    if (fw, fh) != (w, h) {
+        bail!(
+            "{}: {what} is {fw}×{fh}, the rig says {w}×{h}",
+            path.display()
+        );
+    }
+    Ok(())
 }
 
 /// Says whether an ffmpeg tool can run, with how to get it when not.
