@@ -195,6 +195,219 @@ mod simd {
             o[2] = lut[(rb >> 16) as usize];
         }
     }
+
+    /// Per-lane constants of [`smooth_block_vbmi`] (16-bit lanes: lane l of the 24 used
+    /// is channel l % 3 of pixel l / 3).
+    struct Lanes {
+        rel: [u16; 32],
+        fx: [u16; 32],
+        fy: [u16; 32],
+        channel: [u16; 32],
+        even: [u8; 64],
+    }
+
+    const LANES: Lanes = {
+        let mut l = Lanes {
+            rel: [0; 32],
+            fx: [0; 32],
+            fy: [0; 32],
+            channel: [0; 32],
+            even: [0; 64],
+        };
+        let mut i = 0;
+        while i < 32 {
+            // Word 2k of the (pixel-position, fraction) table is lane k's low half.
+            let p = if i < 24 { i / 3 } else { 0 } as u16;
+            l.rel[i] = 2 * p;
+            l.fx[i] = 16 + 2 * p;
+            l.fy[i] = 32 + 2 * p;
+            l.channel[i] = if i < 24 { i % 3 } else { 0 } as u16;
+            l.even[i] = 2 * i as u8;
+            i += 1;
+        }
+        l
+    };
+
+    /// The rows of a smooth block with AVX-512 byte permutes instead of gathers: a row's
+    /// eight source positions span at most 20 pixels across and two rows down, so three
+    /// 64-byte loads (the rows under the span) hold every byte it reads, and `vpermi2b`
+    /// picks each tap's 24 bytes out of two of them. The blend is in 16-bit lanes — the
+    /// same integer arithmetic as [`super::fixed_tap`], [`super::blend`] and
+    /// [`super::put`] (every weighted sum stays under 2¹⁶), so the same bytes. `lut` is
+    /// the camera's gain table, `None` when it is the identity.
+    ///
+    /// Row j goes to `out[j * row_bytes..][..24]`. Returns the rows left undone (bit j):
+    /// those whose span is wider, or whose loads would pass the end of `src`.
+    ///
+    /// # Safety
+    /// AVX-512 F, BW, VL and VBMI must be available; `out` must hold row `rows − 1`.
+    #[target_feature(enable = "avx512f,avx512bw,avx512vl,avx512vbmi")]
+    pub(super) unsafe fn smooth_block_vbmi(
+        src: &[u8],
+        stride: usize,
+        corners: &[[i32; 2]; 4],
+        rows: usize,
+        lut: Option<&[u8; 256]>,
+        out: &mut [u8],
+        row_bytes: usize,
+    ) -> u32 {
+        debug_assert!(out.len() >= (rows - 1) * row_bytes + 24);
+        // SAFETY (all loads below): the constant tables are 64-byte arrays.
+        let (rel_lanes, fx_lanes, fy_lanes, channel, even) = unsafe {
+            (
+                _mm512_loadu_si512(LANES.rel.as_ptr().cast()),
+                _mm512_loadu_si512(LANES.fx.as_ptr().cast()),
+                _mm512_loadu_si512(LANES.fy.as_ptr().cast()),
+                _mm512_loadu_si512(LANES.channel.as_ptr().cast()),
+                _mm512_loadu_si512(LANES.even.as_ptr().cast()),
+            )
+        };
+        let luts = lut.map(|l| unsafe {
+            [
+                _mm512_loadu_si512(l.as_ptr().cast()),
+                _mm512_loadu_si512(l[64..].as_ptr().cast()),
+                _mm512_loadu_si512(l[128..].as_ptr().cast()),
+                _mm512_loadu_si512(l[192..].as_ptr().cast()),
+            ]
+        });
+        let k = _mm256_setr_epi32(0, 1, 2, 3, 4, 5, 6, 7);
+        let m255 = _mm256_set1_epi32(255);
+        let even_bytes: __mmask64 = 0x5555_5555_5555_5555;
+        let mut undone = 0u32;
+        for j in 0..rows {
+            let (start, step) = super::row_start_step(corners, j as u32);
+            // Positions are linear in the pixel, so the extremes are the ends.
+            let last = [start[0] + 7 * step[0], start[1] + 7 * step[1]];
+            let (x0, x7) = (start[0] >> 16, last[0] >> 16);
+            let (y0, y7) = (start[1] >> 16, last[1] >> 16);
+            let (xmin, ymin) = (x0.min(x7), y0.min(y7));
+            let (xspan, yspan) = (x0.max(x7) - xmin, y0.max(y7) - ymin);
+            // Two layouts of the bytes a row reads, as two 64-byte tables for vpermi2b:
+            // a wide, level span (≤ 19 pixels across, rows ymin and ymin + 1, the
+            // bottom taps one row further), or a narrow, slanting one (≤ 8 pixels across,
+            // up to four rows of 32 bytes, every tap in the same pair of tables).
+            let wide = xspan <= 19 && yspan <= 1;
+            if !(wide || (xspan <= 8 && yspan <= 2)) || xmin < 0 || ymin < 0 {
+                undone |= 1 << j;
+                continue;
+            }
+            let base = ymin as usize * stride + xmin as usize * 3;
+            let end = if wide {
+                2 * stride + 64
+            } else {
+                3 * stride + 32
+            };
+            if base + end > src.len() {
+                undone |= 1 << j;
+                continue;
+            }
+            let px = _mm256_add_epi32(
+                _mm256_set1_epi32(start[0]),
+                _mm256_mullo_epi32(k, _mm256_set1_epi32(step[0])),
+            );
+            let py = _mm256_add_epi32(
+                _mm256_set1_epi32(start[1]),
+                _mm256_mullo_epi32(k, _mm256_set1_epi32(step[1])),
+            );
+            let fx = _mm256_and_si256(_mm256_srai_epi32::<8>(px), m255);
+            let fy = _mm256_and_si256(_mm256_srai_epi32::<8>(py), m255);
+            let rx = _mm256_sub_epi32(_mm256_srai_epi32::<16>(px), _mm256_set1_epi32(xmin));
+            let ry = _mm256_sub_epi32(_mm256_srai_epi32::<16>(py), _mm256_set1_epi32(ymin));
+            // Byte offset in the tables: 64 or 32 per row down, 3 per pixel.
+            let down = _mm256_sll_epi32(ry, _mm_cvtsi32_si128(if wide { 6 } else { 5 }));
+            let rel = _mm256_add_epi32(down, _mm256_add_epi32(rx, _mm256_slli_epi32::<1>(rx)));
+            let a = _mm512_inserti64x4::<1>(_mm512_castsi256_si512(rel), fx);
+            let b = _mm512_castsi256_si512(fy);
+            let idx = _mm512_add_epi16(_mm512_permutex2var_epi16(a, rel_lanes, b), channel);
+            let fx = _mm512_permutex2var_epi16(a, fx_lanes, b);
+            let fy = _mm512_permutex2var_epi16(a, fy_lanes, b);
+            let w11 = _mm512_srli_epi16::<8>(_mm512_add_epi16(
+                _mm512_mullo_epi16(fx, fy),
+                _mm512_set1_epi16(128),
+            ));
+            let w01 = _mm512_sub_epi16(fx, w11);
+            let w10 = _mm512_sub_epi16(fy, w11);
+            let w00 = _mm512_sub_epi16(
+                _mm512_add_epi16(_mm512_set1_epi16(256), w11),
+                _mm512_add_epi16(fx, fy),
+            );
+            // SAFETY: base + end <= src.len(), checked above.
+            let p = unsafe { src.as_ptr().add(base) };
+            let load64 = |o: usize| unsafe { _mm512_loadu_si512(p.add(o).cast()) };
+            let load32 = |o: usize| unsafe { _mm256_loadu_si256(p.add(o).cast()) };
+            let pair = |a, b| _mm512_inserti64x4::<1>(_mm512_castsi256_si512(a), b);
+            // (top-tap tables, bottom-tap tables, bottom taps' offset in theirs)
+            let ((t0, t1), (b0, b1), below) = if wide {
+                let (r0, r1, r2) = (load64(0), load64(stride), load64(2 * stride));
+                ((r0, r1), (r1, r2), 0)
+            } else {
+                let a = pair(load32(0), load32(stride));
+                let b = pair(load32(2 * stride), load32(3 * stride));
+                ((a, b), (a, b), 32)
+            };
+            let right = _mm512_add_epi16(idx, _mm512_set1_epi16(3));
+            let lower = _mm512_add_epi16(idx, _mm512_set1_epi16(below));
+            let lower_right = _mm512_add_epi16(right, _mm512_set1_epi16(below));
+            // Each tap's bytes in the even bytes of 16-bit lanes (odd ones zeroed).
+            let s00 = _mm512_maskz_permutex2var_epi8(even_bytes, t0, idx, t1);
+            let s01 = _mm512_maskz_permutex2var_epi8(even_bytes, t0, right, t1);
+            let s10 = _mm512_maskz_permutex2var_epi8(even_bytes, b0, lower, b1);
+            let s11 = _mm512_maskz_permutex2var_epi8(even_bytes, b0, lower_right, b1);
+            let sum = _mm512_add_epi16(
+                _mm512_add_epi16(_mm512_mullo_epi16(s00, w00), _mm512_mullo_epi16(s01, w01)),
+                _mm512_add_epi16(_mm512_mullo_epi16(s10, w10), _mm512_mullo_epi16(s11, w11)),
+            );
+            let v = _mm512_srli_epi16::<8>(_mm512_add_epi16(sum, _mm512_set1_epi16(128)));
+            let mut bytes = _mm512_permutexvar_epi8(even, v);
+            if let Some([l0, l1, l2, l3]) = luts {
+                let lo = _mm512_permutex2var_epi8(l0, bytes, l1);
+                let hi = _mm512_permutex2var_epi8(l2, bytes, l3);
+                bytes = _mm512_mask_blend_epi8(_mm512_movepi8_mask(bytes), lo, hi);
+            }
+            // SAFETY: out holds row j's 24 bytes (the caller's contract).
+            unsafe {
+                _mm512_mask_storeu_epi8(
+                    out.as_mut_ptr().add(j * row_bytes).cast(),
+                    0x00ff_ffff,
+                    bytes,
+                )
+            };
+        }
+        undone
+    }
+}
+
+/// The inner loop that applies smooth blocks: plain Rust, AVX2 gathers, or AVX-512
+/// byte permutes (which also need VBMI). All give the same bytes.
+#[doc(hidden)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Kernel {
+    Scalar,
+    Avx2,
+    Avx512,
+}
+
+impl Kernel {
+    /// The kernels this CPU runs, plainest first.
+    pub fn available() -> Vec<Kernel> {
+        let mut k = vec![Kernel::Scalar];
+        #[cfg(target_arch = "x86_64")]
+        {
+            use std::arch::is_x86_feature_detected as has;
+            if has!("avx2") {
+                k.push(Kernel::Avx2);
+                if has!("avx512f") && has!("avx512bw") && has!("avx512vl") && has!("avx512vbmi") {
+                    k.push(Kernel::Avx512);
+                }
+            }
+        }
+        k
+    }
+
+    /// The fastest available.
+    pub fn best() -> Kernel {
+        *Kernel::available().last().expect("scalar is always there")
+    }
 }
 
 /// Writes a blended pixel through a camera's gain table.
@@ -704,25 +917,36 @@ impl RemapTable {
     /// # Panics
     /// If a frame is smaller than its camera's image.
     pub fn apply_into(&self, frames: &[&[u8]], background: [u8; 3], out: &mut [u8]) {
-        self.apply_blocked(frames, background, out, true);
+        self.apply_blocked(frames, background, out, Kernel::best());
     }
 
-    /// [`RemapTable::apply_into`] without the SIMD path, whatever the CPU: what other
-    /// CPUs run, for the tests to compare.
+    /// [`RemapTable::apply_into`] with a given inner loop (panics if the CPU lacks
+    /// it): what other CPUs run, for the tests to compare.
     #[doc(hidden)]
-    pub fn apply_into_scalar(&self, frames: &[&[u8]], background: [u8; 3], out: &mut [u8]) {
-        self.apply_blocked(frames, background, out, false);
+    pub fn apply_into_kernel(
+        &self,
+        kernel: Kernel,
+        frames: &[&[u8]],
+        background: [u8; 3],
+        out: &mut [u8],
+    ) {
+        assert!(
+            Kernel::available().contains(&kernel),
+            "{kernel:?} is not available on this CPU"
+        );
+        self.apply_blocked(frames, background, out, kernel);
     }
 
-    fn apply_blocked(&self, frames: &[&[u8]], background: [u8; 3], out: &mut [u8], simd: bool) {
+    fn apply_blocked(&self, frames: &[&[u8]], background: [u8; 3], out: &mut [u8], kernel: Kernel) {
         self.check_frames(frames, out);
         let width = self.width as usize;
         let luts = self.gain_tables();
+        // A gain table that changes nothing (the centre camera's) is skipped.
+        let identity: Vec<bool> = luts
+            .iter()
+            .map(|l| l.iter().enumerate().all(|(i, &v)| v as usize == i))
+            .collect();
         let blocks = &self.blocks;
-        #[cfg(target_arch = "x86_64")]
-        let avx2 = simd && std::arch::is_x86_feature_detected!("avx2");
-        #[cfg(not(target_arch = "x86_64"))]
-        let _ = simd;
         out.par_chunks_mut(width * 3 * BLOCK as usize)
             .enumerate()
             .for_each(|(band, orows)| {
@@ -732,27 +956,53 @@ impl RemapTable {
                 for (bx, block) in row_blocks.iter().enumerate() {
                     let x0 = bx * BLOCK as usize;
                     let cols = (width - x0).min(BLOCK as usize);
-                    for j in 0..rows {
-                        let o = &mut orows[(j * width + x0) * 3..(j * width + x0 + cols) * 3];
-                        match *block {
-                            Block::Empty => {
-                                for px in o.chunks_exact_mut(3) {
+                    let row = |j: usize| (j * width + x0) * 3..(j * width + x0 + cols) * 3;
+                    match *block {
+                        Block::Empty => {
+                            for j in 0..rows {
+                                for px in orows[row(j)].chunks_exact_mut(3) {
                                     px.copy_from_slice(&background);
                                 }
                             }
-                            Block::Exact { start } => {
+                        }
+                        Block::Exact { start } => {
+                            for j in 0..rows {
                                 let taps = &blocks.taps[start as usize + j * cols..][..cols];
-                                for (px, t) in o.chunks_exact_mut(3).zip(taps) {
+                                for (px, t) in orows[row(j)].chunks_exact_mut(3).zip(taps) {
                                     self.tap_pixel(frames, &luts, t, background, px);
                                 }
                             }
-                            Block::Smooth { camera, corners } => {
-                                let src = frames[camera as usize];
-                                let stride = self.sources[camera as usize].0 as usize * 3;
-                                let lut = &luts[camera as usize];
+                        }
+                        Block::Smooth { camera, corners } => {
+                            let cam = camera as usize;
+                            let src = frames[cam];
+                            let stride = self.sources[cam].0 as usize * 3;
+                            let lut = &luts[cam];
+                            let mut todo = (1u32 << rows) - 1;
+                            #[cfg(target_arch = "x86_64")]
+                            if kernel == Kernel::Avx512 && cols == BLOCK as usize {
+                                let lut = (!identity[cam]).then_some(lut);
+                                // SAFETY: AVX-512 VBMI is present (`Kernel::available`);
+                                // orows holds the block's rows from x0.
+                                todo = unsafe {
+                                    simd::smooth_block_vbmi(
+                                        src,
+                                        stride,
+                                        &corners,
+                                        rows,
+                                        lut,
+                                        &mut orows[x0 * 3..],
+                                        width * 3,
+                                    )
+                                };
+                            }
+                            while todo != 0 {
+                                let j = todo.trailing_zeros() as usize;
+                                todo &= todo - 1;
+                                let o = &mut orows[row(j)];
                                 let (start, step) = row_start_step(&corners, j as u32);
                                 #[cfg(target_arch = "x86_64")]
-                                if avx2 && cols == BLOCK as usize {
+                                if kernel != Kernel::Scalar && cols == BLOCK as usize {
                                     // SAFETY: AVX2 is present; the build checked every
                                     // 2 × 2 block this row reads to lie in the image.
                                     unsafe { simd::smooth_row8(src, stride, start, step, lut, o) };

@@ -168,7 +168,7 @@ fn fast_apply_matches_the_scalar_oracle() {
 /// per-frame loop giving exactly what its own taps give.
 #[test]
 fn blocked_table_stays_within_its_bound_of_the_exact_table() {
-    use hemicam_stitch::remap::{MAX_INTERPOLATION_ERROR, NO_CAMERA};
+    use hemicam_stitch::remap::{Kernel, MAX_INTERPOLATION_ERROR, NO_CAMERA};
     use hemicam_stitch::ViewAngles;
     let ideal = RigSpec::prototype().build().unwrap();
     let mut distorted = perturb(
@@ -259,13 +259,15 @@ fn blocked_table_stays_within_its_bound_of_the_exact_table() {
                 fast == slow,
                 "{proj:?}: the blocked loop differs from its taps"
             );
-            // The scalar path (what CPUs without AVX2 run) gives the same bytes.
-            let mut scalar = vec![0u8; fast.len()];
-            table.apply_into_scalar(&refs, [7, 8, 9], &mut scalar);
-            assert!(
-                scalar == slow,
-                "{proj:?}: the scalar loop differs from its taps"
-            );
+            // Every inner loop this CPU has (what other CPUs run) gives the same bytes.
+            for kernel in Kernel::available() {
+                let mut other = vec![0u8; fast.len()];
+                table.apply_into_kernel(kernel, &refs, [7, 8, 9], &mut other);
+                assert!(
+                    other == slow,
+                    "{proj:?}: the {kernel:?} loop differs from its taps"
+                );
+            }
             println!(
                 "{:?}…: {:.1} % interpolated, worst position {worst:.4} px",
                 format!("{proj:?}").chars().take(20).collect::<String>(),
