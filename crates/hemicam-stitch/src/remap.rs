@@ -196,31 +196,31 @@ mod simd {
         }
     }
 
-    /// Per-lane constants of [`smooth_block_vbmi`] (16-bit lanes: lane l of the 24 used
-    /// is channel l % 3 of pixel l / 3).
+    /// Per-lane constants of [`smooth_block_vbmi`] (lane l of the 24 16-bit lanes used is
+    /// channel l % 3 of pixel l / 3): byte selections from a row's eight 32-bit values.
     struct Lanes {
-        rel: [u16; 32],
-        fx: [u16; 32],
-        fy: [u16; 32],
+        /// Byte 0 (the low byte) of pixel l / 3's value, into the low byte of lane l.
+        low: [u8; 64],
+        /// Byte 1 (for a 16.16 position: its 8-bit fraction).
+        fraction: [u8; 64],
+        /// Lane l's channel.
         channel: [u16; 32],
+        /// The even bytes, packed: lanes back to bytes.
         even: [u8; 64],
     }
 
     const LANES: Lanes = {
         let mut l = Lanes {
-            rel: [0; 32],
-            fx: [0; 32],
-            fy: [0; 32],
+            low: [0; 64],
+            fraction: [0; 64],
             channel: [0; 32],
             even: [0; 64],
         };
         let mut i = 0;
         while i < 32 {
-            // Word 2k of the (pixel-position, fraction) table is lane k's low half.
-            let p = if i < 24 { i / 3 } else { 0 } as u16;
-            l.rel[i] = 2 * p;
-            l.fx[i] = 16 + 2 * p;
-            l.fy[i] = 32 + 2 * p;
+            let p = if i < 24 { i / 3 } else { 0 } as u8;
+            l.low[2 * i] = 4 * p;
+            l.fraction[2 * i] = 4 * p + 1;
             l.channel[i] = if i < 24 { i % 3 } else { 0 } as u16;
             l.even[i] = 2 * i as u8;
             i += 1;
@@ -229,12 +229,16 @@ mod simd {
     };
 
     /// The rows of a smooth block with AVX-512 byte permutes instead of gathers: a row's
-    /// eight source positions span at most 20 pixels across and two rows down, so three
-    /// 64-byte loads (the rows under the span) hold every byte it reads, and `vpermi2b`
-    /// picks each tap's 24 bytes out of two of them. The blend is in 16-bit lanes — the
-    /// same integer arithmetic as [`super::fixed_tap`], [`super::blend`] and
+    /// eight source positions span few pixels, so a few 64-byte loads (the source rows
+    /// under the span) hold every byte it reads, and `vpermi2b` picks each tap's 24 bytes
+    /// out of two of them. The blend is in 16-bit lanes — the same integer arithmetic as
+    /// [`super::row_start_step`], [`super::fixed_tap`], [`super::blend`] and
     /// [`super::put`] (every weighted sum stays under 2¹⁶), so the same bytes. `lut` is
     /// the camera's gain table, `None` when it is the identity.
+    ///
+    /// The rows' positions and spans are worked out for all eight rows at once first,
+    /// so that each row's blend depends on nothing but its loads (and the permute port,
+    /// the bottleneck, is left to the blends).
     ///
     /// Row j goes to `out[j * row_bytes..][..24]`. Returns the rows left undone (bit j):
     /// those whose span is wider, or whose loads would pass the end of `src`.
@@ -251,13 +255,71 @@ mod simd {
         out: &mut [u8],
         row_bytes: usize,
     ) -> u32 {
-        debug_assert!(out.len() >= (rows - 1) * row_bytes + 24);
-        // SAFETY (all loads below): the constant tables are 64-byte arrays.
-        let (rel_lanes, fx_lanes, fy_lanes, channel, even) = unsafe {
+        debug_assert!(rows <= 8 && out.len() >= (rows - 1) * row_bytes + 24);
+        let all = (1u32 << rows) - 1;
+        if src.len() > i32::MAX as usize / 2 {
+            return all;
+        }
+        // Every row at once, one row per 32-bit lane: `row_start_step`, then the ends
+        // of the span (positions are linear in the pixel, so the extremes are the ends).
+        let rowj = _mm256_setr_epi32(0, 1, 2, 3, 4, 5, 6, 7);
+        let set = _mm256_set1_epi32;
+        let lerp = |a: i32, b: i32| {
+            _mm256_add_epi32(
+                set(a),
+                _mm256_srai_epi32::<3>(_mm256_mullo_epi32(set(b - a), rowj)),
+            )
+        };
+        let side = |a: usize| {
+            let l = lerp(corners[0][a], corners[2][a]);
+            let r = lerp(corners[1][a], corners[3][a]);
+            let step = _mm256_srai_epi32::<3>(_mm256_sub_epi32(r, l));
+            let last = _mm256_add_epi32(l, _mm256_mullo_epi32(step, set(7)));
+            let (first, last) = (_mm256_srai_epi32::<16>(l), _mm256_srai_epi32::<16>(last));
+            let min = _mm256_min_epi32(first, last);
             (
-                _mm512_loadu_si512(LANES.rel.as_ptr().cast()),
-                _mm512_loadu_si512(LANES.fx.as_ptr().cast()),
-                _mm512_loadu_si512(LANES.fy.as_ptr().cast()),
+                l,
+                step,
+                min,
+                _mm256_sub_epi32(_mm256_max_epi32(first, last), min),
+            )
+        };
+        let (sx, tx, xmin, xspan) = side(0);
+        let (sy, ty, ymin, yspan) = side(1);
+        // Two layouts of the bytes a row reads, as two 64-byte tables for vpermi2b:
+        // a wide, level span (≤ 19 pixels across, rows ymin and ymin + 1, the bottom
+        // taps one row further), or a narrow, slanting one (≤ 8 pixels across, up to
+        // four rows of 32 bytes, every tap in the same pair of tables).
+        let le = |a, b: i32| _mm256_cmpgt_epi32_mask(set(b + 1), a);
+        let wide = le(xspan, 19) & le(yspan, 1);
+        let narrow = le(xspan, 8) & le(yspan, 2);
+        let base = _mm256_add_epi32(
+            _mm256_mullo_epi32(ymin, set(stride as i32)),
+            _mm256_mullo_epi32(xmin, set(3)),
+        );
+        let wide_end = set(2 * stride as i32 + 64);
+        let narrow_end = set(3 * stride as i32 + 32);
+        let end = _mm256_mask_blend_epi32(wide, narrow_end, wide_end);
+        let fits = le(_mm256_add_epi32(base, end), src.len() as i32);
+        let positive = _mm256_cmpgt_epi32_mask(_mm256_or_si256(xmin, ymin), set(-1));
+        let done = (wide | narrow) & fits & positive & all as u8;
+        // Per row: bytes per table row (64 or 32) as a shift.
+        let shift = _mm256_mask_blend_epi32(wide, set(5), set(6));
+        let mut v = [[0i32; 8]; 7];
+        for (a, x) in v.iter_mut().zip([sx, tx, sy, ty, xmin, ymin, base]) {
+            // SAFETY: a 32-byte store into a 32-byte array.
+            unsafe { _mm256_storeu_si256(a.as_mut_ptr().cast(), x) };
+        }
+        let mut shifts = [0i32; 8];
+        // SAFETY: as above.
+        unsafe { _mm256_storeu_si256(shifts.as_mut_ptr().cast(), shift) };
+        let [start_x, step_x, start_y, step_y, min_x, min_y, bases] = v;
+
+        // SAFETY (all loads below): the constant tables are 64-byte arrays.
+        let (low, fraction, channel, even) = unsafe {
+            (
+                _mm512_loadu_si512(LANES.low.as_ptr().cast()),
+                _mm512_loadu_si512(LANES.fraction.as_ptr().cast()),
                 _mm512_loadu_si512(LANES.channel.as_ptr().cast()),
                 _mm512_loadu_si512(LANES.even.as_ptr().cast()),
             )
@@ -271,56 +333,27 @@ mod simd {
             ]
         });
         let k = _mm256_setr_epi32(0, 1, 2, 3, 4, 5, 6, 7);
-        let m255 = _mm256_set1_epi32(255);
         let even_bytes: __mmask64 = 0x5555_5555_5555_5555;
-        let mut undone = 0u32;
-        for j in 0..rows {
-            let (start, step) = super::row_start_step(corners, j as u32);
-            // Positions are linear in the pixel, so the extremes are the ends.
-            let last = [start[0] + 7 * step[0], start[1] + 7 * step[1]];
-            let (x0, x7) = (start[0] >> 16, last[0] >> 16);
-            let (y0, y7) = (start[1] >> 16, last[1] >> 16);
-            let (xmin, ymin) = (x0.min(x7), y0.min(y7));
-            let (xspan, yspan) = (x0.max(x7) - xmin, y0.max(y7) - ymin);
-            // Two layouts of the bytes a row reads, as two 64-byte tables for vpermi2b:
-            // a wide, level span (≤ 19 pixels across, rows ymin and ymin + 1, the
-            // bottom taps one row further), or a narrow, slanting one (≤ 8 pixels across,
-            // up to four rows of 32 bytes, every tap in the same pair of tables).
-            let wide = xspan <= 19 && yspan <= 1;
-            if !(wide || (xspan <= 8 && yspan <= 2)) || xmin < 0 || ymin < 0 {
-                undone |= 1 << j;
-                continue;
-            }
-            let base = ymin as usize * stride + xmin as usize * 3;
-            let end = if wide {
-                2 * stride + 64
-            } else {
-                3 * stride + 32
-            };
-            if base + end > src.len() {
-                undone |= 1 << j;
-                continue;
-            }
-            let px = _mm256_add_epi32(
-                _mm256_set1_epi32(start[0]),
-                _mm256_mullo_epi32(k, _mm256_set1_epi32(step[0])),
-            );
-            let py = _mm256_add_epi32(
-                _mm256_set1_epi32(start[1]),
-                _mm256_mullo_epi32(k, _mm256_set1_epi32(step[1])),
-            );
-            let fx = _mm256_and_si256(_mm256_srai_epi32::<8>(px), m255);
-            let fy = _mm256_and_si256(_mm256_srai_epi32::<8>(py), m255);
-            let rx = _mm256_sub_epi32(_mm256_srai_epi32::<16>(px), _mm256_set1_epi32(xmin));
-            let ry = _mm256_sub_epi32(_mm256_srai_epi32::<16>(py), _mm256_set1_epi32(ymin));
+        let row = |j: usize| {
+            let px = _mm256_add_epi32(set(start_x[j]), _mm256_mullo_epi32(k, set(step_x[j])));
+            let py = _mm256_add_epi32(set(start_y[j]), _mm256_mullo_epi32(k, set(step_y[j])));
+            let rx = _mm256_sub_epi32(_mm256_srai_epi32::<16>(px), set(min_x[j]));
+            let ry = _mm256_sub_epi32(_mm256_srai_epi32::<16>(py), set(min_y[j]));
             // Byte offset in the tables: 64 or 32 per row down, 3 per pixel.
-            let down = _mm256_sll_epi32(ry, _mm_cvtsi32_si128(if wide { 6 } else { 5 }));
-            let rel = _mm256_add_epi32(down, _mm256_add_epi32(rx, _mm256_slli_epi32::<1>(rx)));
-            let a = _mm512_inserti64x4::<1>(_mm512_castsi256_si512(rel), fx);
-            let b = _mm512_castsi256_si512(fy);
-            let idx = _mm512_add_epi16(_mm512_permutex2var_epi16(a, rel_lanes, b), channel);
-            let fx = _mm512_permutex2var_epi16(a, fx_lanes, b);
-            let fy = _mm512_permutex2var_epi16(a, fy_lanes, b);
+            let rel = _mm256_add_epi32(
+                _mm256_sllv_epi32(ry, set(shifts[j])),
+                _mm256_add_epi32(rx, _mm256_slli_epi32::<1>(rx)),
+            );
+            // Spread to the 24 (pixel, channel) lanes: the offset's low byte, and the
+            // positions' fractions (their second bytes).
+            let idx = _mm512_add_epi16(
+                _mm512_maskz_permutexvar_epi8(even_bytes, low, _mm512_castsi256_si512(rel)),
+                channel,
+            );
+            let fx =
+                _mm512_maskz_permutexvar_epi8(even_bytes, fraction, _mm512_castsi256_si512(px));
+            let fy =
+                _mm512_maskz_permutexvar_epi8(even_bytes, fraction, _mm512_castsi256_si512(py));
             let w11 = _mm512_srli_epi16::<8>(_mm512_add_epi16(
                 _mm512_mullo_epi16(fx, fy),
                 _mm512_set1_epi16(128),
@@ -332,27 +365,36 @@ mod simd {
                 _mm512_add_epi16(fx, fy),
             );
             // SAFETY: base + end <= src.len(), checked above.
-            let p = unsafe { src.as_ptr().add(base) };
+            let p = unsafe { src.as_ptr().add(bases[j] as usize) };
             let load64 = |o: usize| unsafe { _mm512_loadu_si512(p.add(o).cast()) };
             let load32 = |o: usize| unsafe { _mm256_loadu_si256(p.add(o).cast()) };
             let pair = |a, b| _mm512_inserti64x4::<1>(_mm512_castsi256_si512(a), b);
-            // (top-tap tables, bottom-tap tables, bottom taps' offset in theirs)
-            let ((t0, t1), (b0, b1), below) = if wide {
+            let right = _mm512_add_epi16(idx, _mm512_set1_epi16(3));
+            // Each tap's bytes in the even bytes of 16-bit lanes (odd ones zeroed).
+            let (s00, s01, s10, s11) = if wide & (1 << j) != 0 {
                 let (r0, r1, r2) = (load64(0), load64(stride), load64(2 * stride));
-                ((r0, r1), (r1, r2), 0)
+                (
+                    _mm512_maskz_permutex2var_epi8(even_bytes, r0, idx, r1),
+                    _mm512_maskz_permutex2var_epi8(even_bytes, r0, right, r1),
+                    _mm512_maskz_permutex2var_epi8(even_bytes, r1, idx, r2),
+                    _mm512_maskz_permutex2var_epi8(even_bytes, r1, right, r2),
+                )
             } else {
                 let a = pair(load32(0), load32(stride));
                 let b = pair(load32(2 * stride), load32(3 * stride));
-                ((a, b), (a, b), 32)
+                let below = _mm512_set1_epi16(32);
+                (
+                    _mm512_maskz_permutex2var_epi8(even_bytes, a, idx, b),
+                    _mm512_maskz_permutex2var_epi8(even_bytes, a, right, b),
+                    _mm512_maskz_permutex2var_epi8(even_bytes, a, _mm512_add_epi16(idx, below), b),
+                    _mm512_maskz_permutex2var_epi8(
+                        even_bytes,
+                        a,
+                        _mm512_add_epi16(right, below),
+                        b,
+                    ),
+                )
             };
-            let right = _mm512_add_epi16(idx, _mm512_set1_epi16(3));
-            let lower = _mm512_add_epi16(idx, _mm512_set1_epi16(below));
-            let lower_right = _mm512_add_epi16(right, _mm512_set1_epi16(below));
-            // Each tap's bytes in the even bytes of 16-bit lanes (odd ones zeroed).
-            let s00 = _mm512_maskz_permutex2var_epi8(even_bytes, t0, idx, t1);
-            let s01 = _mm512_maskz_permutex2var_epi8(even_bytes, t0, right, t1);
-            let s10 = _mm512_maskz_permutex2var_epi8(even_bytes, b0, lower, b1);
-            let s11 = _mm512_maskz_permutex2var_epi8(even_bytes, b0, lower_right, b1);
             let sum = _mm512_add_epi16(
                 _mm512_add_epi16(_mm512_mullo_epi16(s00, w00), _mm512_mullo_epi16(s01, w01)),
                 _mm512_add_epi16(_mm512_mullo_epi16(s10, w10), _mm512_mullo_epi16(s11, w11)),
@@ -364,16 +406,31 @@ mod simd {
                 let hi = _mm512_permutex2var_epi8(l2, bytes, l3);
                 bytes = _mm512_mask_blend_epi8(_mm512_movepi8_mask(bytes), lo, hi);
             }
-            // SAFETY: out holds row j's 24 bytes (the caller's contract).
-            unsafe {
-                _mm512_mask_storeu_epi8(
-                    out.as_mut_ptr().add(j * row_bytes).cast(),
-                    0x00ff_ffff,
-                    bytes,
-                )
-            };
+            bytes
+        };
+        let out = out.as_mut_ptr();
+        // SAFETY: out holds row j's 24 bytes (the caller's contract).
+        let store = |j: usize, bytes| unsafe {
+            _mm512_mask_storeu_epi8(out.add(j * row_bytes).cast(), 0x00ff_ffff, bytes)
+        };
+        // All eight rows, interleaved four at a time, where they are all done.
+        if done == 0xff {
+            for j in [0, 4] {
+                let (a, b, c, d) = (row(j), row(j + 1), row(j + 2), row(j + 3));
+                store(j, a);
+                store(j + 1, b);
+                store(j + 2, c);
+                store(j + 3, d);
+            }
+        } else {
+            let mut todo = done as u32;
+            while todo != 0 {
+                let j = todo.trailing_zeros() as usize;
+                todo &= todo - 1;
+                store(j, row(j));
+            }
         }
-        undone
+        all & !(done as u32)
     }
 }
 
