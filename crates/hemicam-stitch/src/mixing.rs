@@ -41,7 +41,13 @@ struct BandPixel {
     /// First row of G⁻¹ (the row that gives I), or `None`: use I_a / α.
     ginv: Option<[f32; 2]>,
     alpha: f32,
+    /// Index of the window's top-left pixel, or [`BORDER`] where the window leaves the
+    /// image (and its pixels are clamped to the edge).
+    corner: u32,
 }
+
+/// The window of a band pixel at the image's edge.
+const BORDER: u32 = u32::MAX;
 
 /// Entries of the linear → 8-bit sRGB table (over [0, 1]).
 const ENCODE_STEPS: usize = 1 << 16;
@@ -117,10 +123,16 @@ impl Compensator {
                         });
                     }
                 }
+                let interior = x >= half && y >= half && x < w - half && y < h - half;
                 band.push(BandPixel {
                     index: index as u32,
                     ginv,
                     alpha: a,
+                    corner: if interior {
+                        ((y - half) * w + x - half) as u32
+                    } else {
+                        BORDER
+                    },
                 });
             }
         }
@@ -149,6 +161,7 @@ impl Compensator {
         let (w, h) = (self.width as i64, self.height as i64);
         let half = self.half;
         let n = (2 * half + 1).pow(2) as usize;
+        let row_bytes = 3 * w as usize;
         let encode = |v: f32| {
             self.encode[((v * (ENCODE_STEPS - 1) as f32 + 0.5) as usize).min(ENCODE_STEPS - 1)]
         };
@@ -167,22 +180,36 @@ impl Compensator {
                     .zip(coefs.chunks_exact(n))
                     .zip(out.chunks_exact_mut(3))
                 {
-                    let (x, y) = ((b.index as i64) % w, (b.index as i64) / w);
                     let mut acc = [0.0f32; 3];
-                    let interior = x >= half && y >= half && x < w - half && y < h - half;
-                    let mut k = 0;
-                    for dy in -half..=half {
-                        for dx in -half..=half {
-                            let j = if interior {
-                                (b.index as i64 + dy * w + dx) as usize
-                            } else {
-                                ((y + dy).clamp(0, h - 1) * w + (x + dx).clamp(0, w - 1)) as usize
-                            };
-                            let c = coefs[k];
-                            k += 1;
-                            let px = &frame_in[3 * j..3 * j + 3];
-                            for ch in 0..3 {
-                                acc[ch] += c * self.lut[px[ch] as usize];
+                    if b.corner != BORDER && half == 1 {
+                        // The paper's 3 × 3 window inside the image: three rows of
+                        // nine bytes.
+                        let c: &[f32; 9] = coefs.try_into().expect("3 × 3 coefficients");
+                        let top = 3 * b.corner as usize;
+                        for dy in 0..3 {
+                            let r: &[u8; 9] = frame_in[top + dy * row_bytes..][..9]
+                                .try_into()
+                                .expect("nine bytes");
+                            for dx in 0..3 {
+                                let k = c[3 * dy + dx];
+                                for ch in 0..3 {
+                                    acc[ch] += k * self.lut[r[3 * dx + ch] as usize];
+                                }
+                            }
+                        }
+                    } else {
+                        let (x, y) = ((b.index as i64) % w, (b.index as i64) / w);
+                        let mut k = 0;
+                        for dy in -half..=half {
+                            for dx in -half..=half {
+                                let j = ((y + dy).clamp(0, h - 1) * w + (x + dx).clamp(0, w - 1))
+                                    as usize;
+                                let c = coefs[k];
+                                k += 1;
+                                let px = &frame_in[3 * j..3 * j + 3];
+                                for ch in 0..3 {
+                                    acc[ch] += c * self.lut[px[ch] as usize];
+                                }
                             }
                         }
                     }

@@ -210,7 +210,7 @@ fn bench_stitch(
         .collect();
     // Per frame: fresh decoded frames (a copy stands in for decoding, timed apart),
     // then compensation of the band pixels in place, then the remap.
-    let mut stitch_s = 0.0;
+    let (mut stitch_s, mut compensation_s) = (0.0, 0.0);
     for i in 0..frames + 3 {
         for (wk, inp) in work.iter_mut().zip(&inputs) {
             wk.copy_from_slice(inp);
@@ -222,13 +222,16 @@ fn bench_stitch(
                 .zip(comps.par_iter().zip(scratch.par_iter_mut()))
                 .for_each(|(wk, (c, s))| c.apply_rgb8(wk, s));
         }
+        let compensated = t.elapsed().as_secs_f64();
         let refs: Vec<&[u8]> = work.iter().map(|f| f.as_slice()).collect();
         table.apply_into(&refs, [0, 0, 0], &mut out);
         if i >= 3 {
             stitch_s += t.elapsed().as_secs_f64();
+            compensation_s += compensated;
         }
     }
     let fps = frames as f64 / stitch_s;
+    let per_frame_ms = |s: f64| 1e3 * s / frames as f64;
     if let Some(dir) = export {
         std::fs::create_dir_all(&dir)?;
         // The seven frames side by side as one atlas (7·640 × 480), and float maps into it.
@@ -269,13 +272,18 @@ fn bench_stitch(
     let threads = rayon::current_num_threads();
     if json {
         return print_json(
-            &json!({"projection": "equirect", "width": w, "height": h, "frames_per_s": fps, "mixing": mixing, "threads": threads}),
+            &json!({"projection": "equirect", "width": w, "height": h, "frames_per_s": fps, "mixing": mixing, "threads": threads,
+                "compensation_ms": per_frame_ms(compensation_s), "remap_ms": per_frame_ms(stitch_s - compensation_s),
+                "kernel": format!("{:?}", hemicam_stitch::remap::Kernel::best()).to_lowercase()}),
         );
     }
     println!(
-        "stitch: 7 × 640 × 480 RGB8 → {w}×{h} equirect, mixing {}: {fps:.1} frames/s on {threads} thread(s) ({:.1} % of pixels interpolated)",
+        "stitch: 7 × 640 × 480 RGB8 → {w}×{h} equirect, mixing {}: {fps:.1} frames/s on {threads} thread(s) ({:.1} % of pixels interpolated; per frame: compensation {:.2} ms, remap {:.2} ms with the {:?} kernel)",
         if mixing { "on" } else { "off" },
-        100.0 * table.interpolated_fraction()
+        100.0 * table.interpolated_fraction(),
+        per_frame_ms(compensation_s),
+        per_frame_ms(stitch_s - compensation_s),
+        hemicam_stitch::remap::Kernel::best(),
     );
     Ok(())
 }
