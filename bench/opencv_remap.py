@@ -7,6 +7,7 @@ OpenCV has no mixing compensation, so the fair comparison is with hemicam's mixi
 hemicam's figure with mixing on is printed too.
 
 Usage: python3 bench/opencv_remap.py   (creates bench/.venv with opencv-python-headless)
+       FRAMES=300 ROUNDS=5 python3 bench/opencv_remap.py
 """
 import json
 import os
@@ -51,8 +52,9 @@ def main():
         atlas = cv2.imread(os.path.join(tmp, "atlas.png"), cv2.IMREAD_COLOR)
         mapx = np.fromfile(os.path.join(tmp, "mapx.f32"), dtype="<f4").reshape(h, w)
         mapy = np.fromfile(os.path.join(tmp, "mapy.f32"), dtype="<f4").reshape(h, w)
-    rows = []
-    for threads in (1, os.cpu_count() or 1):
+    rounds = int(os.environ.get("ROUNDS", "3"))
+
+    def cv_fps(threads):
         cv2.setNumThreads(threads)
         out = np.empty((h, w, 3), np.uint8)
         for _ in range(3):
@@ -60,13 +62,26 @@ def main():
         t = time.perf_counter()
         for _ in range(frames):
             cv2.remap(atlas, mapx, mapy, cv2.INTER_LINEAR, dst=out, borderMode=cv2.BORDER_CONSTANT)
-        cv_fps = frames / (time.perf_counter() - t)
-        ours = {m: hemicam("bench", "stitch", "--mixing", m, "--threads", str(threads), "--frames", str(frames), "--json")["frames_per_s"] for m in ("off", "on")}
-        rows.append((threads, cv_fps, ours["off"], ours["on"]))
-    print(f"7 x 640 x 480 RGB8 -> {w} x {h} equirect, {frames} frames, OpenCV {cv2.__version__}")
-    print(f"{'threads':>7}  {'cv2.remap':>10}  {'hemicam':>10}  {'ratio':>6}  {'hemicam+mixing':>14}  {'ratio':>6}")
-    for threads, cv_fps, off, on in rows:
-        print(f"{threads:>7}  {cv_fps:>8.1f}/s  {off:>8.1f}/s  {off / cv_fps:>5.2f}x  {on:>12.1f}/s  {on / cv_fps:>5.2f}x")
+        return frames / (time.perf_counter() - t)
+
+    def ours(threads, mixing):
+        return hemicam("bench", "stitch", "--mixing", mixing, "--threads", str(threads), "--frames", str(frames), "--json")["frames_per_s"]
+
+    # Rounds of (cv2, hemicam mixing off, hemicam mixing on), interleaved so that a
+    # slow spell of the machine hits all three alike; medians and ranges are printed.
+    rows = []
+    for threads in (1, os.cpu_count() or 1):
+        runs = [(cv_fps(threads), ours(threads, "off"), ours(threads, "on")) for _ in range(rounds)]
+        rows.append((threads, *[sorted(r[k] for r in runs) for k in range(3)]))
+    med = lambda v: v[len(v) // 2]
+    span = lambda v: f"{v[0]:.0f}-{v[-1]:.0f}"
+    print(f"7 x 640 x 480 RGB8 -> {w} x {h} equirect, {frames} frames, {rounds} interleaved rounds (median, range), OpenCV {cv2.__version__}")
+    print(f"{'threads':>7}  {'cv2.remap':>16}  {'hemicam':>16}  {'ratio':>6}  {'hemicam+mixing':>16}  {'ratio':>6}")
+    for threads, cv, off, on in rows:
+        print(
+            f"{threads:>7}  {med(cv):>6.1f}/s {span(cv):>8}  {med(off):>6.1f}/s {span(off):>8}  {med(off) / med(cv):>5.2f}x"
+            f"  {med(on):>6.1f}/s {span(on):>8}  {med(on) / med(cv):>5.2f}x"
+        )
 
 
 if __name__ == "__main__":

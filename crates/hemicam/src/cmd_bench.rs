@@ -2,7 +2,7 @@
 
 use std::time::Instant;
 
-use anyhow::Result;
+use anyhow::{bail, Result};
 use clap::{Args, Subcommand};
 use hemicam_core::RigSpec;
 use hemicam_sim::{render_camera, RenderSettings, World};
@@ -44,6 +44,10 @@ enum BenchWhat {
         /// Frames to time.
         #[arg(long, default_value_t = 100)]
         frames: u32,
+        /// The remap's inner loop (default: the fastest this CPU has); all give the same
+        /// bytes.
+        #[arg(long, value_parser = ["scalar", "avx2", "avx512"])]
+        kernel: Option<String>,
         /// Write the frames, the remap as float maps and the output for the OpenCV peer.
         #[arg(long)]
         export: Option<std::path::PathBuf>,
@@ -114,13 +118,32 @@ pub fn run(a: BenchArgs) -> Result<()> {
             mixing,
             threads,
             frames,
+            kernel,
             export,
             json,
         } => {
+            use hemicam_stitch::remap::Kernel;
+            let kernel = match kernel.as_deref() {
+                None => Kernel::best(),
+                Some(name) => {
+                    let k = match name {
+                        "scalar" => Kernel::Scalar,
+                        "avx2" => Kernel::Avx2,
+                        _ => Kernel::Avx512,
+                    };
+                    if !Kernel::available().contains(&k) {
+                        bail!(
+                            "--kernel {name}: this CPU does not have it (it has {:?})",
+                            Kernel::available()
+                        );
+                    }
+                    k
+                }
+            };
             let pool = rayon::ThreadPoolBuilder::new()
                 .num_threads(threads.unwrap_or(0))
                 .build()?;
-            pool.install(|| bench_stitch(mixing == "on", frames.max(1), export, json))
+            pool.install(|| bench_stitch(mixing == "on", frames.max(1), kernel, export, json))
         }
         BenchWhat::Simulate {
             samples,
@@ -174,6 +197,7 @@ pub fn run(a: BenchArgs) -> Result<()> {
 fn bench_stitch(
     mixing: bool,
     frames: u32,
+    kernel: hemicam_stitch::remap::Kernel,
     export: Option<std::path::PathBuf>,
     json: bool,
 ) -> Result<()> {
@@ -224,7 +248,7 @@ fn bench_stitch(
         }
         let compensated = t.elapsed().as_secs_f64();
         let refs: Vec<&[u8]> = work.iter().map(|f| f.as_slice()).collect();
-        table.apply_into(&refs, [0, 0, 0], &mut out);
+        table.apply_into_kernel(kernel, &refs, [0, 0, 0], &mut out);
         if i >= 3 {
             stitch_s += t.elapsed().as_secs_f64();
             compensation_s += compensated;
@@ -274,7 +298,7 @@ fn bench_stitch(
         return print_json(
             &json!({"projection": "equirect", "width": w, "height": h, "frames_per_s": fps, "mixing": mixing, "threads": threads,
                 "compensation_ms": per_frame_ms(compensation_s), "remap_ms": per_frame_ms(stitch_s - compensation_s),
-                "kernel": format!("{:?}", hemicam_stitch::remap::Kernel::best()).to_lowercase()}),
+                "kernel": format!("{kernel:?}").to_lowercase()}),
         );
     }
     println!(
@@ -283,7 +307,7 @@ fn bench_stitch(
         100.0 * table.interpolated_fraction(),
         per_frame_ms(compensation_s),
         per_frame_ms(stitch_s - compensation_s),
-        hemicam_stitch::remap::Kernel::best(),
+        kernel,
     );
     Ok(())
 }
