@@ -207,6 +207,10 @@ mod simd {
         channel: [u16; 32],
         /// The even bytes, packed: lanes back to bytes.
         even: [u8; 64],
+        /// Byte l / 3 (pixel l / 3's byte of a row's eight), into the low byte of lane l.
+        pixel: [u8; 64],
+        /// Word 4·(l / 3) + k: weight k of pixel l / 3 of a packed row, into lane l.
+        weight: [[u16; 32]; 4],
     }
 
     const LANES: Lanes = {
@@ -215,6 +219,8 @@ mod simd {
             fraction: [0; 64],
             channel: [0; 32],
             even: [0; 64],
+            pixel: [0; 64],
+            weight: [[0; 32]; 4],
         };
         let mut i = 0;
         while i < 32 {
@@ -223,10 +229,157 @@ mod simd {
             l.fraction[2 * i] = 4 * p + 1;
             l.channel[i] = if i < 24 { i % 3 } else { 0 } as u16;
             l.even[i] = 2 * i as u8;
+            l.pixel[2 * i] = p;
+            let mut k = 0;
+            while k < 4 {
+                l.weight[k][i] = 4 * p as u16 + k as u16;
+                k += 1;
+            }
             i += 1;
         }
         l
     };
+
+    /// The tail shared by smooth and packed rows: the row's source bytes from the
+    /// tables at `p` (three 64-byte rows for a `wide` span, else four of 32 bytes),
+    /// each tap's 24 bytes picked out at `idx` (16-bit lanes: byte offset of the
+    /// top-left sample of the lane's pixel and channel), blended with the taps' weights
+    /// and passed through the gain table; the row's 24 bytes in the low bytes.
+    ///
+    /// # Safety
+    /// AVX-512 F, BW, VL and VBMI; the tables at `p` lie in the frame.
+    #[inline(always)]
+    unsafe fn blend_row(
+        p: *const u8,
+        stride: usize,
+        wide: bool,
+        idx: __m512i,
+        [w00, w01, w10, w11]: [__m512i; 4],
+        luts: Option<[__m512i; 4]>,
+    ) -> __m512i {
+        let even_bytes: __mmask64 = 0x5555_5555_5555_5555;
+        // SAFETY: the caller's contract.
+        let load64 = |o: usize| unsafe { _mm512_loadu_si512(p.add(o).cast()) };
+        let load32 = |o: usize| unsafe { _mm256_loadu_si256(p.add(o).cast()) };
+        let pair = |a, b| _mm512_inserti64x4::<1>(_mm512_castsi256_si512(a), b);
+        let right = _mm512_add_epi16(idx, _mm512_set1_epi16(3));
+        // Each tap's bytes in the even bytes of 16-bit lanes (odd ones zeroed).
+        let (s00, s01, s10, s11) = if wide {
+            let (r0, r1, r2) = (load64(0), load64(stride), load64(2 * stride));
+            (
+                _mm512_maskz_permutex2var_epi8(even_bytes, r0, idx, r1),
+                _mm512_maskz_permutex2var_epi8(even_bytes, r0, right, r1),
+                _mm512_maskz_permutex2var_epi8(even_bytes, r1, idx, r2),
+                _mm512_maskz_permutex2var_epi8(even_bytes, r1, right, r2),
+            )
+        } else {
+            let a = pair(load32(0), load32(stride));
+            let b = pair(load32(2 * stride), load32(3 * stride));
+            let below = _mm512_set1_epi16(32);
+            (
+                _mm512_maskz_permutex2var_epi8(even_bytes, a, idx, b),
+                _mm512_maskz_permutex2var_epi8(even_bytes, a, right, b),
+                _mm512_maskz_permutex2var_epi8(even_bytes, a, _mm512_add_epi16(idx, below), b),
+                _mm512_maskz_permutex2var_epi8(even_bytes, a, _mm512_add_epi16(right, below), b),
+            )
+        };
+        let sum = _mm512_add_epi16(
+            _mm512_add_epi16(_mm512_mullo_epi16(s00, w00), _mm512_mullo_epi16(s01, w01)),
+            _mm512_add_epi16(_mm512_mullo_epi16(s10, w10), _mm512_mullo_epi16(s11, w11)),
+        );
+        let v = _mm512_srli_epi16::<8>(_mm512_add_epi16(sum, _mm512_set1_epi16(128)));
+        // SAFETY: a 64-byte constant table.
+        let even = unsafe { _mm512_loadu_si512(LANES.even.as_ptr().cast()) };
+        let mut bytes = _mm512_permutexvar_epi8(even, v);
+        if let Some([l0, l1, l2, l3]) = luts {
+            let lo = _mm512_permutex2var_epi8(l0, bytes, l1);
+            let hi = _mm512_permutex2var_epi8(l2, bytes, l3);
+            bytes = _mm512_mask_blend_epi8(_mm512_movepi8_mask(bytes), lo, hi);
+        }
+        bytes
+    }
+
+    /// A camera's gain table as four 64-byte registers.
+    #[inline(always)]
+    fn lut_registers(lut: Option<&[u8; 256]>) -> Option<[__m512i; 4]> {
+        // SAFETY: 64-byte loads inside the 256-byte table.
+        lut.map(|l| unsafe {
+            [
+                _mm512_loadu_si512(l.as_ptr().cast()),
+                _mm512_loadu_si512(l[64..].as_ptr().cast()),
+                _mm512_loadu_si512(l[128..].as_ptr().cast()),
+                _mm512_loadu_si512(l[192..].as_ptr().cast()),
+            ]
+        })
+    }
+
+    /// Packed rows of exact blocks (see [`super::PackedRow`]): the same blend as
+    /// [`smooth_block_vbmi`]'s, with each pixel's weights and source offset read
+    /// from the row instead of stepped. Row i goes to `out[i * row_bytes..][..24]`.
+    ///
+    /// # Safety
+    /// AVX-512 F, BW, VL and VBMI; every row's tables lie in `src` (the build checked
+    /// them against the camera's image size) and `out` holds the rows.
+    #[target_feature(enable = "avx512f,avx512bw,avx512vl,avx512vbmi")]
+    pub(super) unsafe fn packed_rows_vbmi(
+        src: &[u8],
+        stride: usize,
+        rows: &[(usize, &super::PackedRow)],
+        lut: Option<&[u8; 256]>,
+        out: &mut [u8],
+        row_bytes: usize,
+    ) {
+        let even_bytes: __mmask64 = 0x5555_5555_5555_5555;
+        // SAFETY: 64-byte constant tables.
+        let (pixel, channel) = unsafe {
+            (
+                _mm512_loadu_si512(LANES.pixel.as_ptr().cast()),
+                _mm512_loadu_si512(LANES.channel.as_ptr().cast()),
+            )
+        };
+        let sel: [__m512i; 4] =
+            std::array::from_fn(|k| unsafe { _mm512_loadu_si512(LANES.weight[k].as_ptr().cast()) });
+        let luts = lut_registers(lut);
+        for &(j, r) in rows {
+            let end = if r.wide {
+                2 * stride + 64
+            } else {
+                3 * stride + 32
+            };
+            debug_assert!(r.base as usize + end <= src.len());
+            // SAFETY: 64 bytes of weights; 8 bytes of offsets.
+            let (wts, rel) = unsafe {
+                (
+                    _mm512_loadu_si512(r.weights.as_ptr().cast()),
+                    _mm512_castsi128_si512(_mm_loadl_epi64(r.rel.as_ptr().cast())),
+                )
+            };
+            let idx = _mm512_add_epi16(
+                _mm512_maskz_permutexvar_epi8(even_bytes, pixel, rel),
+                channel,
+            );
+            let w = sel.map(|s| _mm512_permutexvar_epi16(s, wts));
+            // SAFETY: the build checked the row's tables to lie in the camera's image.
+            let bytes = unsafe {
+                blend_row(
+                    src.as_ptr().add(r.base as usize),
+                    stride,
+                    r.wide,
+                    idx,
+                    w,
+                    luts,
+                )
+            };
+            // SAFETY: out holds row j's 24 bytes (the caller's contract).
+            unsafe {
+                _mm512_mask_storeu_epi8(
+                    out.as_mut_ptr().add(j * row_bytes).cast(),
+                    0x00ff_ffff,
+                    bytes,
+                )
+            };
+        }
+    }
 
     /// The rows of a smooth block with AVX-512 byte permutes instead of gathers: a row's
     /// eight source positions span few pixels, so a few 64-byte loads (the source rows
@@ -316,22 +469,14 @@ mod simd {
         let [start_x, step_x, start_y, step_y, min_x, min_y, bases] = v;
 
         // SAFETY (all loads below): the constant tables are 64-byte arrays.
-        let (low, fraction, channel, even) = unsafe {
+        let (low, fraction, channel) = unsafe {
             (
                 _mm512_loadu_si512(LANES.low.as_ptr().cast()),
                 _mm512_loadu_si512(LANES.fraction.as_ptr().cast()),
                 _mm512_loadu_si512(LANES.channel.as_ptr().cast()),
-                _mm512_loadu_si512(LANES.even.as_ptr().cast()),
             )
         };
-        let luts = lut.map(|l| unsafe {
-            [
-                _mm512_loadu_si512(l.as_ptr().cast()),
-                _mm512_loadu_si512(l[64..].as_ptr().cast()),
-                _mm512_loadu_si512(l[128..].as_ptr().cast()),
-                _mm512_loadu_si512(l[192..].as_ptr().cast()),
-            ]
-        });
+        let luts = lut_registers(lut);
         let k = _mm256_setr_epi32(0, 1, 2, 3, 4, 5, 6, 7);
         let even_bytes: __mmask64 = 0x5555_5555_5555_5555;
         let row = |j: usize| {
@@ -365,48 +510,16 @@ mod simd {
                 _mm512_add_epi16(fx, fy),
             );
             // SAFETY: base + end <= src.len(), checked above.
-            let p = unsafe { src.as_ptr().add(bases[j] as usize) };
-            let load64 = |o: usize| unsafe { _mm512_loadu_si512(p.add(o).cast()) };
-            let load32 = |o: usize| unsafe { _mm256_loadu_si256(p.add(o).cast()) };
-            let pair = |a, b| _mm512_inserti64x4::<1>(_mm512_castsi256_si512(a), b);
-            let right = _mm512_add_epi16(idx, _mm512_set1_epi16(3));
-            // Each tap's bytes in the even bytes of 16-bit lanes (odd ones zeroed).
-            let (s00, s01, s10, s11) = if wide & (1 << j) != 0 {
-                let (r0, r1, r2) = (load64(0), load64(stride), load64(2 * stride));
-                (
-                    _mm512_maskz_permutex2var_epi8(even_bytes, r0, idx, r1),
-                    _mm512_maskz_permutex2var_epi8(even_bytes, r0, right, r1),
-                    _mm512_maskz_permutex2var_epi8(even_bytes, r1, idx, r2),
-                    _mm512_maskz_permutex2var_epi8(even_bytes, r1, right, r2),
+            unsafe {
+                blend_row(
+                    src.as_ptr().add(bases[j] as usize),
+                    stride,
+                    wide & (1 << j) != 0,
+                    idx,
+                    [w00, w01, w10, w11],
+                    luts,
                 )
-            } else {
-                let a = pair(load32(0), load32(stride));
-                let b = pair(load32(2 * stride), load32(3 * stride));
-                let below = _mm512_set1_epi16(32);
-                (
-                    _mm512_maskz_permutex2var_epi8(even_bytes, a, idx, b),
-                    _mm512_maskz_permutex2var_epi8(even_bytes, a, right, b),
-                    _mm512_maskz_permutex2var_epi8(even_bytes, a, _mm512_add_epi16(idx, below), b),
-                    _mm512_maskz_permutex2var_epi8(
-                        even_bytes,
-                        a,
-                        _mm512_add_epi16(right, below),
-                        b,
-                    ),
-                )
-            };
-            let sum = _mm512_add_epi16(
-                _mm512_add_epi16(_mm512_mullo_epi16(s00, w00), _mm512_mullo_epi16(s01, w01)),
-                _mm512_add_epi16(_mm512_mullo_epi16(s10, w10), _mm512_mullo_epi16(s11, w11)),
-            );
-            let v = _mm512_srli_epi16::<8>(_mm512_add_epi16(sum, _mm512_set1_epi16(128)));
-            let mut bytes = _mm512_permutexvar_epi8(even, v);
-            if let Some([l0, l1, l2, l3]) = luts {
-                let lo = _mm512_permutex2var_epi8(l0, bytes, l1);
-                let hi = _mm512_permutex2var_epi8(l2, bytes, l3);
-                bytes = _mm512_mask_blend_epi8(_mm512_movepi8_mask(bytes), lo, hi);
             }
-            bytes
         };
         let out = out.as_mut_ptr();
         // SAFETY: out holds row j's 24 bytes (the caller's contract).
@@ -500,8 +613,69 @@ enum Block {
     /// top-left, top-right, bottom-left, bottom-right, the right and bottom corners
     /// being those of the next block).
     Smooth { camera: u8, corners: [[i32; 2]; 4] },
-    /// Exact taps, from `start` in `Blocks::taps`, row-major within the block.
-    Exact { start: u32 },
+    /// Exact taps, from `start` in `Blocks::taps`, row-major within the block; the
+    /// rows in `packed` (bit j) also as [`PackedRow`]s from `Blocks::packed[first]`.
+    Exact { start: u32, packed: u8, first: u32 },
+}
+
+/// A full row of an exact block whose eight taps read one camera within a small
+/// window, packed for the AVX-512 kernel: the same taps, as the byte offset of the
+/// window in the camera's frame and each pixel's offset and weights inside it.
+#[derive(Clone, Copy, Debug)]
+struct PackedRow {
+    /// Pixel i's (w00, w01, w10, w11) at 4i.
+    weights: [u16; 32],
+    /// Pixel i's top-left sample in the window: 64 (wide) or 32 bytes per row down, 3
+    /// per pixel across.
+    rel: [u8; 8],
+    /// Byte offset of the window's top-left sample in the frame.
+    base: u32,
+    /// A wide window (three rows of 64 bytes) or a narrow one (four of 32).
+    wide: bool,
+}
+
+impl PackedRow {
+    /// The row of eight taps (of one camera with `width` × `height` pixels) packed, if
+    /// they fit one of the two windows.
+    fn pack(taps: &[Tap], width: u32, height: u32) -> Option<PackedRow> {
+        let camera = taps[0].camera;
+        if taps.len() != BLOCK as usize || camera == NO_CAMERA {
+            return None;
+        }
+        let xy = |t: &Tap| ((t.index % width) as i64, (t.index / width) as i64);
+        if taps.iter().any(|t| t.camera != camera) {
+            return None;
+        }
+        let (xs, ys): (Vec<i64>, Vec<i64>) = taps.iter().map(xy).unzip();
+        let (xmin, ymin) = (*xs.iter().min()?, *ys.iter().min()?);
+        let (xspan, yspan) = (xs.iter().max()? - xmin, ys.iter().max()? - ymin);
+        let wide = xspan <= 19 && yspan <= 1;
+        if !(wide || (xspan <= 8 && yspan <= 2)) {
+            return None;
+        }
+        let stride = 3 * width as i64;
+        let base = ymin * stride + 3 * xmin;
+        let end = if wide {
+            2 * stride + 64
+        } else {
+            3 * stride + 32
+        };
+        if base + end > stride * height as i64 {
+            return None;
+        }
+        let down = if wide { 64 } else { 32 };
+        let mut row = PackedRow {
+            weights: [0; 32],
+            rel: [0; 8],
+            base: base as u32,
+            wide,
+        };
+        for (i, t) in taps.iter().enumerate() {
+            row.weights[4 * i..4 * i + 4].copy_from_slice(&t.weights);
+            row.rel[i] = ((ys[i] - ymin) * down + 3 * (xs[i] - xmin)) as u8;
+        }
+        Some(row)
+    }
 }
 
 /// The blocked table.
@@ -510,6 +684,7 @@ struct Blocks {
     across: u32,
     blocks: Vec<Block>,
     taps: Vec<Tap>,
+    packed: Vec<PackedRow>,
 }
 
 /// Source position of pixel (i, j) of a block with `corners`: the corners lerped down
@@ -555,7 +730,11 @@ impl Blocks {
                 if pixels().all(|(x, y)| at(x, y).0.camera == NO_CAMERA) {
                     return Block::Empty;
                 }
-                let exact = Block::Exact { start: 0 };
+                let exact = Block::Exact {
+                    start: 0,
+                    packed: 0,
+                    first: 0,
+                };
                 if bx + BLOCK > width || by + BLOCK > height {
                     return exact;
                 }
@@ -623,8 +802,9 @@ impl Blocks {
                 Block::Smooth { camera, corners }
             })
             .collect();
-        // Exact blocks' taps, contiguous per block.
+        // Exact blocks' taps, contiguous per block, and the rows that pack.
         let mut taps = Vec::new();
+        let mut packed = Vec::new();
         let blocks = kinds
             .into_iter()
             .enumerate()
@@ -632,12 +812,27 @@ impl Blocks {
                 Block::Exact { .. } => {
                     let (bx, by) = ((b as u32 % across) * BLOCK, (b as u32 / across) * BLOCK);
                     let start = taps.len() as u32;
-                    for y in by..(by + BLOCK).min(height) {
+                    let first = packed.len() as u32;
+                    let mut rows = 0u8;
+                    for (j, y) in (by..(by + BLOCK).min(height)).enumerate() {
+                        let row = taps.len();
                         for x in bx..(bx + BLOCK).min(width) {
                             taps.push(resolved[(y * width + x) as usize].0);
                         }
+                        let k = taps[row].camera;
+                        let size = rig.cameras.get(k as usize).map(|c| c.intrinsics);
+                        if let Some(p) =
+                            size.and_then(|s| PackedRow::pack(&taps[row..], s.width, s.height))
+                        {
+                            packed.push(p);
+                            rows |= 1 << j;
+                        }
                     }
-                    Block::Exact { start }
+                    Block::Exact {
+                        start,
+                        packed: rows,
+                        first,
+                    }
                 }
                 other => other,
             })
@@ -646,6 +841,7 @@ impl Blocks {
             across,
             blocks,
             taps,
+            packed,
         }
     }
 }
@@ -1022,8 +1218,63 @@ impl RemapTable {
                                 }
                             }
                         }
-                        Block::Exact { start } => {
-                            for j in 0..rows {
+                        Block::Exact {
+                            start,
+                            packed,
+                            first,
+                        } => {
+                            let mut todo = (1u32 << rows) - 1;
+                            #[cfg(target_arch = "x86_64")]
+                            if kernel == Kernel::Avx512 && packed != 0 {
+                                // The packed rows, with their index in `Blocks::packed`;
+                                // handed to the kernel one camera at a time.
+                                let mut left = [(0usize, 0usize); BLOCK as usize];
+                                let mut n = 0;
+                                for j in (0..rows).filter(|j| packed & (1 << j) != 0) {
+                                    left[n] = (j, first as usize + n);
+                                    n += 1;
+                                }
+                                let mut left = &mut left[..n];
+                                while let Some(&(j0, _)) = left.first() {
+                                    let cam =
+                                        blocks.taps[start as usize + j0 * cols].camera as usize;
+                                    let mut list = [(0usize, &blocks.packed[0]); BLOCK as usize];
+                                    let mut m = 0;
+                                    let mut rest = 0;
+                                    for i in 0..left.len() {
+                                        let (j, p) = left[i];
+                                        if blocks.taps[start as usize + j * cols].camera as usize
+                                            == cam
+                                        {
+                                            list[m] = (j, &blocks.packed[p]);
+                                            m += 1;
+                                            todo &= !(1 << j);
+                                        } else {
+                                            left[rest] = (j, p);
+                                            rest += 1;
+                                        }
+                                    }
+                                    left = &mut left[..rest];
+                                    let lut = (!identity[cam]).then_some(&luts[cam]);
+                                    // SAFETY: AVX-512 VBMI is present (`Kernel::available`);
+                                    // the build checked each packed row's window to lie in
+                                    // its camera's image; orows holds the block's rows
+                                    // from x0.
+                                    unsafe {
+                                        simd::packed_rows_vbmi(
+                                            frames[cam],
+                                            self.sources[cam].0 as usize * 3,
+                                            &list[..m],
+                                            lut,
+                                            &mut orows[x0 * 3..],
+                                            width * 3,
+                                        )
+                                    };
+                                }
+                            }
+                            while todo != 0 {
+                                let j = todo.trailing_zeros() as usize;
+                                todo &= todo - 1;
                                 let taps = &blocks.taps[start as usize + j * cols..][..cols];
                                 for (px, t) in orows[row(j)].chunks_exact_mut(3).zip(taps) {
                                     self.tap_pixel(frames, &luts, t, background, px);
@@ -1153,7 +1404,7 @@ impl RemapTable {
                 let row = &mut taps[(y0 + j) * width + x0..][..cols];
                 match *block {
                     Block::Empty => {}
-                    Block::Exact { start } => {
+                    Block::Exact { start, .. } => {
                         row.copy_from_slice(&b.taps[start as usize + j * cols..][..cols])
                     }
                     Block::Smooth { camera, corners } => {
