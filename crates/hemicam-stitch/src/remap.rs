@@ -213,7 +213,7 @@ mod simd {
         weight: [[u16; 32]; 4],
     }
 
-    const LANES: Lanes = {
+    static LANES: Lanes = {
         let mut l = Lanes {
             low: [0; 64],
             fraction: [0; 64],
@@ -313,9 +313,10 @@ mod simd {
         })
     }
 
-    /// Packed rows of exact blocks (see [`super::PackedRow`]): the same blend as
-    /// [`smooth_block_vbmi`]'s, with each pixel's weights and source offset read
-    /// from the row instead of stepped. Row i goes to `out[i * row_bytes..][..24]`.
+    /// Packed rows of exact blocks, all of one camera (see [`super::PackedRow`]): the
+    /// same blend as [`smooth_block_vbmi`]'s, with each pixel's weights and source
+    /// offset read from the row instead of stepped. Row j of the block goes to
+    /// `out[j * row_bytes..][..24]`.
     ///
     /// # Safety
     /// AVX-512 F, BW, VL and VBMI; every row's tables lie in `src` (the build checked
@@ -324,7 +325,7 @@ mod simd {
     pub(super) unsafe fn packed_rows_vbmi(
         src: &[u8],
         stride: usize,
-        rows: &[(usize, &super::PackedRow)],
+        rows: &[super::PackedRow],
         lut: Option<&[u8; 256]>,
         out: &mut [u8],
         row_bytes: usize,
@@ -340,7 +341,8 @@ mod simd {
         let sel: [__m512i; 4] =
             std::array::from_fn(|k| unsafe { _mm512_loadu_si512(LANES.weight[k].as_ptr().cast()) });
         let luts = lut_registers(lut);
-        for &(j, r) in rows {
+        for r in rows {
+            let j = r.row as usize;
             let end = if r.wide {
                 2 * stride + 64
             } else {
@@ -415,12 +417,13 @@ mod simd {
         }
         // Every row at once, one row per 32-bit lane: `row_start_step`, then the ends
         // of the span (positions are linear in the pixel, so the extremes are the ends).
-        let rowj = _mm256_setr_epi32(0, 1, 2, 3, 4, 5, 6, 7);
+        // Lane indices: the row (here), the pixel (below).
+        let k = _mm256_setr_epi32(0, 1, 2, 3, 4, 5, 6, 7);
         let set = _mm256_set1_epi32;
         let lerp = |a: i32, b: i32| {
             _mm256_add_epi32(
                 set(a),
-                _mm256_srai_epi32::<3>(_mm256_mullo_epi32(set(b - a), rowj)),
+                _mm256_srai_epi32::<3>(_mm256_mullo_epi32(set(b - a), k)),
             )
         };
         let side = |a: usize| {
@@ -477,7 +480,6 @@ mod simd {
             )
         };
         let luts = lut_registers(lut);
-        let k = _mm256_setr_epi32(0, 1, 2, 3, 4, 5, 6, 7);
         let even_bytes: __mmask64 = 0x5555_5555_5555_5555;
         let row = |j: usize| {
             let px = _mm256_add_epi32(set(start_x[j]), _mm256_mullo_epi32(k, set(step_x[j])));
@@ -558,6 +560,18 @@ pub enum Kernel {
 }
 
 impl Kernel {
+    /// Every kernel, plainest first.
+    pub const ALL: [Kernel; 3] = [Kernel::Scalar, Kernel::Avx2, Kernel::Avx512];
+
+    /// Its name on the command line and in reports.
+    pub fn name(self) -> &'static str {
+        match self {
+            Kernel::Scalar => "scalar",
+            Kernel::Avx2 => "avx2",
+            Kernel::Avx512 => "avx512",
+        }
+    }
+
     /// The kernels this CPU runs, plainest first.
     pub fn available() -> Vec<Kernel> {
         let mut k = vec![Kernel::Scalar];
@@ -613,8 +627,9 @@ enum Block {
     /// top-left, top-right, bottom-left, bottom-right, the right and bottom corners
     /// being those of the next block).
     Smooth { camera: u8, corners: [[i32; 2]; 4] },
-    /// Exact taps, from `start` in `Blocks::taps`, row-major within the block; the
-    /// rows in `packed` (bit j) also as [`PackedRow`]s from `Blocks::packed[first]`.
+    /// Exact taps, from `start` in `Blocks::taps`, row-major within the block; `packed`
+    /// of its rows also as [`PackedRow`]s from `Blocks::packed[first]`, grouped by
+    /// camera.
     Exact { start: u32, packed: u8, first: u32 },
 }
 
@@ -632,12 +647,16 @@ struct PackedRow {
     base: u32,
     /// A wide window (three rows of 64 bytes) or a narrow one (four of 32).
     wide: bool,
+    /// The row in its block.
+    row: u8,
+    /// The camera read.
+    camera: u8,
 }
 
 impl PackedRow {
-    /// The row of eight taps (of one camera with `width` × `height` pixels) packed, if
-    /// they fit one of the two windows.
-    fn pack(taps: &[Tap], width: u32, height: u32) -> Option<PackedRow> {
+    /// Row `row` of a block, eight taps (of one camera with `width` × `height`
+    /// pixels), packed if they fit one of the two windows.
+    fn pack(taps: &[Tap], row: u8, width: u32, height: u32) -> Option<PackedRow> {
         let camera = taps[0].camera;
         if taps.len() != BLOCK as usize || camera == NO_CAMERA {
             return None;
@@ -664,17 +683,19 @@ impl PackedRow {
             return None;
         }
         let down = if wide { 64 } else { 32 };
-        let mut row = PackedRow {
+        let mut packed = PackedRow {
             weights: [0; 32],
             rel: [0; 8],
             base: base as u32,
             wide,
+            row,
+            camera,
         };
         for (i, t) in taps.iter().enumerate() {
-            row.weights[4 * i..4 * i + 4].copy_from_slice(&t.weights);
-            row.rel[i] = ((ys[i] - ymin) * down + 3 * (xs[i] - xmin)) as u8;
+            packed.weights[4 * i..4 * i + 4].copy_from_slice(&t.weights);
+            packed.rel[i] = ((ys[i] - ymin) * down + 3 * (xs[i] - xmin)) as u8;
         }
-        Some(row)
+        Some(packed)
     }
 }
 
@@ -812,8 +833,7 @@ impl Blocks {
                 Block::Exact { .. } => {
                     let (bx, by) = ((b as u32 % across) * BLOCK, (b as u32 / across) * BLOCK);
                     let start = taps.len() as u32;
-                    let first = packed.len() as u32;
-                    let mut rows = 0u8;
+                    let first = packed.len();
                     for (j, y) in (by..(by + BLOCK).min(height)).enumerate() {
                         let row = taps.len();
                         for x in bx..(bx + BLOCK).min(width) {
@@ -821,13 +841,16 @@ impl Blocks {
                         }
                         let k = taps[row].camera;
                         let size = rig.cameras.get(k as usize).map(|c| c.intrinsics);
-                        if let Some(p) =
-                            size.and_then(|s| PackedRow::pack(&taps[row..], s.width, s.height))
+                        if let Some(p) = size
+                            .and_then(|s| PackedRow::pack(&taps[row..], j as u8, s.width, s.height))
                         {
                             packed.push(p);
-                            rows |= 1 << j;
                         }
                     }
+                    // One kernel call per camera.
+                    packed[first..].sort_by_key(|p| p.camera);
+                    let rows = (packed.len() - first) as u8;
+                    let first = first as u32;
                     Block::Exact {
                         start,
                         packed: rows,
@@ -1225,36 +1248,13 @@ impl RemapTable {
                         } => {
                             let mut todo = (1u32 << rows) - 1;
                             #[cfg(target_arch = "x86_64")]
-                            if kernel == Kernel::Avx512 && packed != 0 {
-                                // The packed rows, with their index in `Blocks::packed`;
-                                // handed to the kernel one camera at a time.
-                                let mut left = [(0usize, 0usize); BLOCK as usize];
-                                let mut n = 0;
-                                for j in (0..rows).filter(|j| packed & (1 << j) != 0) {
-                                    left[n] = (j, first as usize + n);
-                                    n += 1;
-                                }
-                                let mut left = &mut left[..n];
-                                while let Some(&(j0, _)) = left.first() {
-                                    let cam =
-                                        blocks.taps[start as usize + j0 * cols].camera as usize;
-                                    let mut list = [(0usize, &blocks.packed[0]); BLOCK as usize];
-                                    let mut m = 0;
-                                    let mut rest = 0;
-                                    for i in 0..left.len() {
-                                        let (j, p) = left[i];
-                                        if blocks.taps[start as usize + j * cols].camera as usize
-                                            == cam
-                                        {
-                                            list[m] = (j, &blocks.packed[p]);
-                                            m += 1;
-                                            todo &= !(1 << j);
-                                        } else {
-                                            left[rest] = (j, p);
-                                            rest += 1;
-                                        }
+                            if kernel == Kernel::Avx512 {
+                                let rows = &blocks.packed[first as usize..][..packed as usize];
+                                for group in rows.chunk_by(|a, b| a.camera == b.camera) {
+                                    let cam = group[0].camera as usize;
+                                    for r in group {
+                                        todo &= !(1 << r.row);
                                     }
-                                    left = &mut left[..rest];
                                     let lut = (!identity[cam]).then_some(&luts[cam]);
                                     // SAFETY: AVX-512 VBMI is present (`Kernel::available`);
                                     // the build checked each packed row's window to lie in
@@ -1264,7 +1264,7 @@ impl RemapTable {
                                         simd::packed_rows_vbmi(
                                             frames[cam],
                                             self.sources[cam].0 as usize * 3,
-                                            &list[..m],
+                                            group,
                                             lut,
                                             &mut orows[x0 * 3..],
                                             width * 3,
