@@ -46,7 +46,9 @@ enum BenchWhat {
         frames: u32,
         /// The remap's inner loop (default: the fastest this CPU has); all give the same
         /// bytes.
-        #[arg(long, value_parser = ["scalar", "avx2", "avx512"])]
+        #[arg(long, value_parser = clap::builder::PossibleValuesParser::new(
+            hemicam_stitch::remap::Kernel::ALL.map(|k| k.name())
+        ))]
         kernel: Option<String>,
         /// Write the frames, the remap as float maps and the output for the OpenCV peer.
         #[arg(long)]
@@ -126,18 +128,14 @@ pub fn run(a: BenchArgs) -> Result<()> {
             let kernel = match kernel.as_deref() {
                 None => Kernel::best(),
                 Some(name) => {
-                    let k = match name {
-                        "scalar" => Kernel::Scalar,
-                        "avx2" => Kernel::Avx2,
-                        _ => Kernel::Avx512,
-                    };
-                    if !Kernel::available().contains(&k) {
-                        bail!(
-                            "--kernel {name}: this CPU does not have it (it has {:?})",
-                            Kernel::available()
-                        );
+                    let has = Kernel::available();
+                    match has.iter().find(|k| k.name() == name) {
+                        Some(&k) => k,
+                        None => bail!(
+                            "--kernel {name}: this CPU does not have it (it has {})",
+                            has.iter().map(|k| k.name()).collect::<Vec<_>>().join(", ")
+                        ),
                     }
-                    k
                 }
             };
             let pool = rayon::ThreadPoolBuilder::new()
@@ -298,16 +296,16 @@ fn bench_stitch(
         return print_json(
             &json!({"projection": "equirect", "width": w, "height": h, "frames_per_s": fps, "mixing": mixing, "threads": threads,
                 "compensation_ms": per_frame_ms(compensation_s), "remap_ms": per_frame_ms(stitch_s - compensation_s),
-                "kernel": format!("{kernel:?}").to_lowercase()}),
+                "kernel": kernel.name()}),
         );
     }
     println!(
-        "stitch: 7 × 640 × 480 RGB8 → {w}×{h} equirect, mixing {}: {fps:.1} frames/s on {threads} thread(s) ({:.1} % of pixels interpolated; per frame: compensation {:.2} ms, remap {:.2} ms with the {:?} kernel)",
+        "stitch: 7 × 640 × 480 RGB8 → {w}×{h} equirect, mixing {}: {fps:.1} frames/s on {threads} thread(s) ({:.1} % of pixels interpolated; per frame: compensation {:.2} ms, remap {:.2} ms with the {} kernel)",
         if mixing { "on" } else { "off" },
         100.0 * table.interpolated_fraction(),
         per_frame_ms(compensation_s),
         per_frame_ms(stitch_s - compensation_s),
-        kernel,
+        kernel.name(),
     );
     Ok(())
 }
