@@ -4,12 +4,16 @@
 //! small window w around the pixel, the least-squares estimate of Ĩ = [I, I_n] is
 //! Ĩ = G⁻¹·B (eq. 15), with G = [[Σα², Σα(1 − α)], [Σα(1 − α), Σ(1 − α)²]] and
 //! B = [Σα·I_a, Σ(1 − α)·I_a]. G depends on α alone, so its inverse is computed once per
-//! band pixel when the compensator is built; each frame then costs two window sums per
-//! band pixel and channel. Where G is near-singular (α almost constant over the window,
-//! typically ≈ 1) the estimate falls back to I = I_a / α.
+//! band pixel when the compensator is built. Where G is near-singular (α almost constant
+//! over the window, typically ≈ 1) the estimate falls back to I = I_a / α.
+//!
+//! Per frame, with the paper's 3 × 3 window, I = r0·T + r1·(S − T) where S = Σ I_a and
+//! T = Σ α·I_a over the window (r0, r1: G⁻¹'s first row). Each pixel that some window
+//! covers is linearised once and summed with its left and right neighbours, row by row;
+//! a window's S and T are then three of those sums each. The other band pixels (at the
+//! image's edge, the fallback, other window sizes) take the plain weighted sum.
 
 use hemicam_core::image::{linear_from_srgb8_table, srgb8_from_linear, Image};
-use rayon::prelude::*;
 
 /// How to compensate.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -52,6 +56,45 @@ const BORDER: u32 = u32::MAX;
 /// Entries of the linear → 8-bit sRGB table (over [0, 1]).
 const ENCODE_STEPS: usize = 1 << 16;
 
+/// A run of consecutive pixels in one row of a frame that the 3 × 3 windows cover.
+#[derive(Clone, Copy, Debug)]
+struct Run {
+    /// Byte offset of its first pixel in the frame.
+    src: u32,
+    /// Offset of its first value in [`Compensator::run_alpha`].
+    alpha: u32,
+    /// Offset of its first value in the row sums (a ring of [`SLOTS`] rows).
+    dst: u32,
+    /// Length in values (three per pixel), the same in the frame and the buffers.
+    len: u32,
+}
+
+/// Rows of sums kept: a window needs its three rows'.
+const SLOTS: usize = 3;
+
+/// One image row's work, in order: the runs of the row, then the windows centred on
+/// the row above (whose three rows of sums are then ready).
+#[derive(Clone, Copy, Debug)]
+struct Step {
+    runs_end: u32,
+    windows_end: u32,
+}
+
+/// An interior band pixel with the paper's 3 × 3 window, read from the per-frame sums.
+///
+/// With S = Σ I_a,j and T = Σ α_j·I_a,j over the window, eq. (15) gives
+/// I = r0·T + r1·(S − T) = k0·S + k1·T; S and T are sums of the three rows' horizontal
+/// sums, which each frame computes once per covered pixel.
+#[derive(Clone, Copy, Debug)]
+struct Window3 {
+    /// Offsets in the buffers of the window's centre column in its three rows.
+    rows: [u32; 3],
+    /// Byte offset of the pixel in the frame.
+    out: u32,
+    /// k0 = r1 and k1 = r0 − r1.
+    k: [f32; 2],
+}
+
 /// The prepared compensation of one camera.
 #[derive(Clone, Debug)]
 pub struct Compensator {
@@ -59,14 +102,49 @@ pub struct Compensator {
     height: u32,
     alpha: Vec<f32>,
     band: Vec<BandPixel>,
-    /// Per band pixel, window² weights c_j with I = Σ c_j·I_a,j: eq. (15)'s first row
-    /// folded with the α of the window, r0·α_j + r1·(1 − α_j) (or 1/α at the centre
-    /// for the fallback).
-    coefs: Vec<f32>,
     half: i64,
     lut: [f32; 256],
     encode: Box<[u8]>,
+    /// The band pixels with a 3 × 3 window inside the image (and a well-conditioned G):
+    /// each frame, the pixels these windows cover are linearised once ([`Self::runs`])
+    /// and summed across rows of three, so a pixel shared by several windows costs once.
+    windows: Vec<Window3>,
+    runs: Vec<Run>,
+    steps: Vec<Step>,
+    /// α of each value of the runs, in order (padded).
+    run_alpha: Vec<f32>,
+    /// Values per slot of the row sums (the most any row has).
+    row_values: usize,
+    /// Longest run, in values.
+    longest_run: usize,
+    /// Indices into `band` of the other band pixels (at the edge, other windows, or
+    /// the I_a / α fallback), and their window² weights c_j with I = Σ c_j·I_a,j:
+    /// eq. (15)'s first row folded with the α of the window, r0·α_j + r1·(1 − α_j)
+    /// (or 1/α at the centre for the fallback).
+    general: Vec<u32>,
+    general_coefs: Vec<f32>,
 }
+
+/// Values the SIMD loops may read past a run or buffer.
+const PAD: usize = 64;
+
+/// Per-frame working memory of [`Compensator::apply_rgb8`], reused between frames.
+#[derive(Clone, Debug, Default)]
+pub struct Scratch {
+    bytes: Vec<u8>,
+    /// Horizontal sums of three of I_a and of α·I_a, at the covered pixels of the last
+    /// [`SLOTS`] rows.
+    sum: Vec<f32>,
+    alpha_sum: Vec<f32>,
+    /// One run's I_a and α·I_a.
+    run: Vec<f32>,
+    alpha_run: Vec<f32>,
+}
+
+/// How [`Compensator::apply_rgb8_kernel`] runs: the scalar loop, or AVX-512 (the sRGB
+/// table as byte permutes, 64 values at a time; sums 16 at a time). Both give the same
+/// bytes.
+pub use crate::remap::Kernel;
 
 impl Compensator {
     /// Prepares the compensation for a camera with mixing-ratio map `alpha`.
@@ -136,17 +214,95 @@ impl Compensator {
                 });
             }
         }
+        // The 3 × 3 windows inside the image read per-frame sums at the pixels they
+        // cover, row by row, as runs of consecutive pixels.
+        let n = (2 * half + 1).pow(2) as usize;
+        let fast = |b: &BandPixel| half == 1 && b.corner != BORDER && b.ginv.is_some();
+        let mut covered = vec![false; (w * h) as usize];
+        for b in band.iter().filter(|b| fast(b)) {
+            for dy in 0..3 {
+                let row = b.corner as usize + dy * w as usize;
+                covered[row..row + 3].fill(true);
+            }
+        }
+        let per_row: Vec<usize> = covered
+            .chunks(w as usize)
+            .map(|r| 3 * r.iter().filter(|&&c| c).count())
+            .collect();
+        let row_values = per_row.iter().copied().max().unwrap_or(0);
+        let mut position = vec![u32::MAX; (w * h) as usize];
+        let (mut runs, mut run_alpha) = (Vec::new(), Vec::new());
+        let mut runs_end = Vec::with_capacity(h as usize);
+        for y in 0..h as usize {
+            let row = &covered[y * w as usize..(y + 1) * w as usize];
+            let mut dst = (y % SLOTS) * row_values;
+            let mut x = 0;
+            while x < row.len() {
+                if !row[x] {
+                    x += 1;
+                    continue;
+                }
+                let (x0, start) = (x, (run_alpha.len(), dst));
+                while x < row.len() && row[x] {
+                    let i = y * w as usize + x;
+                    position[i] = dst as u32;
+                    run_alpha.extend([alpha.data[i]; 3]);
+                    dst += 3;
+                    x += 1;
+                }
+                runs.push(Run {
+                    src: 3 * (y * w as usize + x0) as u32,
+                    alpha: start.0 as u32,
+                    dst: start.1 as u32,
+                    len: 3 * (x - x0) as u32,
+                });
+            }
+            runs_end.push(runs.len() as u32);
+        }
+        run_alpha.resize(run_alpha.len() + PAD, 0.0);
+        let (mut windows, mut general, mut general_coefs) = (Vec::new(), Vec::new(), Vec::new());
+        let mut centre_rows = Vec::new();
+        for (i, b) in band.iter().enumerate() {
+            match b.ginv {
+                Some([r0, r1]) if fast(b) => {
+                    windows.push(Window3 {
+                        rows: [0, 1, 2].map(|dy| position[b.corner as usize + dy * w as usize + 1]),
+                        out: 3 * b.index,
+                        k: [r1, (r0 as f64 - r1 as f64) as f32],
+                    });
+                    centre_rows.push(b.index / w as u32);
+                }
+                _ => {
+                    general.push(i as u32);
+                    general_coefs.extend_from_slice(&coefs[i * n..(i + 1) * n]);
+                }
+            }
+        }
+        // Windows come in raster order: those centred on row y − 1 follow row y's runs.
+        let steps = (0..h as u32)
+            .map(|y| Step {
+                runs_end: runs_end[y as usize],
+                windows_end: centre_rows.partition_point(|&r| r < y) as u32,
+            })
+            .collect();
         Compensator {
             width: alpha.width,
             height: alpha.height,
             alpha: alpha.data.clone(),
             band,
-            coefs,
             half,
             lut: linear_from_srgb8_table(),
             encode: (0..ENCODE_STEPS)
                 .map(|i| srgb8_from_linear(i as f32 / (ENCODE_STEPS - 1) as f32))
                 .collect(),
+            windows,
+            longest_run: runs.iter().map(|r| r.len as usize).max().unwrap_or(0),
+            runs,
+            steps,
+            run_alpha,
+            row_values,
+            general,
+            general_coefs,
         }
     }
 
@@ -156,70 +312,114 @@ impl Compensator {
     }
 
     /// Compensates an 8-bit sRGB RGB frame in place (the arithmetic is on linear
-    /// radiance). `scratch` must hold `band_pixels() × 3` values; nothing is allocated.
-    pub fn apply_rgb8(&self, frame: &mut [u8], scratch: &mut Vec<u8>) {
+    /// radiance), with the fastest kernel this CPU has. Nothing is allocated once
+    /// `scratch` has grown to this compensator's size.
+    ///
+    /// # Panics
+    /// If `frame` is not `width × height × 3` bytes.
+    pub fn apply_rgb8(&self, frame: &mut [u8], scratch: &mut Scratch) {
+        self.apply_rgb8_kernel(Kernel::best(), frame, scratch)
+    }
+
+    /// [`Self::apply_rgb8`] with the given kernel (AVX2 runs the scalar loop here); for
+    /// tests and benchmarks.
+    ///
+    /// # Panics
+    /// If `frame` is not `width × height × 3` bytes, or the CPU lacks the kernel.
+    #[doc(hidden)]
+    pub fn apply_rgb8_kernel(&self, kernel: Kernel, frame: &mut [u8], scratch: &mut Scratch) {
+        let (w, h) = (self.width as usize, self.height as usize);
+        assert_eq!(frame.len(), w * h * 3, "frame of {w} × {h} RGB8 expected");
+        assert!(
+            kernel.is_available(),
+            "the {} kernel is not available on this CPU",
+            kernel.name()
+        );
+        let simd = cfg!(target_arch = "x86_64") && kernel == Kernel::Avx512;
+        // 1. The other band pixels, from the frame as it came, into `bytes`.
+        let Scratch {
+            bytes,
+            sum,
+            alpha_sum,
+            run,
+            alpha_run,
+        } = scratch;
+        self.general_into(frame, bytes);
+        // 2. Row by row: the horizontal sums of three of I_a and α·I_a at the row's
+        // covered pixels, then the windows centred on the row above, from the sums
+        // straight into the frame (no window reads the frame; no later row's run reads
+        // a row already written).
+        for b in [&mut *sum, &mut *alpha_sum] {
+            b.resize(SLOTS * self.row_values + PAD, 0.0);
+        }
+        for b in [&mut *run, &mut *alpha_run] {
+            b.resize(self.longest_run + PAD, 0.0);
+        }
+        if simd {
+            #[cfg(target_arch = "x86_64")]
+            // SAFETY: the kernel is available (checked above); every run and window
+            // output lies inside the frame (whose size is checked above), every run's
+            // values and every window's rows inside the buffers (sized above).
+            unsafe {
+                simd::compensate(self, frame, sum, alpha_sum, run, alpha_run)
+            };
+        } else {
+            let (mut r, mut k) = (0, 0);
+            for step in &self.steps {
+                for run_ in &self.runs[r..step.runs_end as usize] {
+                    let (src, len) = (run_.src as usize, run_.len as usize);
+                    let (a, dst) = (run_.alpha as usize, run_.dst as usize);
+                    for i in 0..len {
+                        run[i] = self.lut[frame[src + i] as usize];
+                        alpha_run[i] = self.run_alpha[a + i] * run[i];
+                    }
+                    for i in 3..len.saturating_sub(3) {
+                        sum[dst + i] = (run[i - 3] + run[i]) + run[i + 3];
+                        alpha_sum[dst + i] = (alpha_run[i - 3] + alpha_run[i]) + alpha_run[i + 3];
+                    }
+                }
+                for win in &self.windows[k..step.windows_end as usize] {
+                    let v = window_value(win, sum, alpha_sum);
+                    let o = win.out as usize;
+                    frame[o..o + 3].copy_from_slice(&v.map(|v| self.encode[encode_index(v)]));
+                }
+                (r, k) = (step.runs_end as usize, step.windows_end as usize);
+            }
+        }
+        // 3. The other band pixels into the frame.
+        for (&i, v) in self.general.iter().zip(bytes.chunks_exact(3)) {
+            let o = 3 * self.band[i as usize].index as usize;
+            frame[o..o + 3].copy_from_slice(v);
+        }
+    }
+
+    /// The band pixels outside the linear buffer's windows, read from `frame` with the
+    /// clamped window, into `out` (three bytes each, in `general`'s order).
+    fn general_into(&self, frame: &[u8], out: &mut Vec<u8>) {
         let (w, h) = (self.width as i64, self.height as i64);
         let half = self.half;
         let n = (2 * half + 1).pow(2) as usize;
-        let row_bytes = 3 * w as usize;
-        let encode = |v: f32| {
-            self.encode[((v * (ENCODE_STEPS - 1) as f32 + 0.5) as usize).min(ENCODE_STEPS - 1)]
-        };
-        // Band pixels in parallel chunks (each reads the frame, writes its own part of
-        // `scratch`); then the results go into the frame.
-        const CHUNK: usize = 4096;
-        scratch.resize(self.band.len() * 3, 0);
-        let frame_in: &[u8] = frame;
-        scratch
-            .par_chunks_mut(CHUNK * 3)
-            .zip(self.band.par_chunks(CHUNK))
-            .zip(self.coefs.par_chunks(CHUNK * n))
-            .for_each(|((out, band), coefs)| {
-                for ((b, coefs), o) in band
-                    .iter()
-                    .zip(coefs.chunks_exact(n))
-                    .zip(out.chunks_exact_mut(3))
-                {
-                    let mut acc = [0.0f32; 3];
-                    if b.corner != BORDER && half == 1 {
-                        // The paper's 3 × 3 window inside the image: three rows of
-                        // nine bytes.
-                        let c: &[f32; 9] = coefs.try_into().expect("3 × 3 coefficients");
-                        let top = 3 * b.corner as usize;
-                        for dy in 0..3 {
-                            let r: &[u8; 9] = frame_in[top + dy * row_bytes..][..9]
-                                .try_into()
-                                .expect("nine bytes");
-                            for dx in 0..3 {
-                                let k = c[3 * dy + dx];
-                                for ch in 0..3 {
-                                    acc[ch] += k * self.lut[r[3 * dx + ch] as usize];
-                                }
-                            }
-                        }
-                    } else {
-                        let (x, y) = ((b.index as i64) % w, (b.index as i64) / w);
-                        let mut k = 0;
-                        for dy in -half..=half {
-                            for dx in -half..=half {
-                                let j = ((y + dy).clamp(0, h - 1) * w + (x + dx).clamp(0, w - 1))
-                                    as usize;
-                                let c = coefs[k];
-                                k += 1;
-                                let px = &frame_in[3 * j..3 * j + 3];
-                                for ch in 0..3 {
-                                    acc[ch] += c * self.lut[px[ch] as usize];
-                                }
-                            }
-                        }
-                    }
+        out.resize(self.general.len() * 3, 0);
+        let pixels = self.general.iter().zip(self.general_coefs.chunks_exact(n));
+        for ((&i, coefs), o) in pixels.zip(out.chunks_exact_mut(3)) {
+            let b = &self.band[i as usize];
+            let (x, y) = ((b.index as i64) % w, (b.index as i64) / w);
+            let mut acc = [0.0f32; 3];
+            let mut k = 0;
+            for dy in -half..=half {
+                for dx in -half..=half {
+                    let j = ((y + dy).clamp(0, h - 1) * w + (x + dx).clamp(0, w - 1)) as usize;
+                    let c = coefs[k];
+                    k += 1;
+                    let px = &frame[3 * j..3 * j + 3];
                     for ch in 0..3 {
-                        o[ch] = encode(acc[ch].max(0.0));
+                        acc[ch] += c * self.lut[px[ch] as usize];
                     }
                 }
-            });
-        for (b, v) in self.band.iter().zip(scratch.chunks_exact(3)) {
-            frame[3 * b.index as usize..3 * b.index as usize + 3].copy_from_slice(v);
+            }
+            for ch in 0..3 {
+                o[ch] = self.encode[encode_index(acc[ch])];
+            }
         }
     }
 
@@ -251,6 +451,181 @@ impl Compensator {
             out.data[b.index as usize] = v;
         }
         out
+    }
+}
+
+/// The compensated linear RGB of a 3 × 3 window: S and T as the three rows' sums
+/// added in order, then k0·S + k1·T; the AVX-512 kernel does the same operations.
+#[inline(always)]
+fn window_value(win: &Window3, sum: &[f32], alpha_sum: &[f32]) -> [f32; 3] {
+    let [a, b, c] = win.rows.map(|r| r as usize);
+    std::array::from_fn(|ch| {
+        let s = (sum[a + ch] + sum[b + ch]) + sum[c + ch];
+        let t = (alpha_sum[a + ch] + alpha_sum[b + ch]) + alpha_sum[c + ch];
+        win.k[0] * s + win.k[1] * t
+    })
+}
+
+/// Index into the linear → sRGB8 table of a linear value (negative ones are 0).
+#[inline(always)]
+fn encode_index(v: f32) -> usize {
+    ((v.max(0.0) * (ENCODE_STEPS - 1) as f32 + 0.5) as usize).min(ENCODE_STEPS - 1)
+}
+
+#[cfg(target_arch = "x86_64")]
+mod simd {
+    use super::{Compensator, ENCODE_STEPS};
+    use std::arch::x86_64::*;
+
+    /// Step 2 of [`Compensator::apply_rgb8_kernel`], the same operations in the same
+    /// order as its scalar loop. The sRGB → linear table is four byte planes, each
+    /// looked up 64 values at a time with two 128-entry byte permutes.
+    ///
+    /// # Safety
+    /// AVX-512 F/BW/VL/VBMI; `frame` the compensator's size; `sum` and `alpha_sum` hold
+    /// [`super::SLOTS`] rows plus PAD values, `run` and `alpha_run` the longest run
+    /// plus PAD.
+    #[target_feature(enable = "avx512f,avx512bw,avx512vl,avx512vbmi")]
+    pub unsafe fn compensate(
+        c: &Compensator,
+        frame: &mut [u8],
+        sum: &mut [f32],
+        alpha_sum: &mut [f32],
+        run: &mut [f32],
+        alpha_run: &mut [f32],
+    ) {
+        // planes[k][v]: byte k of the linear value of v.
+        let planes: [[u8; 256]; 4] =
+            std::array::from_fn(|k| std::array::from_fn(|v| (c.lut[v].to_bits() >> (8 * k)) as u8));
+        let table =
+            |k: usize, q: usize| _mm512_loadu_si512(planes[k][64 * q..].as_ptr() as *const _);
+        let t: [[__m512i; 4]; 4] = std::array::from_fn(|k| std::array::from_fn(|q| table(k, q)));
+        // The bytes are reordered so that, after the unpacks that assemble the four
+        // planes into 32-bit values (which work within 128-bit lanes), value
+        // 16·q + 4·j + m lands in vector q, lane 4·j + m.
+        let order: [u8; 64] = std::array::from_fn(|p| {
+            let (j, q, m) = (p / 16, (p / 4) % 4, p % 4);
+            (16 * q + 4 * j + m) as u8
+        });
+        let order = _mm512_loadu_si512(order.as_ptr() as *const _);
+        let zero = _mm512_setzero_ps();
+        let scale = _mm_set1_ps((ENCODE_STEPS - 1) as f32);
+        let top = _mm_set1_ps((ENCODE_STEPS - 1) as f32);
+        let half = _mm_set1_ps(0.5);
+        let (src, out) = (frame.as_ptr(), frame.as_mut_ptr());
+        let (sums, alpha_sums) = (sum.as_mut_ptr(), alpha_sum.as_mut_ptr());
+        let (lin, alin, alpha) = (
+            run.as_mut_ptr(),
+            alpha_run.as_mut_ptr(),
+            c.run_alpha.as_ptr(),
+        );
+        let encode = &c.encode;
+        // The runs are in rows far apart: their bytes are fetched some runs ahead.
+        const AHEAD: usize = 12;
+        let (mut r, mut w) = (0, 0);
+        for step in &c.steps {
+            for k in r..step.runs_end as usize {
+                let run = c.runs.get_unchecked(k);
+                if let Some(a) = c.runs.get(k + AHEAD) {
+                    let p = src.add(a.src as usize) as *const i8;
+                    _mm_prefetch::<_MM_HINT_T0>(p);
+                    _mm_prefetch::<_MM_HINT_T0>(p.add((a.len as usize - 1).min(63)));
+                }
+                let (s, len) = (src.add(run.src as usize), run.len as usize);
+                let (a, dst) = (alpha.add(run.alpha as usize), run.dst as usize);
+                let mut i = 0;
+                while i < len {
+                    let m: u64 = if len - i >= 64 {
+                        u64::MAX
+                    } else {
+                        (1u64 << (len - i)) - 1
+                    };
+                    let x = _mm512_permutexvar_epi8(
+                        order,
+                        _mm512_maskz_loadu_epi8(m, s.add(i) as *const i8),
+                    );
+                    let high = _mm512_movepi8_mask(x);
+                    let p: [__m512i; 4] = std::array::from_fn(|k| {
+                        let lo = _mm512_permutex2var_epi8(t[k][0], x, t[k][1]);
+                        let hi = _mm512_permutex2var_epi8(t[k][2], x, t[k][3]);
+                        _mm512_mask_blend_epi8(high, lo, hi)
+                    });
+                    let (l01, h01) = (
+                        _mm512_unpacklo_epi8(p[0], p[1]),
+                        _mm512_unpackhi_epi8(p[0], p[1]),
+                    );
+                    let (l23, h23) = (
+                        _mm512_unpacklo_epi8(p[2], p[3]),
+                        _mm512_unpackhi_epi8(p[2], p[3]),
+                    );
+                    let v = [
+                        _mm512_unpacklo_epi16(l01, l23),
+                        _mm512_unpackhi_epi16(l01, l23),
+                        _mm512_unpacklo_epi16(h01, h23),
+                        _mm512_unpackhi_epi16(h01, h23),
+                    ];
+                    for (q, v) in v.into_iter().enumerate() {
+                        let o = i + 16 * q;
+                        let v = _mm512_castsi512_ps(v);
+                        _mm512_storeu_ps(lin.add(o), v);
+                        _mm512_storeu_ps(alin.add(o), _mm512_mul_ps(_mm512_loadu_ps(a.add(o)), v));
+                    }
+                    i += 64;
+                }
+                // Sums of three pixels, at every pixel but the run's first and last.
+                // Each vector is loaded back from where it was stored (so the loads
+                // forward from the stores) and its neighbours' values are shifted in.
+                let mut q = 0;
+                while 16 * q + 3 < len {
+                    let (lo, hi) = (3usize.saturating_sub(16 * q), (len - 3 - 16 * q).min(16));
+                    let m = (((1u32 << hi) - 1) & !((1u32 << lo) - 1)) as u16;
+                    let three = |b: *const f32| {
+                        let u = _mm512_loadu_ps(b.add(16 * q));
+                        let prev = if q == 0 {
+                            zero
+                        } else {
+                            _mm512_loadu_ps(b.add(16 * q - 16))
+                        };
+                        let next = _mm512_loadu_ps(b.add(16 * q + 16));
+                        let before = _mm512_castsi512_ps(_mm512_alignr_epi32::<13>(
+                            _mm512_castps_si512(u),
+                            _mm512_castps_si512(prev),
+                        ));
+                        let after = _mm512_castsi512_ps(_mm512_alignr_epi32::<3>(
+                            _mm512_castps_si512(next),
+                            _mm512_castps_si512(u),
+                        ));
+                        _mm512_add_ps(_mm512_add_ps(before, u), after)
+                    };
+                    _mm512_mask_storeu_ps(sums.add(dst + 16 * q), m, three(lin));
+                    _mm512_mask_storeu_ps(alpha_sums.add(dst + 16 * q), m, three(alin));
+                    q += 1;
+                }
+            }
+            // The windows centred on the row above: super::window_value and
+            // super::encode_index.
+            for win in c.windows.get_unchecked(w..step.windows_end as usize) {
+                let [a, b, d] = win.rows.map(|r| r as usize);
+                let three = |p: *const f32| {
+                    _mm_add_ps(
+                        _mm_add_ps(_mm_loadu_ps(p.add(a)), _mm_loadu_ps(p.add(b))),
+                        _mm_loadu_ps(p.add(d)),
+                    )
+                };
+                let v = _mm_add_ps(
+                    _mm_mul_ps(_mm_set1_ps(win.k[0]), three(sums)),
+                    _mm_mul_ps(_mm_set1_ps(win.k[1]), three(alpha_sums)),
+                );
+                let v = _mm_max_ps(v, _mm_setzero_ps());
+                let v = _mm_min_ps(_mm_add_ps(_mm_mul_ps(v, scale), half), top);
+                let idx = _mm_cvttps_epi32(v);
+                let o = out.add(win.out as usize);
+                *o = *encode.get_unchecked(_mm_cvtsi128_si32(idx) as usize);
+                *o.add(1) = *encode.get_unchecked(_mm_extract_epi32::<1>(idx) as usize);
+                *o.add(2) = *encode.get_unchecked(_mm_extract_epi32::<2>(idx) as usize);
+            }
+            (r, w) = (step.runs_end as usize, step.windows_end as usize);
+        }
     }
 }
 
@@ -298,7 +673,7 @@ mod tests {
         assert!(comp.band_pixels() > 100);
         let reference = comp.apply_linear(&lin);
         let mut fast = frame8.clone();
-        let mut scratch = Vec::new();
+        let mut scratch = Scratch::default();
         comp.apply_rgb8(&mut fast, &mut scratch);
         for (i, px) in reference.data.iter().enumerate() {
             for c in 0..3 {
@@ -308,6 +683,65 @@ mod tests {
                     "pixel {i} channel {c}: {} vs {want}",
                     fast[3 * i + c]
                 );
+            }
+        }
+    }
+
+    #[test]
+    fn every_kernel_gives_the_same_bytes() {
+        // A trapezoid's slanted edges and a circle's: short runs of covered pixels, many
+        // per row, and long ones along the top; texture with every byte value.
+        let (w, h) = (131u32, 77u32);
+        let alpha = Image {
+            width: w,
+            height: h,
+            data: (0..w * h)
+                .map(|i| {
+                    let (x, y) = ((i % w) as f32, (i / w) as f32);
+                    let edge = (x - 20.0 - 0.4 * y).min(110.0 - 0.3 * y - x).min(y - 8.0);
+                    let ring = ((x - 90.0).hypot(y - 50.0) - 15.0).abs();
+                    (0.5 + 0.25 * edge)
+                        .clamp(0.0, 1.0)
+                        .min((0.3 + 0.2 * ring).min(1.0))
+                })
+                .collect(),
+        };
+        let frame: Vec<u8> = (0..w * h * 3)
+            .map(|i| (i.wrapping_mul(2654435761) >> 13) as u8)
+            .collect();
+        for window in [3, 5] {
+            let s = MixingSettings {
+                window,
+                ..Default::default()
+            };
+            let comp = Compensator::new(&alpha, &s);
+            assert!(
+                comp.band_pixels() > 1000,
+                "{} band pixels",
+                comp.band_pixels()
+            );
+            let mut scalar = frame.clone();
+            let mut reference = Scratch::default();
+            comp.apply_rgb8_kernel(Kernel::Scalar, &mut scalar, &mut reference);
+            assert!(scalar != frame);
+            for kernel in Kernel::available() {
+                let mut out = frame.clone();
+                let mut scratch = Scratch::default();
+                // Twice with the same scratch: nothing left from a frame changes the next.
+                comp.apply_rgb8_kernel(kernel, &mut out, &mut scratch);
+                let mut again = frame.clone();
+                comp.apply_rgb8_kernel(kernel, &mut again, &mut scratch);
+                assert!(out == scalar, "{} kernel, window {window}", kernel.name());
+                // The sums the windows read, bit for bit (the bytes alone would hide a
+                // different rounding).
+                let bits = |v: &[f32]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+                assert!(
+                    bits(&scratch.sum) == bits(&reference.sum),
+                    "{}",
+                    kernel.name()
+                );
+                assert!(bits(&scratch.alpha_sum) == bits(&reference.alpha_sum));
+                assert!(again == scalar, "{} kernel, second frame", kernel.name());
             }
         }
     }

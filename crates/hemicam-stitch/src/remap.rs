@@ -47,8 +47,12 @@ pub struct RemapTable {
     /// Source image size of each camera.
     pub sources: Vec<(u32, u32)>,
     /// Per-camera radiometric gain (1/ρ for side cameras: the mirror's loss undone), as
-    /// 8.8 fixed point.
-    pub gains: Vec<u16>,
+    /// 8.8 fixed point; see [`RemapTable::set_gains`].
+    gains: Vec<u16>,
+    /// The gains as tables on 8-bit sRGB values, and whether each is the identity (the
+    /// centre camera's, skipped per frame).
+    luts: Vec<[u8; 256]>,
+    identity: Vec<bool>,
     /// One tap per output pixel, row by row: the exact table.
     pub taps: Vec<Tap>,
     /// The same table as applied per frame: blocks of [`BLOCK`] × [`BLOCK`] pixels,
@@ -105,6 +109,7 @@ fn fixed_tap(px: i32, py: i32) -> ((usize, usize), [u32; 4]) {
 /// bytes (the blocked table's test compares the two bit for bit).
 #[cfg(target_arch = "x86_64")]
 mod simd {
+    use super::Layout;
     use std::arch::x86_64::*;
 
     /// Eight output pixels of a smooth block's row from 16.16 positions `start` +
@@ -241,7 +246,8 @@ mod simd {
     };
 
     /// The tail shared by smooth and packed rows: the row's source bytes from the
-    /// tables at `p` (three 64-byte rows for a `wide` span, else four of 32 bytes),
+    /// tables at `p` (rows of 2^`shift` bytes: three of 64 for a wide span, four of 32
+    /// for a narrow one, eight of 16 for a tall one; see [`Layout`]),
     /// each tap's 24 bytes picked out at `idx` (16-bit lanes: byte offset of the
     /// top-left sample of the lane's pixel and channel), blended with the taps' weights
     /// and passed through the gain table; the row's 24 bytes in the low bytes.
@@ -254,7 +260,7 @@ mod simd {
         stride: usize,
         wide: bool,
         idx: __m512i,
-        [w00, w01, w10, w11]: [__m512i; 4],
+        w: [__m512i; 4],
         luts: Option<[__m512i; 4]>,
     ) -> __m512i {
         let even_bytes: __mmask64 = 0x5555_5555_5555_5555;
@@ -262,27 +268,81 @@ mod simd {
         let load64 = |o: usize| unsafe { _mm512_loadu_si512(p.add(o).cast()) };
         let load32 = |o: usize| unsafe { _mm256_loadu_si256(p.add(o).cast()) };
         let pair = |a, b| _mm512_inserti64x4::<1>(_mm512_castsi256_si512(a), b);
-        let right = _mm512_add_epi16(idx, _mm512_set1_epi16(3));
         // Each tap's bytes in the even bytes of 16-bit lanes (odd ones zeroed).
-        let (s00, s01, s10, s11) = if wide {
+        let taps = if wide {
+            let right = _mm512_add_epi16(idx, _mm512_set1_epi16(3));
             let (r0, r1, r2) = (load64(0), load64(stride), load64(2 * stride));
-            (
+            [
                 _mm512_maskz_permutex2var_epi8(even_bytes, r0, idx, r1),
                 _mm512_maskz_permutex2var_epi8(even_bytes, r0, right, r1),
                 _mm512_maskz_permutex2var_epi8(even_bytes, r1, idx, r2),
                 _mm512_maskz_permutex2var_epi8(even_bytes, r1, right, r2),
-            )
+            ]
         } else {
             let a = pair(load32(0), load32(stride));
             let b = pair(load32(2 * stride), load32(3 * stride));
-            let below = _mm512_set1_epi16(32);
-            (
-                _mm512_maskz_permutex2var_epi8(even_bytes, a, idx, b),
-                _mm512_maskz_permutex2var_epi8(even_bytes, a, right, b),
-                _mm512_maskz_permutex2var_epi8(even_bytes, a, _mm512_add_epi16(idx, below), b),
-                _mm512_maskz_permutex2var_epi8(even_bytes, a, _mm512_add_epi16(right, below), b),
-            )
+            // SAFETY: the caller's contract (the features).
+            unsafe { pair_taps(a, b, idx, 32) }
         };
+        // SAFETY: as above.
+        unsafe { blend_tail(taps, w, luts) }
+    }
+
+    /// [`blend_row`] for a tall layout (eight rows of 16 bytes): rare, so kept out of
+    /// the smooth kernel's inlined rows.
+    ///
+    /// # Safety
+    /// AVX-512 F, BW, VL and VBMI; the eight rows at `p` lie in the frame.
+    #[inline(never)]
+    #[target_feature(enable = "avx512f,avx512bw,avx512vl,avx512vbmi")]
+    unsafe fn blend_tall(
+        p: *const u8,
+        stride: usize,
+        idx: __m512i,
+        w: [__m512i; 4],
+        luts: Option<[__m512i; 4]>,
+    ) -> __m512i {
+        // SAFETY: the caller's contract.
+        let load16 = |o: usize| unsafe { _mm_loadu_si128(p.add(o).cast()) };
+        let quad = |r: usize| {
+            let v = _mm512_castsi128_si512(load16(r * stride));
+            let v = _mm512_inserti32x4::<1>(v, load16((r + 1) * stride));
+            let v = _mm512_inserti32x4::<2>(v, load16((r + 2) * stride));
+            _mm512_inserti32x4::<3>(v, load16((r + 3) * stride))
+        };
+        // SAFETY: the features are enabled.
+        unsafe { blend_tail(pair_taps(quad(0), quad(4), idx, 16), w, luts) }
+    }
+
+    /// The four taps' bytes (in the even bytes of 16-bit lanes) out of one pair of
+    /// tables whose rows are `below` bytes apart.
+    ///
+    /// # Safety
+    /// AVX-512 F, BW and VBMI.
+    #[inline(always)]
+    unsafe fn pair_taps(a: __m512i, b: __m512i, idx: __m512i, below: i16) -> [__m512i; 4] {
+        let even_bytes: __mmask64 = 0x5555_5555_5555_5555;
+        let right = _mm512_add_epi16(idx, _mm512_set1_epi16(3));
+        let below = _mm512_set1_epi16(below);
+        [
+            _mm512_maskz_permutex2var_epi8(even_bytes, a, idx, b),
+            _mm512_maskz_permutex2var_epi8(even_bytes, a, right, b),
+            _mm512_maskz_permutex2var_epi8(even_bytes, a, _mm512_add_epi16(idx, below), b),
+            _mm512_maskz_permutex2var_epi8(even_bytes, a, _mm512_add_epi16(right, below), b),
+        ]
+    }
+
+    /// The blend of the four taps and the gain table: the row's 24 bytes in the low
+    /// bytes.
+    ///
+    /// # Safety
+    /// AVX-512 F, BW and VBMI.
+    #[inline(always)]
+    unsafe fn blend_tail(
+        [s00, s01, s10, s11]: [__m512i; 4],
+        [w00, w01, w10, w11]: [__m512i; 4],
+        luts: Option<[__m512i; 4]>,
+    ) -> __m512i {
         let sum = _mm512_add_epi16(
             _mm512_add_epi16(_mm512_mullo_epi16(s00, w00), _mm512_mullo_epi16(s01, w01)),
             _mm512_add_epi16(_mm512_mullo_epi16(s10, w10), _mm512_mullo_epi16(s11, w11)),
@@ -315,12 +375,12 @@ mod simd {
 
     /// Packed rows of exact blocks, all of one camera (see [`super::PackedRow`]): the
     /// same blend as [`smooth_block_vbmi`]'s, with each pixel's weights and source
-    /// offset read from the row instead of stepped. Row j of the block goes to
-    /// `out[j * row_bytes..][..24]`.
+    /// offset read from the row instead of stepped. A row's pixels (row j of the block) go to
+    /// `out[j * row_bytes..]`, three bytes each.
     ///
     /// # Safety
     /// AVX-512 F, BW, VL and VBMI; every row's tables lie in `src` (the build checked
-    /// them against the camera's image size) and `out` holds the rows.
+    /// them against the camera's image size) and `out` holds each row's pixels.
     #[target_feature(enable = "avx512f,avx512bw,avx512vl,avx512vbmi")]
     pub(super) unsafe fn packed_rows_vbmi(
         src: &[u8],
@@ -343,11 +403,7 @@ mod simd {
         let luts = lut_registers(lut);
         for r in rows {
             let j = r.row as usize;
-            let end = if r.wide {
-                2 * stride + 64
-            } else {
-                3 * stride + 32
-            };
+            let end = r.layout.end(stride);
             debug_assert!(r.base as usize + end <= src.len());
             // SAFETY: 64 bytes of weights; 8 bytes of offsets.
             let (wts, rel) = unsafe {
@@ -361,22 +417,21 @@ mod simd {
                 channel,
             );
             let w = sel.map(|s| _mm512_permutexvar_epi16(s, wts));
+            let p = src.as_ptr().wrapping_add(r.base as usize);
             // SAFETY: the build checked the row's tables to lie in the camera's image.
             let bytes = unsafe {
-                blend_row(
-                    src.as_ptr().add(r.base as usize),
-                    stride,
-                    r.wide,
-                    idx,
-                    w,
-                    luts,
-                )
+                match r.layout {
+                    Layout::Tall => blend_tall(p, stride, idx, w, luts),
+                    l => blend_row(p, stride, l == Layout::Wide, idx, w, luts),
+                }
             };
-            // SAFETY: out holds row j's 24 bytes (the caller's contract).
+            // SAFETY: out holds the row's pixels (the caller's contract); the store
+            // writes those only.
+            debug_assert!(j * row_bytes + 32 - r.store.leading_zeros() as usize <= out.len());
             unsafe {
                 _mm512_mask_storeu_epi8(
                     out.as_mut_ptr().add(j * row_bytes).cast(),
-                    0x00ff_ffff,
+                    r.store as u64,
                     bytes,
                 )
             };
@@ -442,25 +497,31 @@ mod simd {
         };
         let (sx, tx, xmin, xspan) = side(0);
         let (sy, ty, ymin, yspan) = side(1);
-        // Two layouts of the bytes a row reads, as two 64-byte tables for vpermi2b:
-        // a wide, level span (≤ 19 pixels across, rows ymin and ymin + 1, the bottom
-        // taps one row further), or a narrow, slanting one (≤ 8 pixels across, up to
-        // four rows of 32 bytes, every tap in the same pair of tables).
+        // The three layouts of the bytes a row reads (see [`Layout`]), the first that
+        // fits.
         let le = |a, b: i32| _mm256_cmpgt_epi32_mask(set(b + 1), a);
-        let wide = le(xspan, 19) & le(yspan, 1);
-        let narrow = le(xspan, 8) & le(yspan, 2);
+        let fits_layout = |l: Layout| {
+            let (x, y) = l.spans();
+            le(xspan, x) & le(yspan, y)
+        };
+        let wide = fits_layout(Layout::Wide);
+        let narrow = fits_layout(Layout::Narrow) & !wide;
+        let tall = fits_layout(Layout::Tall) & !wide & !narrow;
         let base = _mm256_add_epi32(
             _mm256_mullo_epi32(ymin, set(stride as i32)),
             _mm256_mullo_epi32(xmin, set(3)),
         );
-        let wide_end = set(2 * stride as i32 + 64);
-        let narrow_end = set(3 * stride as i32 + 32);
-        let end = _mm256_mask_blend_epi32(wide, narrow_end, wide_end);
+        let by_layout = |[w, n, t]: [i32; 3]| {
+            let v = _mm256_mask_blend_epi32(narrow, set(t), set(n));
+            _mm256_mask_blend_epi32(wide, v, set(w))
+        };
+        let end = by_layout(Layout::ALL.map(|l| l.end(stride) as i32));
         let fits = le(_mm256_add_epi32(base, end), src.len() as i32);
         let positive = _mm256_cmpgt_epi32_mask(_mm256_or_si256(xmin, ymin), set(-1));
-        let done = (wide | narrow) & fits & positive & all as u8;
-        // Per row: bytes per table row (64 or 32) as a shift.
-        let shift = _mm256_mask_blend_epi32(wide, set(5), set(6));
+        let usable = fits & positive & all as u8;
+        let (done, done_tall) = ((wide | narrow) & usable, tall & usable);
+        // Per row: bytes per table row as a shift.
+        let shift = by_layout(Layout::ALL.map(|l| l.shift() as i32));
         let mut v = [[0i32; 8]; 7];
         for (a, x) in v.iter_mut().zip([sx, tx, sy, ty, xmin, ymin, base]) {
             // SAFETY: a 32-byte store into a 32-byte array.
@@ -481,7 +542,8 @@ mod simd {
         };
         let luts = lut_registers(lut);
         let even_bytes: __mmask64 = 0x5555_5555_5555_5555;
-        let row = |j: usize| {
+        // Row j's source tables, lanes and weights.
+        let taps = |j: usize| {
             let px = _mm256_add_epi32(set(start_x[j]), _mm256_mullo_epi32(k, set(step_x[j])));
             let py = _mm256_add_epi32(set(start_y[j]), _mm256_mullo_epi32(k, set(step_y[j])));
             let rx = _mm256_sub_epi32(_mm256_srai_epi32::<16>(px), set(min_x[j]));
@@ -512,16 +574,17 @@ mod simd {
                 _mm512_add_epi16(fx, fy),
             );
             // SAFETY: base + end <= src.len(), checked above.
-            unsafe {
-                blend_row(
-                    src.as_ptr().add(bases[j] as usize),
-                    stride,
-                    wide & (1 << j) != 0,
-                    idx,
-                    [w00, w01, w10, w11],
-                    luts,
-                )
-            }
+            (
+                unsafe { src.as_ptr().add(bases[j] as usize) },
+                idx,
+                [w00, w01, w10, w11],
+            )
+        };
+        // The wide and narrow rows' blend (inlined in each of the interleaved rows).
+        let row = |j: usize| {
+            let (p, idx, w) = taps(j);
+            // SAFETY: as above.
+            unsafe { blend_row(p, stride, wide & (1 << j) != 0, idx, w, luts) }
         };
         let out = out.as_mut_ptr();
         // SAFETY: out holds row j's 24 bytes (the caller's contract).
@@ -545,7 +608,16 @@ mod simd {
                 store(j, row(j));
             }
         }
-        all & !(done as u32)
+        // Tall rows (steep spans, about one in seventy), one at a time.
+        let mut todo = done_tall as u32;
+        while todo != 0 {
+            let j = todo.trailing_zeros() as usize;
+            todo &= todo - 1;
+            let (p, idx, w) = taps(j);
+            // SAFETY: as above.
+            store(j, unsafe { blend_tall(p, stride, idx, w, luts) });
+        }
+        all & !((done | done_tall) as u32)
     }
 }
 
@@ -572,25 +644,41 @@ impl Kernel {
         }
     }
 
+    /// Whether this CPU runs it (the answer is cached; nothing is allocated).
+    pub fn is_available(self) -> bool {
+        match self {
+            Kernel::Scalar => true,
+            #[cfg(target_arch = "x86_64")]
+            Kernel::Avx2 => std::arch::is_x86_feature_detected!("avx2"),
+            #[cfg(target_arch = "x86_64")]
+            Kernel::Avx512 => {
+                use std::arch::is_x86_feature_detected as has;
+                has!("avx2")
+                    && has!("avx512f")
+                    && has!("avx512bw")
+                    && has!("avx512vl")
+                    && has!("avx512vbmi")
+            }
+            #[cfg(not(target_arch = "x86_64"))]
+            _ => false,
+        }
+    }
+
     /// The kernels this CPU runs, plainest first.
     pub fn available() -> Vec<Kernel> {
-        let mut k = vec![Kernel::Scalar];
-        #[cfg(target_arch = "x86_64")]
-        {
-            use std::arch::is_x86_feature_detected as has;
-            if has!("avx2") {
-                k.push(Kernel::Avx2);
-                if has!("avx512f") && has!("avx512bw") && has!("avx512vl") && has!("avx512vbmi") {
-                    k.push(Kernel::Avx512);
-                }
-            }
-        }
-        k
+        Kernel::ALL
+            .into_iter()
+            .filter(|k| k.is_available())
+            .collect()
     }
 
     /// The fastest available.
     pub fn best() -> Kernel {
-        *Kernel::available().last().expect("scalar is always there")
+        Kernel::ALL
+            .into_iter()
+            .rev()
+            .find(|k| k.is_available())
+            .unwrap_or(Kernel::Scalar)
     }
 }
 
@@ -633,6 +721,51 @@ enum Block {
     Exact { start: u32, packed: u8, first: u32 },
 }
 
+/// How the AVX-512 kernel holds the source bytes a row of eight pixels reads: two
+/// 64-byte tables for `vpermi2b`, as rows of the source under the row's span.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+enum Layout {
+    /// A level span: ≤ 19 pixels across, ≤ 1 row down; three rows of 64 bytes (the
+    /// bottom taps in the second and third).
+    Wide,
+    /// A slanting one: ≤ 8 across, ≤ 2 down; four rows of 32 bytes.
+    Narrow,
+    /// A steep one: ≤ 3 across, ≤ 6 down; eight rows of 16 bytes.
+    Tall,
+}
+
+impl Layout {
+    /// In the order they are tried.
+    const ALL: [Layout; 3] = [Layout::Wide, Layout::Narrow, Layout::Tall];
+
+    /// The largest spans of the top-left taps, in pixels across and rows down.
+    fn spans(self) -> (i32, i32) {
+        match self {
+            Layout::Wide => (19, 1),
+            Layout::Narrow => (8, 2),
+            Layout::Tall => (3, 6),
+        }
+    }
+
+    /// Bytes per table row, as a shift.
+    fn shift(self) -> u32 {
+        match self {
+            Layout::Wide => 6,
+            Layout::Narrow => 5,
+            Layout::Tall => 4,
+        }
+    }
+
+    /// Bytes from the window's first byte to one past the last it loads.
+    fn end(self, stride: usize) -> usize {
+        match self {
+            Layout::Wide => 2 * stride + 64,
+            Layout::Narrow => 3 * stride + 32,
+            Layout::Tall => 7 * stride + 16,
+        }
+    }
+}
+
 /// A full row of an exact block whose eight taps read one camera within a small
 /// window, packed for the AVX-512 kernel: the same taps, as the byte offset of the
 /// window in the camera's frame and each pixel's offset and weights inside it.
@@ -640,60 +773,62 @@ enum Block {
 struct PackedRow {
     /// Pixel i's (w00, w01, w10, w11) at 4i.
     weights: [u16; 32],
-    /// Pixel i's top-left sample in the window: 64 (wide) or 32 bytes per row down, 3
-    /// per pixel across.
+    /// Pixel i's top-left sample in the window: 2^shift bytes per row down, 3 per
+    /// pixel across.
     rel: [u8; 8],
     /// Byte offset of the window's top-left sample in the frame.
     base: u32,
-    /// A wide window (three rows of 64 bytes) or a narrow one (four of 32).
-    wide: bool,
+    /// The window's layout.
+    layout: Layout,
     /// The row in its block.
     row: u8,
     /// The camera read.
     camera: u8,
+    /// The pixels of the row it writes (bit i: pixel i), those of its camera.
+    pixels: u8,
+    /// The same as a mask of the row's 24 bytes.
+    store: u32,
 }
 
 impl PackedRow {
-    /// Row `row` of a block, eight taps (of one camera with `width` × `height`
-    /// pixels), packed if they fit one of the two windows.
-    fn pack(taps: &[Tap], row: u8, width: u32, height: u32) -> Option<PackedRow> {
-        let camera = taps[0].camera;
-        if taps.len() != BLOCK as usize || camera == NO_CAMERA {
+    /// The pixels `pixels` (bit i: pixel i) of row `row` of a block, whose taps all read
+    /// `camera` (with `width` × `height` pixels), packed if they fit one of the two
+    /// windows. The row's other taps get zero weights.
+    fn pack(taps: &[Tap], row: u8, pixels: u8, width: u32, height: u32) -> Option<PackedRow> {
+        let chosen: Vec<usize> = (0..taps.len().min(8))
+            .filter(|&i| pixels & (1 << i) != 0)
+            .collect();
+        let camera = taps[*chosen.first()?].camera;
+        if camera == NO_CAMERA || chosen.iter().any(|&i| taps[i].camera != camera) {
             return None;
         }
         let xy = |t: &Tap| ((t.index % width) as i64, (t.index / width) as i64);
-        if taps.iter().any(|t| t.camera != camera) {
-            return None;
-        }
-        let (xs, ys): (Vec<i64>, Vec<i64>) = taps.iter().map(xy).unzip();
+        let (xs, ys): (Vec<i64>, Vec<i64>) = chosen.iter().map(|&i| xy(&taps[i])).unzip();
         let (xmin, ymin) = (*xs.iter().min()?, *ys.iter().min()?);
         let (xspan, yspan) = (xs.iter().max()? - xmin, ys.iter().max()? - ymin);
-        let wide = xspan <= 19 && yspan <= 1;
-        if !(wide || (xspan <= 8 && yspan <= 2)) {
-            return None;
-        }
+        let layout = Layout::ALL.into_iter().find(|l| {
+            let (x, y) = l.spans();
+            xspan <= x as i64 && yspan <= y as i64
+        })?;
         let stride = 3 * width as i64;
         let base = ymin * stride + 3 * xmin;
-        let end = if wide {
-            2 * stride + 64
-        } else {
-            3 * stride + 32
-        };
-        if base + end > stride * height as i64 {
+        if base + layout.end(stride as usize) as i64 > stride * height as i64 {
             return None;
         }
-        let down = if wide { 64 } else { 32 };
+        let down = 1 << layout.shift();
         let mut packed = PackedRow {
             weights: [0; 32],
             rel: [0; 8],
             base: base as u32,
-            wide,
+            layout,
             row,
             camera,
+            pixels,
+            store: chosen.iter().map(|&i| 0b111 << (3 * i)).sum(),
         };
-        for (i, t) in taps.iter().enumerate() {
-            packed.weights[4 * i..4 * i + 4].copy_from_slice(&t.weights);
-            packed.rel[i] = ((ys[i] - ymin) * down + 3 * (xs[i] - xmin)) as u8;
+        for (k, &i) in chosen.iter().enumerate() {
+            packed.weights[4 * i..4 * i + 4].copy_from_slice(&taps[i].weights);
+            packed.rel[i] = ((ys[k] - ymin) * down + 3 * (xs[k] - xmin)) as u8;
         }
         Some(packed)
     }
@@ -839,12 +974,23 @@ impl Blocks {
                         for x in bx..(bx + BLOCK).min(width) {
                             taps.push(resolved[(y * width + x) as usize].0);
                         }
-                        let k = taps[row].camera;
-                        let size = rig.cameras.get(k as usize).map(|c| c.intrinsics);
-                        if let Some(p) = size
-                            .and_then(|s| PackedRow::pack(&taps[row..], j as u8, s.width, s.height))
-                        {
-                            packed.push(p);
+                        // One packed row per camera the row reads (cell boundaries
+                        // cross exact blocks), where its pixels fit a window.
+                        let row_taps = &taps[row..];
+                        let mut cameras: Vec<u8> = row_taps.iter().map(|t| t.camera).collect();
+                        cameras.sort_unstable();
+                        cameras.dedup();
+                        for k in cameras {
+                            let Some(c) = rig.cameras.get(k as usize) else {
+                                continue;
+                            };
+                            let pixels = (0..row_taps.len())
+                                .filter(|&i| row_taps[i].camera == k)
+                                .fold(0u8, |m, i| m | 1 << i);
+                            let (w, h) = (c.intrinsics.width, c.intrinsics.height);
+                            if let Some(p) = PackedRow::pack(row_taps, j as u8, pixels, w, h) {
+                                packed.push(p);
+                            }
                         }
                     }
                     // One kernel call per camera.
@@ -1125,7 +1271,7 @@ impl RemapTable {
                 CameraRole::Side { .. } => (256.0 / rig.prism.reflectance.max(0.05)).round() as u16,
             })
             .collect();
-        RemapTable {
+        let mut table = RemapTable {
             width,
             height,
             sources: rig
@@ -1133,10 +1279,42 @@ impl RemapTable {
                 .iter()
                 .map(|c| (c.intrinsics.width, c.intrinsics.height))
                 .collect(),
-            gains,
+            gains: Vec::new(),
+            luts: Vec::new(),
+            identity: Vec::new(),
             taps,
             blocks,
-        }
+        };
+        table.set_gains(gains);
+        table
+    }
+
+    /// Per-camera radiometric gain, 8.8 fixed point.
+    pub fn gains(&self) -> &[u16] {
+        &self.gains
+    }
+
+    /// Replaces the per-camera gains (8.8 fixed point; one per source camera).
+    ///
+    /// # Panics
+    /// If there is not one gain per camera.
+    pub fn set_gains(&mut self, gains: Vec<u16>) {
+        assert_eq!(gains.len(), self.sources.len(), "one gain per camera");
+        self.luts = gains
+            .iter()
+            .map(|&g| {
+                let g = g as f32 / 256.0;
+                std::array::from_fn(|v| {
+                    srgb8_from_linear((linear_from_srgb(v as f32 / 255.0) * g).min(1.0))
+                })
+            })
+            .collect();
+        self.identity = self
+            .luts
+            .iter()
+            .map(|l| l.iter().enumerate().all(|(i, &v)| v as usize == i))
+            .collect();
+        self.gains = gains;
     }
 
     /// Whether output pixel i shows anything.
@@ -1170,16 +1348,8 @@ impl RemapTable {
 
     /// Per camera, the gain as a table on 8-bit sRGB values: decoded, multiplied by the
     /// (linear) gain, encoded again.
-    pub fn gain_tables(&self) -> Vec<[u8; 256]> {
-        self.gains
-            .iter()
-            .map(|&g| {
-                let g = g as f32 / 256.0;
-                std::array::from_fn(|v| {
-                    srgb8_from_linear((linear_from_srgb(v as f32 / 255.0) * g).min(1.0))
-                })
-            })
-            .collect()
+    pub fn gain_tables(&self) -> &[[u8; 256]] {
+        &self.luts
     }
 
     /// Applies the table to 8-bit RGB frames (interleaved, one slice per camera) into a
@@ -1207,8 +1377,9 @@ impl RemapTable {
         out: &mut [u8],
     ) {
         assert!(
-            Kernel::available().contains(&kernel),
-            "{kernel:?} is not available on this CPU"
+            kernel.is_available(),
+            "the {} kernel is not available on this CPU",
+            kernel.name()
         );
         self.apply_blocked(frames, background, out, kernel);
     }
@@ -1216,12 +1387,7 @@ impl RemapTable {
     fn apply_blocked(&self, frames: &[&[u8]], background: [u8; 3], out: &mut [u8], kernel: Kernel) {
         self.check_frames(frames, out);
         let width = self.width as usize;
-        let luts = self.gain_tables();
-        // A gain table that changes nothing (the centre camera's) is skipped.
-        let identity: Vec<bool> = luts
-            .iter()
-            .map(|l| l.iter().enumerate().all(|(i, &v)| v as usize == i))
-            .collect();
+        let (luts, identity) = (&self.luts[..], &self.identity[..]);
         let blocks = &self.blocks;
         out.par_chunks_mut(width * 3 * BLOCK as usize)
             .enumerate()
@@ -1246,14 +1412,15 @@ impl RemapTable {
                             packed,
                             first,
                         } => {
-                            let mut todo = (1u32 << rows) - 1;
+                            // The pixels of each row left to the scalar loop.
+                            let mut left = [((1u32 << cols) - 1) as u8; BLOCK as usize];
                             #[cfg(target_arch = "x86_64")]
                             if kernel == Kernel::Avx512 {
                                 let rows = &blocks.packed[first as usize..][..packed as usize];
                                 for group in rows.chunk_by(|a, b| a.camera == b.camera) {
                                     let cam = group[0].camera as usize;
                                     for r in group {
-                                        todo &= !(1 << r.row);
+                                        left[r.row as usize] &= !r.pixels;
                                     }
                                     let lut = (!identity[cam]).then_some(&luts[cam]);
                                     // SAFETY: AVX-512 VBMI is present (`Kernel::available`);
@@ -1272,12 +1439,16 @@ impl RemapTable {
                                     };
                                 }
                             }
-                            while todo != 0 {
-                                let j = todo.trailing_zeros() as usize;
-                                todo &= todo - 1;
+                            for (j, &left) in left.iter().enumerate().take(rows) {
+                                if left == 0 {
+                                    continue;
+                                }
                                 let taps = &blocks.taps[start as usize + j * cols..][..cols];
-                                for (px, t) in orows[row(j)].chunks_exact_mut(3).zip(taps) {
-                                    self.tap_pixel(frames, &luts, t, background, px);
+                                let pixels = orows[row(j)].chunks_exact_mut(3).zip(taps);
+                                for (i, (px, t)) in pixels.enumerate() {
+                                    if left & (1 << i) != 0 {
+                                        self.tap_pixel(frames, luts, t, background, px);
+                                    }
                                 }
                             }
                         }
@@ -1379,9 +1550,8 @@ impl RemapTable {
     /// blocked [`RemapTable::apply_into`] is tested against.
     pub fn apply_taps_into(&self, frames: &[&[u8]], background: [u8; 3], out: &mut [u8]) {
         self.check_frames(frames, out);
-        let luts = self.gain_tables();
         for (o, t) in out.chunks_exact_mut(3).zip(&self.taps) {
-            self.tap_pixel(frames, &luts, t, background, o);
+            self.tap_pixel(frames, &self.luts, t, background, o);
         }
     }
 

@@ -145,7 +145,7 @@ fn fast_apply_matches_the_scalar_oracle() {
     // The oracle blends the encoded values with gain 1; the fast path then applies each
     // camera's gain as a table on the rounded value.
     let mut t1 = table.clone();
-    t1.gains = vec![256; t1.gains.len()];
+    t1.set_gains(vec![256; t1.gains().len()]);
     let oracle = t1.apply_f32(&as_f.iter().collect::<Vec<_>>());
     let luts = table.gain_tables();
     let mut worst = 0i32;

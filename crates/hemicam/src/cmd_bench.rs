@@ -199,7 +199,7 @@ fn bench_stitch(
     export: Option<std::path::PathBuf>,
     json: bool,
 ) -> Result<()> {
-    use hemicam_stitch::mixing::{Compensator, MixingSettings};
+    use hemicam_stitch::mixing::{Compensator, MixingSettings, Scratch};
     use hemicam_stitch::{Projection, RemapTable};
     let rig = RigSpec::prototype().build()?;
     // Inputs: the lobby through the prototype's f/2 lenses, and the true α maps.
@@ -226,13 +226,13 @@ fn bench_stitch(
     let (w, h) = projection.size();
     let mut out = vec![0u8; (w * h * 3) as usize];
     let mut work: Vec<Vec<u8>> = inputs.clone();
-    let mut scratch: Vec<Vec<u8>> = comps
-        .iter()
-        .map(|c| Vec::with_capacity(c.band_pixels() * 3))
-        .collect();
+    let mut scratch: Vec<Scratch> = vec![Scratch::default(); comps.len()];
     // Per frame: fresh decoded frames (a copy stands in for decoding, timed apart),
     // then compensation of the band pixels in place, then the remap.
     let (mut stitch_s, mut compensation_s) = (0.0, 0.0);
+    // The fastest frame's stages too: on a shared machine the mean moves with the
+    // neighbours' load, the minimum much less.
+    let (mut best_compensation, mut best_remap) = (f64::INFINITY, f64::INFINITY);
     for i in 0..frames + 3 {
         for (wk, inp) in work.iter_mut().zip(&inputs) {
             wk.copy_from_slice(inp);
@@ -242,14 +242,17 @@ fn bench_stitch(
             use rayon::prelude::*;
             work.par_iter_mut()
                 .zip(comps.par_iter().zip(scratch.par_iter_mut()))
-                .for_each(|(wk, (c, s))| c.apply_rgb8(wk, s));
+                .for_each(|(wk, (c, s))| c.apply_rgb8_kernel(kernel, wk, s));
         }
         let compensated = t.elapsed().as_secs_f64();
         let refs: Vec<&[u8]> = work.iter().map(|f| f.as_slice()).collect();
         table.apply_into_kernel(kernel, &refs, [0, 0, 0], &mut out);
         if i >= 3 {
-            stitch_s += t.elapsed().as_secs_f64();
+            let stitched = t.elapsed().as_secs_f64();
+            stitch_s += stitched;
             compensation_s += compensated;
+            best_compensation = best_compensation.min(compensated);
+            best_remap = best_remap.min(stitched - compensated);
         }
     }
     let fps = frames as f64 / stitch_s;
@@ -296,16 +299,18 @@ fn bench_stitch(
         return print_json(
             &json!({"projection": "equirect", "width": w, "height": h, "frames_per_s": fps, "mixing": mixing, "threads": threads,
                 "compensation_ms": per_frame_ms(compensation_s), "remap_ms": per_frame_ms(stitch_s - compensation_s),
-                "kernel": kernel.name()}),
+                "kernel": kernel.name(), "best_compensation_ms": 1e3 * best_compensation, "best_remap_ms": 1e3 * best_remap}),
         );
     }
     println!(
-        "stitch: 7 × 640 × 480 RGB8 → {w}×{h} equirect, mixing {}: {fps:.1} frames/s on {threads} thread(s) ({:.1} % of pixels interpolated; per frame: compensation {:.2} ms, remap {:.2} ms with the {} kernel)",
+        "stitch: 7 × 640 × 480 RGB8 → {w}×{h} equirect, mixing {}: {fps:.1} frames/s on {threads} thread(s) ({:.1} % of pixels interpolated; per frame: compensation {:.2} ms, remap {:.2} ms with the {} kernel; fastest frame's: {:.2} and {:.2} ms)",
         if mixing { "on" } else { "off" },
         100.0 * table.interpolated_fraction(),
         per_frame_ms(compensation_s),
         per_frame_ms(stitch_s - compensation_s),
         kernel.name(),
+        1e3 * best_compensation,
+        1e3 * best_remap,
     );
     Ok(())
 }

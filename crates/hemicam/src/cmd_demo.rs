@@ -665,8 +665,7 @@ fn stitch_scene(
             .map(|((f, a), u)| {
                 let c = Compensator::for_pixels(a, &settings, u);
                 let mut f = f.clone();
-                let mut scratch = Vec::new();
-                c.apply_rgb8(&mut f, &mut scratch);
+                c.apply_rgb8(&mut f, &mut Default::default());
                 f
             })
             .collect()

@@ -653,7 +653,7 @@ impl Sink for FfmpegSink {
 pub struct Stitcher {
     pub table: RemapTable,
     pub compensators: Vec<Compensator>,
-    scratch: Vec<u8>,
+    scratch: Vec<hemicam_stitch::mixing::Scratch>,
 }
 
 impl Stitcher {
@@ -667,9 +667,14 @@ impl Stitcher {
 
     /// Stitches one set of frames (compensated in place) into `out`.
     pub fn stitch(&mut self, frames: &mut [Vec<u8>], out: &mut [u8]) {
-        for (comp, frame) in self.compensators.iter().zip(frames.iter_mut()) {
-            comp.apply_rgb8(frame, &mut self.scratch);
-        }
+        use rayon::prelude::*;
+        self.scratch
+            .resize_with(self.compensators.len(), Default::default);
+        self.compensators
+            .par_iter()
+            .zip(frames.par_iter_mut())
+            .zip(self.scratch.par_iter_mut())
+            .for_each(|((comp, frame), scratch)| comp.apply_rgb8(frame, scratch));
         let refs: Vec<&[u8]> = frames.iter().map(|f| f.as_slice()).collect();
         self.table.apply_into(&refs, [0, 0, 0], out);
     }
