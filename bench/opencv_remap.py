@@ -60,19 +60,26 @@ def main():
         for _ in range(3):
             cv2.remap(atlas, mapx, mapy, cv2.INTER_LINEAR, dst=out, borderMode=cv2.BORDER_CONSTANT)
         t = time.perf_counter()
+        best = float("inf")
         for _ in range(frames):
+            f = time.perf_counter()
             cv2.remap(atlas, mapx, mapy, cv2.INTER_LINEAR, dst=out, borderMode=cv2.BORDER_CONSTANT)
-        return frames / (time.perf_counter() - t)
+            best = min(best, time.perf_counter() - f)
+        return frames / (time.perf_counter() - t), 1.0 / best
 
     def ours(threads, mixing):
-        return hemicam("bench", "stitch", "--mixing", mixing, "--threads", str(threads), "--frames", str(frames), "--json")["frames_per_s"]
+        r = hemicam("bench", "stitch", "--mixing", mixing, "--threads", str(threads), "--frames", str(frames), "--json")
+        return r["frames_per_s"], 1e3 / r["best_frame_ms"]
 
     # Rounds of (cv2, hemicam mixing off, hemicam mixing on), interleaved so that a
-    # slow spell of the machine hits all three alike; medians and ranges are printed.
-    rows = []
+    # slow spell of the machine hits all three alike; medians and ranges are printed,
+    # and the rate of each one's fastest frame (over all rounds): on a shared machine
+    # the neighbours' load moves the means, the fastest frame much less.
+    rows, fastest = [], []
     for threads in (1, os.cpu_count() or 1):
         runs = [(cv_fps(threads), ours(threads, "off"), ours(threads, "on")) for _ in range(rounds)]
-        rows.append((threads, *[sorted(r[k] for r in runs) for k in range(3)]))
+        rows.append((threads, *[sorted(r[k][0] for r in runs) for k in range(3)]))
+        fastest.append((threads, *[max(r[k][1] for r in runs) for k in range(3)]))
     med = lambda v: v[len(v) // 2]
     span = lambda v: f"{v[0]:.0f}-{v[-1]:.0f}"
     print(f"7 x 640 x 480 RGB8 -> {w} x {h} equirect, {frames} frames, {rounds} interleaved rounds (median, range), OpenCV {cv2.__version__}")
@@ -81,6 +88,12 @@ def main():
         print(
             f"{threads:>7}  {med(cv):>6.1f}/s {span(cv):>8}  {med(off):>6.1f}/s {span(off):>8}  {med(off) / med(cv):>5.2f}x"
             f"  {med(on):>6.1f}/s {span(on):>8}  {med(on) / med(cv):>5.2f}x"
+        )
+    print("fastest frame, as frames/s:")
+    for threads, cv, off, on in fastest:
+        print(
+            f"{threads:>7}  {cv:>6.1f}/s {'':>8}  {off:>6.1f}/s {'':>8}  {off / cv:>5.2f}x"
+            f"  {on:>6.1f}/s {'':>8}  {on / cv:>5.2f}x"
         )
 
 

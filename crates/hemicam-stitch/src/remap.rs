@@ -212,6 +212,9 @@ mod simd {
         channel: [u16; 32],
         /// The even bytes, packed: lanes back to bytes.
         even: [u8; 64],
+        /// The same for two rows' lanes (for `vpermi2b`): the first's into bytes 0..24,
+        /// the second's into bytes 32..56.
+        even_pair: [u8; 64],
         /// Byte l / 3 (pixel l / 3's byte of a row's eight), into the low byte of lane l.
         pixel: [u8; 64],
         /// Word 4·(l / 3) + k: weight k of pixel l / 3 of a packed row, into lane l.
@@ -224,6 +227,7 @@ mod simd {
             fraction: [0; 64],
             channel: [0; 32],
             even: [0; 64],
+            even_pair: [0; 64],
             pixel: [0; 64],
             weight: [[0; 32]; 4],
         };
@@ -234,6 +238,10 @@ mod simd {
             l.fraction[2 * i] = 4 * p + 1;
             l.channel[i] = if i < 24 { i % 3 } else { 0 } as u16;
             l.even[i] = 2 * i as u8;
+            if i < 24 {
+                l.even_pair[i] = 2 * i as u8;
+                l.even_pair[32 + i] = 64 + 2 * i as u8;
+            }
             l.pixel[2 * i] = p;
             let mut k = 0;
             while k < 4 {
@@ -245,12 +253,12 @@ mod simd {
         l
     };
 
-    /// The tail shared by smooth and packed rows: the row's source bytes from the
-    /// tables at `p` (rows of 2^`shift` bytes: three of 64 for a wide span, four of 32
-    /// for a narrow one, eight of 16 for a tall one; see [`Layout`]),
-    /// each tap's 24 bytes picked out at `idx` (16-bit lanes: byte offset of the
-    /// top-left sample of the lane's pixel and channel), blended with the taps' weights
-    /// and passed through the gain table; the row's 24 bytes in the low bytes.
+    /// The blend shared by smooth and packed rows: the row's source bytes from the
+    /// tables at `p` (three rows of 64 bytes for a `wide` span, else four of 32; see
+    /// [`Layout`]), each tap's 24 bytes picked out at `idx` (16-bit lanes: byte offset
+    /// of the top-left sample of the lane's pixel and channel) and blended with the
+    /// taps' weights: the row's 24 values in 16-bit lanes, for [`finish`] or
+    /// [`finish_pair`].
     ///
     /// # Safety
     /// AVX-512 F, BW, VL and VBMI; the tables at `p` lie in the frame.
@@ -261,7 +269,6 @@ mod simd {
         wide: bool,
         idx: __m512i,
         w: [__m512i; 4],
-        luts: Option<[__m512i; 4]>,
     ) -> __m512i {
         let even_bytes: __mmask64 = 0x5555_5555_5555_5555;
         // SAFETY: the caller's contract.
@@ -285,7 +292,7 @@ mod simd {
             unsafe { pair_taps(a, b, idx, 32) }
         };
         // SAFETY: as above.
-        unsafe { blend_tail(taps, w, luts) }
+        unsafe { blend_words(taps, w) }
     }
 
     /// [`blend_row`] for a tall layout (eight rows of 16 bytes): rare, so kept out of
@@ -311,7 +318,7 @@ mod simd {
             _mm512_inserti32x4::<3>(v, load16((r + 3) * stride))
         };
         // SAFETY: the features are enabled.
-        unsafe { blend_tail(pair_taps(quad(0), quad(4), idx, 16), w, luts) }
+        unsafe { finish(blend_words(pair_taps(quad(0), quad(4), idx, 16), w), luts) }
     }
 
     /// The four taps' bytes (in the even bytes of 16-bit lanes) out of one pair of
@@ -332,31 +339,65 @@ mod simd {
         ]
     }
 
-    /// The blend of the four taps and the gain table: the row's 24 bytes in the low
-    /// bytes.
+    /// The blend of the four taps: the row's 24 values in the low bytes of the 16-bit
+    /// lanes.
     ///
     /// # Safety
-    /// AVX-512 F, BW and VBMI.
+    /// AVX-512 F and BW.
     #[inline(always)]
-    unsafe fn blend_tail(
+    unsafe fn blend_words(
         [s00, s01, s10, s11]: [__m512i; 4],
         [w00, w01, w10, w11]: [__m512i; 4],
-        luts: Option<[__m512i; 4]>,
     ) -> __m512i {
         let sum = _mm512_add_epi16(
             _mm512_add_epi16(_mm512_mullo_epi16(s00, w00), _mm512_mullo_epi16(s01, w01)),
             _mm512_add_epi16(_mm512_mullo_epi16(s10, w10), _mm512_mullo_epi16(s11, w11)),
         );
-        let v = _mm512_srli_epi16::<8>(_mm512_add_epi16(sum, _mm512_set1_epi16(128)));
-        // SAFETY: a 64-byte constant table.
-        let even = unsafe { _mm512_loadu_si512(LANES.even.as_ptr().cast()) };
-        let mut bytes = _mm512_permutexvar_epi8(even, v);
-        if let Some([l0, l1, l2, l3]) = luts {
-            let lo = _mm512_permutex2var_epi8(l0, bytes, l1);
-            let hi = _mm512_permutex2var_epi8(l2, bytes, l3);
-            bytes = _mm512_mask_blend_epi8(_mm512_movepi8_mask(bytes), lo, hi);
+        _mm512_srli_epi16::<8>(_mm512_add_epi16(sum, _mm512_set1_epi16(128)))
+    }
+
+    /// The gain table on bytes.
+    ///
+    /// # Safety
+    /// AVX-512 F, BW and VBMI.
+    #[inline(always)]
+    unsafe fn gain(bytes: __m512i, luts: Option<[__m512i; 4]>) -> __m512i {
+        match luts {
+            Some([l0, l1, l2, l3]) => {
+                let lo = _mm512_permutex2var_epi8(l0, bytes, l1);
+                let hi = _mm512_permutex2var_epi8(l2, bytes, l3);
+                _mm512_mask_blend_epi8(_mm512_movepi8_mask(bytes), lo, hi)
+            }
+            None => bytes,
         }
-        bytes
+    }
+
+    /// A row's blended values packed to bytes and through the gain table: its 24 bytes
+    /// in the low bytes.
+    ///
+    /// # Safety
+    /// AVX-512 F, BW and VBMI.
+    #[inline(always)]
+    unsafe fn finish(v: __m512i, luts: Option<[__m512i; 4]>) -> __m512i {
+        // SAFETY: a 64-byte constant table; the caller's contract.
+        unsafe {
+            let even = _mm512_loadu_si512(LANES.even.as_ptr().cast());
+            gain(_mm512_permutexvar_epi8(even, v), luts)
+        }
+    }
+
+    /// Two rows' values (of one camera) packed into one register and through the gain
+    /// table once: the first row's 24 bytes in bytes 0..24, the second's in 32..56.
+    ///
+    /// # Safety
+    /// AVX-512 F, BW and VBMI.
+    #[inline(always)]
+    unsafe fn finish_pair(a: __m512i, b: __m512i, luts: Option<[__m512i; 4]>) -> __m512i {
+        // SAFETY: a 64-byte constant table; the caller's contract.
+        unsafe {
+            let even = _mm512_loadu_si512(LANES.even_pair.as_ptr().cast());
+            gain(_mm512_permutex2var_epi8(a, even, b), luts)
+        }
     }
 
     /// A camera's gain table as four 64-byte registers.
@@ -422,7 +463,7 @@ mod simd {
             let bytes = unsafe {
                 match r.layout {
                     Layout::Tall => blend_tall(p, stride, idx, w, luts),
-                    l => blend_row(p, stride, l == Layout::Wide, idx, w, luts),
+                    l => finish(blend_row(p, stride, l == Layout::Wide, idx, w), luts),
                 }
             };
             // SAFETY: out holds the row's pixels (the caller's contract); the store
@@ -584,28 +625,39 @@ mod simd {
         let row = |j: usize| {
             let (p, idx, w) = taps(j);
             // SAFETY: as above.
-            unsafe { blend_row(p, stride, wide & (1 << j) != 0, idx, w, luts) }
+            unsafe { blend_row(p, stride, wide & (1 << j) != 0, idx, w) }
         };
         let out = out.as_mut_ptr();
         // SAFETY: out holds row j's 24 bytes (the caller's contract).
         let store = |j: usize, bytes| unsafe {
             _mm512_mask_storeu_epi8(out.add(j * row_bytes).cast(), 0x00ff_ffff, bytes)
         };
-        // All eight rows, interleaved four at a time, where they are all done.
+        // Rows j and j + 1 from one register (finish_pair's): the second's bytes are
+        // stored from 32 bytes before its row, those bytes masked off.
+        // SAFETY: out holds rows j and j + 1's 24 bytes (the caller's contract); the
+        // masked-off bytes are not accessed.
+        let store_pair = |j: usize, bytes| unsafe {
+            let second = out.add((j + 1) * row_bytes).wrapping_sub(32);
+            _mm512_mask_storeu_epi8(out.add(j * row_bytes).cast(), 0x00ff_ffff, bytes);
+            _mm512_mask_storeu_epi8(second.cast(), 0x00ff_ffff << 32, bytes);
+        };
+        // All eight rows, interleaved four at a time, where they are all done; the gain
+        // table on two rows at once.
         if done == 0xff {
             for j in [0, 4] {
                 let (a, b, c, d) = (row(j), row(j + 1), row(j + 2), row(j + 3));
-                store(j, a);
-                store(j + 1, b);
-                store(j + 2, c);
-                store(j + 3, d);
+                // SAFETY: the features are enabled.
+                let (ab, cd) = unsafe { (finish_pair(a, b, luts), finish_pair(c, d, luts)) };
+                store_pair(j, ab);
+                store_pair(j + 2, cd);
             }
         } else {
             let mut todo = done as u32;
             while todo != 0 {
                 let j = todo.trailing_zeros() as usize;
                 todo &= todo - 1;
-                store(j, row(j));
+                // SAFETY: the features are enabled.
+                store(j, unsafe { finish(row(j), luts) });
             }
         }
         // Tall rows (steep spans, about one in seventy), one at a time.

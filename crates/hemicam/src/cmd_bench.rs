@@ -233,6 +233,7 @@ fn bench_stitch(
     // The fastest frame's stages too: on a shared machine the mean moves with the
     // neighbours' load, the minimum much less.
     let (mut best_compensation, mut best_remap) = (f64::INFINITY, f64::INFINITY);
+    let mut best_frame = f64::INFINITY;
     for i in 0..frames + 3 {
         for (wk, inp) in work.iter_mut().zip(&inputs) {
             wk.copy_from_slice(inp);
@@ -253,6 +254,7 @@ fn bench_stitch(
             compensation_s += compensated;
             best_compensation = best_compensation.min(compensated);
             best_remap = best_remap.min(stitched - compensated);
+            best_frame = best_frame.min(stitched);
         }
     }
     let fps = frames as f64 / stitch_s;
@@ -299,7 +301,8 @@ fn bench_stitch(
         return print_json(
             &json!({"projection": "equirect", "width": w, "height": h, "frames_per_s": fps, "mixing": mixing, "threads": threads,
                 "compensation_ms": per_frame_ms(compensation_s), "remap_ms": per_frame_ms(stitch_s - compensation_s),
-                "kernel": kernel.name(), "best_compensation_ms": 1e3 * best_compensation, "best_remap_ms": 1e3 * best_remap}),
+                "kernel": kernel.name(), "best_compensation_ms": 1e3 * best_compensation, "best_remap_ms": 1e3 * best_remap,
+                "best_frame_ms": 1e3 * best_frame}),
         );
     }
     println!(
