@@ -369,14 +369,24 @@ impl Compensator {
                 for run_ in &self.runs[r..step.runs_end as usize] {
                     let (src, len) = (run_.src as usize, run_.len as usize);
                     let (a, dst) = (run_.alpha as usize, run_.dst as usize);
-                    for i in 0..len {
-                        run[i] = self.lut[frame[src + i] as usize];
-                        alpha_run[i] = self.run_alpha[a + i] * run[i];
+                    let (lin, alin) = (&mut run[..len], &mut alpha_run[..len]);
+                    let pixels = frame[src..src + len]
+                        .iter()
+                        .zip(&self.run_alpha[a..a + len]);
+                    for ((l, al), (&v, &alpha)) in lin.iter_mut().zip(alin.iter_mut()).zip(pixels) {
+                        *l = self.lut[v as usize];
+                        *al = alpha * *l;
                     }
-                    for i in 3..len.saturating_sub(3) {
-                        sum[dst + i] = (run[i - 3] + run[i]) + run[i + 3];
-                        alpha_sum[dst + i] = (alpha_run[i - 3] + alpha_run[i]) + alpha_run[i + 3];
-                    }
+                    // Sums of three pixels at every pixel but the first and last.
+                    let n = len.saturating_sub(6);
+                    let three = |out: &mut [f32], v: &[f32]| {
+                        let (l, c, r) = (&v[..n], &v[3..n + 3], &v[6..n + 6]);
+                        for (o, ((l, c), r)) in out[..n].iter_mut().zip(l.iter().zip(c).zip(r)) {
+                            *o = (l + c) + r;
+                        }
+                    };
+                    three(&mut sum[dst + 3..], lin);
+                    three(&mut alpha_sum[dst + 3..], alin);
                 }
                 for win in &self.windows[k..step.windows_end as usize] {
                     let v = window_value(win, sum, alpha_sum);
@@ -459,9 +469,16 @@ impl Compensator {
 #[inline(always)]
 fn window_value(win: &Window3, sum: &[f32], alpha_sum: &[f32]) -> [f32; 3] {
     let [a, b, c] = win.rows.map(|r| r as usize);
+    let three = |v: &[f32], o: usize| -> [f32; 3] { v[o..o + 3].try_into().expect("three") };
+    let (sa, sb, sc) = (three(sum, a), three(sum, b), three(sum, c));
+    let (ta, tb, tc) = (
+        three(alpha_sum, a),
+        three(alpha_sum, b),
+        three(alpha_sum, c),
+    );
     std::array::from_fn(|ch| {
-        let s = (sum[a + ch] + sum[b + ch]) + sum[c + ch];
-        let t = (alpha_sum[a + ch] + alpha_sum[b + ch]) + alpha_sum[c + ch];
+        let s = (sa[ch] + sb[ch]) + sc[ch];
+        let t = (ta[ch] + tb[ch]) + tc[ch];
         win.k[0] * s + win.k[1] * t
     })
 }
