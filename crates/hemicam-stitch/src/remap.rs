@@ -621,7 +621,7 @@ mod simd {
                 [w00, w01, w10, w11],
             )
         };
-        // The wide and narrow rows' blend (inlined in each of the interleaved rows).
+        // The wide and narrow rows' blend (inlined in each row of the loops below).
         let row = |j: usize| {
             let (p, idx, w) = taps(j);
             // SAFETY: as above.
@@ -641,15 +641,12 @@ mod simd {
             _mm512_mask_storeu_epi8(out.add(j * row_bytes).cast(), 0x00ff_ffff, bytes);
             _mm512_mask_storeu_epi8(second.cast(), 0x00ff_ffff << 32, bytes);
         };
-        // All eight rows, interleaved four at a time, where they are all done; the gain
-        // table on two rows at once.
+        // All eight rows, two at a time (a pair shares the packing and the gain table;
+        // the out-of-order core overlaps the pairs), where they are all done.
         if done == 0xff {
-            for j in [0, 4] {
-                let (a, b, c, d) = (row(j), row(j + 1), row(j + 2), row(j + 3));
+            for j in [0, 2, 4, 6] {
                 // SAFETY: the features are enabled.
-                let (ab, cd) = unsafe { (finish_pair(a, b, luts), finish_pair(c, d, luts)) };
-                store_pair(j, ab);
-                store_pair(j + 2, cd);
+                store_pair(j, unsafe { finish_pair(row(j), row(j + 1), luts) });
             }
         } else {
             let mut todo = done as u32;
