@@ -403,7 +403,7 @@ impl Compensator {
         }
     }
 
-    /// The band pixels outside the linear buffer's windows, read from `frame` with the
+    /// The band pixels the row sums' windows leave out, read from `frame` with the
     /// clamped window, into `out` (three bytes each, in `general`'s order).
     fn general_into(&self, frame: &[u8], out: &mut Vec<u8>) {
         let (w, h) = (self.width as i64, self.height as i64);
@@ -526,10 +526,13 @@ mod simd {
         });
         let order = _mm512_loadu_si512(order.as_ptr() as *const _);
         let zero = _mm512_setzero_ps();
-        let scale = _mm_set1_ps((ENCODE_STEPS - 1) as f32);
+        // The largest index into the encoding table, also its scale.
         let top = _mm_set1_ps((ENCODE_STEPS - 1) as f32);
         let half = _mm_set1_ps(0.5);
-        let (src, out) = (frame.as_ptr(), frame.as_mut_ptr());
+        // One raw pointer for the reads and the writes (a byte is written only after its
+        // last read).
+        let out = frame.as_mut_ptr();
+        let src = out as *const u8;
         let (sums, alpha_sums) = (sum.as_mut_ptr(), alpha_sum.as_mut_ptr());
         let (lin, alin, alpha) = (
             run.as_mut_ptr(),
@@ -634,7 +637,7 @@ mod simd {
                     _mm_mul_ps(_mm_set1_ps(win.k[1]), three(alpha_sums)),
                 );
                 let v = _mm_max_ps(v, _mm_setzero_ps());
-                let v = _mm_min_ps(_mm_add_ps(_mm_mul_ps(v, scale), half), top);
+                let v = _mm_min_ps(_mm_add_ps(_mm_mul_ps(v, top), half), top);
                 let idx = _mm_cvttps_epi32(v);
                 let o = out.add(win.out as usize);
                 *o = *encode.get_unchecked(_mm_cvtsi128_si32(idx) as usize);
