@@ -654,17 +654,22 @@ mod tests {
     use super::*;
     use hemicam_core::image::linear_from_srgb;
 
+    /// A w × h α map with α(x, y) = `f(x, y)`.
+    fn alpha_map(w: u32, h: u32, f: impl Fn(f32, f32) -> f32) -> Image<f32> {
+        Image {
+            width: w,
+            height: h,
+            data: (0..w * h)
+                .map(|i| f((i % w) as f32, (i / w) as f32))
+                .collect(),
+        }
+    }
+
     #[test]
     fn eight_bit_path_matches_the_linear_reference() {
         // A vertical edge with a ramp of α across it, and textured I and I_n.
         let (w, h) = (40u32, 30u32);
-        let alpha = Image {
-            width: w,
-            height: h,
-            data: (0..w * h)
-                .map(|i| ((i % w) as f32 / (w - 1) as f32).powf(0.7))
-                .collect(),
-        };
+        let alpha = alpha_map(w, h, |x, _| (x / (w - 1) as f32).powf(0.7));
         let frame8: Vec<u8> = (0..w * h)
             .flat_map(|i| {
                 let (x, y) = (i % w, i / w);
@@ -712,20 +717,13 @@ mod tests {
         // A trapezoid's slanted edges and a circle's: short runs of covered pixels, many
         // per row, and long ones along the top; texture with every byte value.
         let (w, h) = (131u32, 77u32);
-        let alpha = Image {
-            width: w,
-            height: h,
-            data: (0..w * h)
-                .map(|i| {
-                    let (x, y) = ((i % w) as f32, (i / w) as f32);
-                    let edge = (x - 20.0 - 0.4 * y).min(110.0 - 0.3 * y - x).min(y - 8.0);
-                    let ring = ((x - 90.0).hypot(y - 50.0) - 15.0).abs();
-                    (0.5 + 0.25 * edge)
-                        .clamp(0.0, 1.0)
-                        .min((0.3 + 0.2 * ring).min(1.0))
-                })
-                .collect(),
-        };
+        let alpha = alpha_map(w, h, |x, y| {
+            let edge = (x - 20.0 - 0.4 * y).min(110.0 - 0.3 * y - x).min(y - 8.0);
+            let ring = ((x - 90.0).hypot(y - 50.0) - 15.0).abs();
+            (0.5 + 0.25 * edge)
+                .clamp(0.0, 1.0)
+                .min((0.3 + 0.2 * ring).min(1.0))
+        });
         let frame: Vec<u8> = (0..w * h * 3)
             .map(|i| (i.wrapping_mul(2654435761) >> 13) as u8)
             .collect();
