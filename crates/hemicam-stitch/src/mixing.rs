@@ -141,9 +141,9 @@ pub struct Scratch {
     alpha_run: Vec<f32>,
 }
 
-/// How [`Compensator::apply_rgb8_kernel`] runs: the scalar loop, or AVX-512 (the sRGB
-/// table as byte permutes, 64 values at a time; sums 16 at a time). Both give the same
-/// bytes.
+/// How [`Compensator::apply_rgb8_kernel`] runs: the scalar loop, AVX2 (sums 8 at a
+/// time) or AVX-512 (the sRGB table as byte permutes, 64 values at a time; sums 16 at a
+/// time). All give the same bytes.
 pub use crate::remap::Kernel;
 
 impl Compensator {
@@ -321,8 +321,7 @@ impl Compensator {
         self.apply_rgb8_kernel(Kernel::best(), frame, scratch)
     }
 
-    /// [`Self::apply_rgb8`] with the given kernel (AVX2 runs the scalar loop here); for
-    /// tests and benchmarks.
+    /// [`Self::apply_rgb8`] with the given kernel; for tests and benchmarks.
     ///
     /// # Panics
     /// If `frame` is not `width × height × 3` bytes, or the CPU lacks the kernel.
@@ -335,7 +334,7 @@ impl Compensator {
             "the {} kernel is not available on this CPU",
             kernel.name()
         );
-        let simd = cfg!(target_arch = "x86_64") && kernel == Kernel::Avx512;
+        let simd = cfg!(target_arch = "x86_64") && kernel != Kernel::Scalar;
         // 1. The other band pixels, from the frame as it came, into `bytes`.
         let Scratch {
             bytes,
@@ -361,7 +360,11 @@ impl Compensator {
             // output lies inside the frame (whose size is checked above), every run's
             // values and every window's rows inside the buffers (sized above).
             unsafe {
-                simd::compensate(self, frame, sum, alpha_sum, run, alpha_run)
+                if kernel == Kernel::Avx512 {
+                    simd::compensate(self, frame, sum, alpha_sum, run, alpha_run)
+                } else {
+                    simd::compensate_avx2(self, frame, sum, alpha_sum, run, alpha_run)
+                }
             };
         } else {
             let (mut r, mut k) = (0, 0);
@@ -526,9 +529,6 @@ mod simd {
         });
         let order = _mm512_loadu_si512(order.as_ptr() as *const _);
         let zero = _mm512_setzero_ps();
-        // The largest index into the encoding table, also its scale.
-        let top = _mm_set1_ps((ENCODE_STEPS - 1) as f32);
-        let half = _mm_set1_ps(0.5);
         // One raw pointer for the reads and the writes (a byte is written only after its
         // last read).
         let out = frame.as_mut_ptr();
@@ -539,7 +539,6 @@ mod simd {
             alpha_run.as_mut_ptr(),
             c.run_alpha.as_ptr(),
         );
-        let encode = &c.encode;
         // The runs are in rows far apart: their bytes are fetched some runs ahead.
         const AHEAD: usize = 12;
         let (mut r, mut w) = (0, 0);
@@ -622,28 +621,114 @@ mod simd {
                     q += 1;
                 }
             }
-            // The windows centred on the row above: super::window_value and
-            // super::encode_index.
-            for win in c.windows.get_unchecked(w..step.windows_end as usize) {
-                let [a, b, d] = win.rows.map(|r| r as usize);
-                let three = |p: *const f32| {
-                    _mm_add_ps(
-                        _mm_add_ps(_mm_loadu_ps(p.add(a)), _mm_loadu_ps(p.add(b))),
-                        _mm_loadu_ps(p.add(d)),
-                    )
-                };
-                let v = _mm_add_ps(
-                    _mm_mul_ps(_mm_set1_ps(win.k[0]), three(sums)),
-                    _mm_mul_ps(_mm_set1_ps(win.k[1]), three(alpha_sums)),
+            // The windows centred on the row above.
+            windows(
+                c.windows.get_unchecked(w..step.windows_end as usize),
+                sums,
+                alpha_sums,
+                out,
+                &c.encode,
+            );
+            (r, w) = (step.runs_end as usize, step.windows_end as usize);
+        }
+    }
+
+    /// Windows into the frame: [`super::window_value`] and [`super::encode_index`], in
+    /// the same operations and order (SSE4.1 is enough).
+    ///
+    /// # Safety
+    /// SSE4.1; every window's rows (plus one value) inside the sums, its output inside
+    /// the frame at `out`.
+    #[inline(always)]
+    unsafe fn windows(
+        windows: &[super::Window3],
+        sums: *const f32,
+        alpha_sums: *const f32,
+        out: *mut u8,
+        encode: &[u8],
+    ) {
+        // The largest index into the encoding table, also its scale.
+        let top = _mm_set1_ps((ENCODE_STEPS - 1) as f32);
+        let half = _mm_set1_ps(0.5);
+        for win in windows {
+            let [a, b, d] = win.rows.map(|r| r as usize);
+            let three = |p: *const f32| {
+                _mm_add_ps(
+                    _mm_add_ps(_mm_loadu_ps(p.add(a)), _mm_loadu_ps(p.add(b))),
+                    _mm_loadu_ps(p.add(d)),
+                )
+            };
+            let v = _mm_add_ps(
+                _mm_mul_ps(_mm_set1_ps(win.k[0]), three(sums)),
+                _mm_mul_ps(_mm_set1_ps(win.k[1]), three(alpha_sums)),
+            );
+            let v = _mm_max_ps(v, _mm_setzero_ps());
+            let v = _mm_min_ps(_mm_add_ps(_mm_mul_ps(v, top), half), top);
+            let idx = _mm_cvttps_epi32(v);
+            let o = out.add(win.out as usize);
+            *o = *encode.get_unchecked(_mm_cvtsi128_si32(idx) as usize);
+            *o.add(1) = *encode.get_unchecked(_mm_extract_epi32::<1>(idx) as usize);
+            *o.add(2) = *encode.get_unchecked(_mm_extract_epi32::<2>(idx) as usize);
+        }
+    }
+
+    /// [`compensate`] for AVX2 CPUs: the table looked up one value at a time, the sums
+    /// and windows in vectors; the scalar loop's operations in its order.
+    ///
+    /// # Safety
+    /// AVX2; as for [`compensate`].
+    #[target_feature(enable = "avx2")]
+    pub unsafe fn compensate_avx2(
+        c: &Compensator,
+        frame: &mut [u8],
+        sum: &mut [f32],
+        alpha_sum: &mut [f32],
+        run: &mut [f32],
+        alpha_run: &mut [f32],
+    ) {
+        // One raw pointer for the reads and the writes (a byte is written only after its
+        // last read).
+        let out = frame.as_mut_ptr();
+        let src = out as *const u8;
+        let (sums, alpha_sums) = (sum.as_mut_ptr(), alpha_sum.as_mut_ptr());
+        let (lin, alin) = (run.as_mut_ptr(), alpha_run.as_mut_ptr());
+        let lanes = _mm256_setr_epi32(0, 1, 2, 3, 4, 5, 6, 7);
+        let (mut r, mut w) = (0, 0);
+        for step in &c.steps {
+            for run in c.runs.get_unchecked(r..step.runs_end as usize) {
+                let (s, len) = (src.add(run.src as usize), run.len as usize);
+                let (a, dst) = (
+                    c.run_alpha.as_ptr().add(run.alpha as usize),
+                    run.dst as usize,
                 );
-                let v = _mm_max_ps(v, _mm_setzero_ps());
-                let v = _mm_min_ps(_mm_add_ps(_mm_mul_ps(v, top), half), top);
-                let idx = _mm_cvttps_epi32(v);
-                let o = out.add(win.out as usize);
-                *o = *encode.get_unchecked(_mm_cvtsi128_si32(idx) as usize);
-                *o.add(1) = *encode.get_unchecked(_mm_extract_epi32::<1>(idx) as usize);
-                *o.add(2) = *encode.get_unchecked(_mm_extract_epi32::<2>(idx) as usize);
+                for i in 0..len {
+                    let l = *c.lut.get_unchecked(*s.add(i) as usize);
+                    *lin.add(i) = l;
+                    *alin.add(i) = *a.add(i) * l;
+                }
+                // Sums of three pixels at every pixel but the first and last, 8 at a time
+                // (the last ones masked).
+                let mut i = 3;
+                while i + 3 < len {
+                    let m = _mm256_cmpgt_epi32(_mm256_set1_epi32((len - 3 - i) as i32), lanes);
+                    let three = |b: *const f32| {
+                        _mm256_add_ps(
+                            _mm256_add_ps(_mm256_loadu_ps(b.add(i - 3)), _mm256_loadu_ps(b.add(i))),
+                            _mm256_loadu_ps(b.add(i + 3)),
+                        )
+                    };
+                    _mm256_maskstore_ps(sums.add(dst + i), m, three(lin));
+                    _mm256_maskstore_ps(alpha_sums.add(dst + i), m, three(alin));
+                    i += 8;
+                }
             }
+            windows(
+                c.windows.get_unchecked(w..step.windows_end as usize),
+                sums,
+                alpha_sums,
+                out,
+                &c.encode,
+            );
             (r, w) = (step.runs_end as usize, step.windows_end as usize);
         }
     }
