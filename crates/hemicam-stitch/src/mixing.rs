@@ -367,9 +367,8 @@ impl Compensator {
                 }
             };
         } else {
-            let (mut r, mut k) = (0, 0);
-            for step in &self.steps {
-                for run_ in &self.runs[r..step.runs_end as usize] {
+            for (runs, windows) in self.rows() {
+                for run_ in &self.runs[runs] {
                     let (src, len) = (run_.src as usize, run_.len as usize);
                     let (a, dst) = (run_.alpha as usize, run_.dst as usize);
                     let (lin, alin) = (&mut run[..len], &mut alpha_run[..len]);
@@ -391,12 +390,11 @@ impl Compensator {
                     three(&mut sum[dst + 3..], lin);
                     three(&mut alpha_sum[dst + 3..], alin);
                 }
-                for win in &self.windows[k..step.windows_end as usize] {
+                for win in windows {
                     let v = window_value(win, sum, alpha_sum);
                     let o = win.out as usize;
                     frame[o..o + 3].copy_from_slice(&v.map(|v| self.encode[encode_index(v)]));
                 }
-                (r, k) = (step.runs_end as usize, step.windows_end as usize);
             }
         }
         // 3. The other band pixels into the frame.
@@ -404,6 +402,18 @@ impl Compensator {
             let o = 3 * self.band[i as usize].index as usize;
             frame[o..o + 3].copy_from_slice(v);
         }
+    }
+
+    /// Step 2's order, one image row at a time: the indices of the row's runs, then the
+    /// windows centred on the row above.
+    fn rows(&self) -> impl Iterator<Item = (std::ops::Range<usize>, &[Window3])> + '_ {
+        let mut start = (0, 0);
+        self.steps.iter().map(move |step| {
+            let end = (step.runs_end as usize, step.windows_end as usize);
+            let row = (start.0..end.0, &self.windows[start.1..end.1]);
+            start = end;
+            row
+        })
     }
 
     /// The band pixels the row sums' windows leave out, read from `frame` with the
@@ -541,9 +551,8 @@ mod simd {
         );
         // The runs are in rows far apart: their bytes are fetched some runs ahead.
         const AHEAD: usize = 12;
-        let (mut r, mut w) = (0, 0);
-        for step in &c.steps {
-            for k in r..step.runs_end as usize {
+        for (runs, windows_above) in c.rows() {
+            for k in runs {
                 let run = c.runs.get_unchecked(k);
                 if let Some(a) = c.runs.get(k + AHEAD) {
                     let p = src.add(a.src as usize) as *const i8;
@@ -622,14 +631,7 @@ mod simd {
                 }
             }
             // The windows centred on the row above.
-            windows(
-                c.windows.get_unchecked(w..step.windows_end as usize),
-                sums,
-                alpha_sums,
-                out,
-                &c.encode,
-            );
-            (r, w) = (step.runs_end as usize, step.windows_end as usize);
+            windows(windows_above, sums, alpha_sums, out, &c.encode);
         }
     }
 
@@ -693,9 +695,8 @@ mod simd {
         let (sums, alpha_sums) = (sum.as_mut_ptr(), alpha_sum.as_mut_ptr());
         let (lin, alin) = (run.as_mut_ptr(), alpha_run.as_mut_ptr());
         let lanes = _mm256_setr_epi32(0, 1, 2, 3, 4, 5, 6, 7);
-        let (mut r, mut w) = (0, 0);
-        for step in &c.steps {
-            for run in c.runs.get_unchecked(r..step.runs_end as usize) {
+        for (runs, windows_above) in c.rows() {
+            for run in c.runs.get_unchecked(runs) {
                 let (s, len) = (src.add(run.src as usize), run.len as usize);
                 let (a, dst) = (
                     c.run_alpha.as_ptr().add(run.alpha as usize),
@@ -722,14 +723,7 @@ mod simd {
                     i += 8;
                 }
             }
-            windows(
-                c.windows.get_unchecked(w..step.windows_end as usize),
-                sums,
-                alpha_sums,
-                out,
-                &c.encode,
-            );
-            (r, w) = (step.runs_end as usize, step.windows_end as usize);
+            windows(windows_above, sums, alpha_sums, out, &c.encode);
         }
     }
 }
