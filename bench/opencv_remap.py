@@ -54,18 +54,24 @@ def main():
         mapy = np.fromfile(os.path.join(tmp, "mapy.f32"), dtype="<f4").reshape(h, w)
     rounds = int(os.environ.get("ROUNDS", "3"))
 
+    # Like hemicam's benchmark, each frame starts from freshly "decoded" input: a copy,
+    # untimed, of the pristine atlas (for cv2.remap it changes little either way).
+    pristine = atlas.copy()
+
     def cv_fps(threads):
         cv2.setNumThreads(threads)
         out = np.empty((h, w, 3), np.uint8)
         for _ in range(3):
             cv2.remap(atlas, mapx, mapy, cv2.INTER_LINEAR, dst=out, borderMode=cv2.BORDER_CONSTANT)
-        t = time.perf_counter()
-        best = float("inf")
+        total, best = 0.0, float("inf")
         for _ in range(frames):
+            np.copyto(atlas, pristine)
             f = time.perf_counter()
             cv2.remap(atlas, mapx, mapy, cv2.INTER_LINEAR, dst=out, borderMode=cv2.BORDER_CONSTANT)
-            best = min(best, time.perf_counter() - f)
-        return frames / (time.perf_counter() - t), 1.0 / best
+            took = time.perf_counter() - f
+            total += took
+            best = min(best, took)
+        return frames / total, 1.0 / best
 
     def ours(threads, mixing):
         r = hemicam("bench", "stitch", "--mixing", mixing, "--threads", str(threads), "--frames", str(frames), "--json")

@@ -254,9 +254,9 @@ mod simd {
     };
 
     /// The blend shared by smooth and packed rows: the row's source bytes from the
-    /// tables at `p` (three rows of 64 bytes for a `wide` span, else four of 32; see
-    /// [`Layout`]), each tap's 24 bytes picked out at `idx` (16-bit lanes: byte offset
-    /// of the top-left sample of the lane's pixel and channel) and blended with the
+    /// tables at `p` (as `layout` holds them, never [`Layout::Tall`]), each tap's 24
+    /// bytes picked out at `idx` (16-bit lanes: byte offset of the top-left sample of
+    /// the lane's pixel and channel) and blended with the
     /// taps' weights: the row's 24 values in 16-bit lanes, for [`finish`] or
     /// [`finish_pair`].
     ///
@@ -266,32 +266,63 @@ mod simd {
     unsafe fn blend_row(
         p: *const u8,
         stride: usize,
-        wide: bool,
+        layout: Layout,
         idx: __m512i,
         w: [__m512i; 4],
     ) -> __m512i {
         let even_bytes: __mmask64 = 0x5555_5555_5555_5555;
         // SAFETY: the caller's contract.
-        let load64 = |o: usize| unsafe { _mm512_loadu_si512(p.add(o).cast()) };
         let load32 = |o: usize| unsafe { _mm256_loadu_si256(p.add(o).cast()) };
         let pair = |a, b| _mm512_inserti64x4::<1>(_mm512_castsi256_si512(a), b);
+        let right = _mm512_add_epi16(idx, _mm512_set1_epi16(3));
         // Each tap's bytes in the even bytes of 16-bit lanes (odd ones zeroed).
-        let taps = if wide {
-            let right = _mm512_add_epi16(idx, _mm512_set1_epi16(3));
-            let (r0, r1, r2) = (load64(0), load64(stride), load64(2 * stride));
-            [
-                _mm512_maskz_permutex2var_epi8(even_bytes, r0, idx, r1),
-                _mm512_maskz_permutex2var_epi8(even_bytes, r0, right, r1),
-                _mm512_maskz_permutex2var_epi8(even_bytes, r1, idx, r2),
-                _mm512_maskz_permutex2var_epi8(even_bytes, r1, right, r2),
-            ]
-        } else {
-            let a = pair(load32(0), load32(stride));
-            let b = pair(load32(2 * stride), load32(3 * stride));
-            // SAFETY: the caller's contract (the features).
-            unsafe { pair_taps(a, b, idx, 32) }
+        let taps = match layout {
+            Layout::Level => {
+                // One-table permutes (`vpermb`): on the CPU measured, `vpermi2b`
+                // issues at most one per 2.4 cycles, `vpermb` one per cycle.
+                let (top, bottom) = (
+                    pair(load32(0), load32(stride)),
+                    pair(load32(stride), load32(2 * stride)),
+                );
+                [
+                    _mm512_maskz_permutexvar_epi8(even_bytes, idx, top),
+                    _mm512_maskz_permutexvar_epi8(even_bytes, right, top),
+                    _mm512_maskz_permutexvar_epi8(even_bytes, idx, bottom),
+                    _mm512_maskz_permutexvar_epi8(even_bytes, right, bottom),
+                ]
+            }
+            // SAFETY: the caller's contract.
+            Layout::Wide => return unsafe { blend_wide(p, stride, idx, w) },
+            _ => {
+                debug_assert!(layout == Layout::Narrow, "tall rows go to blend_tall");
+                let a = pair(load32(0), load32(stride));
+                let b = pair(load32(2 * stride), load32(3 * stride));
+                // SAFETY: the caller's contract (the features).
+                unsafe { pair_taps(a, b, idx, 32) }
+            }
         };
         // SAFETY: as above.
+        unsafe { blend_words(taps, w) }
+    }
+
+    /// [`blend_row`] for a wide layout (three rows of 64 bytes).
+    ///
+    /// # Safety
+    /// AVX-512 F, BW, VL and VBMI; the three rows at `p` lie in the frame.
+    #[inline(always)]
+    unsafe fn blend_wide(p: *const u8, stride: usize, idx: __m512i, w: [__m512i; 4]) -> __m512i {
+        let even_bytes: __mmask64 = 0x5555_5555_5555_5555;
+        // SAFETY: the caller's contract.
+        let load64 = |o: usize| unsafe { _mm512_loadu_si512(p.add(o).cast()) };
+        let right = _mm512_add_epi16(idx, _mm512_set1_epi16(3));
+        let (r0, r1, r2) = (load64(0), load64(stride), load64(2 * stride));
+        let taps = [
+            _mm512_maskz_permutex2var_epi8(even_bytes, r0, idx, r1),
+            _mm512_maskz_permutex2var_epi8(even_bytes, r0, right, r1),
+            _mm512_maskz_permutex2var_epi8(even_bytes, r1, idx, r2),
+            _mm512_maskz_permutex2var_epi8(even_bytes, r1, right, r2),
+        ];
+        // SAFETY: the features are enabled.
         unsafe { blend_words(taps, w) }
     }
 
@@ -463,7 +494,7 @@ mod simd {
             let bytes = unsafe {
                 match r.layout {
                     Layout::Tall => blend_tall(p, stride, idx, w, luts),
-                    l => finish(blend_row(p, stride, l == Layout::Wide, idx, w), luts),
+                    l => finish(blend_row(p, stride, l, idx, w), luts),
                 }
             };
             // SAFETY: out holds the row's pixels (the caller's contract); the store
@@ -545,22 +576,24 @@ mod simd {
             let (x, y) = l.spans();
             le(xspan, x) & le(yspan, y)
         };
-        let wide = fits_layout(Layout::Wide);
-        let narrow = fits_layout(Layout::Narrow) & !wide;
-        let tall = fits_layout(Layout::Tall) & !wide & !narrow;
+        let level = fits_layout(Layout::Level);
+        let wide = fits_layout(Layout::Wide) & !level;
+        let narrow = fits_layout(Layout::Narrow) & !level & !wide;
+        let tall = fits_layout(Layout::Tall) & !level & !wide & !narrow;
         let base = _mm256_add_epi32(
             _mm256_mullo_epi32(ymin, set(stride as i32)),
             _mm256_mullo_epi32(xmin, set(3)),
         );
-        let by_layout = |[w, n, t]: [i32; 3]| {
+        let by_layout = |[l, w, n, t]: [i32; 4]| {
             let v = _mm256_mask_blend_epi32(narrow, set(t), set(n));
-            _mm256_mask_blend_epi32(wide, v, set(w))
+            let v = _mm256_mask_blend_epi32(wide, v, set(w));
+            _mm256_mask_blend_epi32(level, v, set(l))
         };
         let end = by_layout(Layout::ALL.map(|l| l.end(stride) as i32));
         let fits = le(_mm256_add_epi32(base, end), src.len() as i32);
         let positive = _mm256_cmpgt_epi32_mask(_mm256_or_si256(xmin, ymin), set(-1));
         let usable = fits & positive & all as u8;
-        let (done, done_tall) = ((wide | narrow) & usable, tall & usable);
+        let (done, done_tall) = ((level | wide | narrow) & usable, tall & usable);
         // Per row: bytes per table row as a shift.
         let shift = by_layout(Layout::ALL.map(|l| l.shift() as i32));
         let mut v = [[0i32; 8]; 7];
@@ -621,12 +654,24 @@ mod simd {
                 [w00, w01, w10, w11],
             )
         };
-        // The wide and narrow rows' blend (inlined in each row of the loops below).
-        let row = |j: usize| {
-            let (p, idx, w) = taps(j);
-            // SAFETY: as above.
-            unsafe { blend_row(p, stride, wide & (1 << j) != 0, idx, w) }
-        };
+        // The level, wide and narrow rows' blend, inlined in each row of the loops
+        // below (a macro: LLVM would not inline it as a closure, and every call then
+        // spilled the registers).
+        macro_rules! row {
+            ($j:expr) => {{
+                let j: usize = $j;
+                let (p, idx, w) = taps(j);
+                let layout = if level & (1 << j) != 0 {
+                    Layout::Level
+                } else if wide & (1 << j) != 0 {
+                    Layout::Wide
+                } else {
+                    Layout::Narrow
+                };
+                // SAFETY: as above (the macro is used in unsafe blocks).
+                blend_row(p, stride, layout, idx, w)
+            }};
+        }
         let out = out.as_mut_ptr();
         // SAFETY: out holds row j's 24 bytes (the caller's contract).
         let store = |j: usize, bytes| unsafe {
@@ -644,9 +689,11 @@ mod simd {
         // All eight rows, two at a time (a pair shares the packing and the gain table;
         // the out-of-order core overlaps the pairs), where they are all done.
         if done == 0xff {
-            for j in [0, 2, 4, 6] {
+            // (`rows` is 8 here; a bound LLVM does not know keeps it from unrolling
+            // the four pairs, which more than doubled the kernel and slowed it.)
+            for j in (0..rows).step_by(2) {
                 // SAFETY: the features are enabled.
-                store_pair(j, unsafe { finish_pair(row(j), row(j + 1), luts) });
+                store_pair(j, unsafe { finish_pair(row!(j), row!(j + 1), luts) });
             }
         } else {
             let mut todo = done as u32;
@@ -654,7 +701,7 @@ mod simd {
                 let j = todo.trailing_zeros() as usize;
                 todo &= todo - 1;
                 // SAFETY: the features are enabled.
-                store(j, unsafe { finish(row(j), luts) });
+                store(j, unsafe { finish(row!(j), luts) });
             }
         }
         // Tall rows (steep spans, about one in seventy), one at a time.
@@ -770,11 +817,16 @@ enum Block {
     Exact { start: u32, packed: u8, first: u32 },
 }
 
-/// How the AVX-512 kernel holds the source bytes a row of eight pixels reads: two
-/// 64-byte tables for `vpermi2b`, as rows of the source under the row's span.
+/// How the AVX-512 kernel holds the source bytes a row of eight pixels reads: 64-byte
+/// tables for `vpermb` or pairs of them for `vpermi2b`, as rows of the source under the
+/// row's span. The first that fits is used (`ALL`'s order).
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 enum Layout {
-    /// A level span: ≤ 19 pixels across, ≤ 1 row down; three rows of 64 bytes (the
+    /// A level span: ≤ 8 pixels across, ≤ 1 row down; two tables of two rows of 32
+    /// bytes (the top taps in the first, the bottom ones in the second, one row lower),
+    /// each read with the one-table `vpermb`. 81 % of the native equirect's smooth rows.
+    Level,
+    /// A long one: ≤ 19 pixels across, ≤ 1 row down; three rows of 64 bytes (the
     /// bottom taps in the second and third).
     Wide,
     /// A slanting one: ≤ 8 across, ≤ 2 down; four rows of 32 bytes.
@@ -785,11 +837,12 @@ enum Layout {
 
 impl Layout {
     /// In the order they are tried.
-    const ALL: [Layout; 3] = [Layout::Wide, Layout::Narrow, Layout::Tall];
+    const ALL: [Layout; 4] = [Layout::Level, Layout::Wide, Layout::Narrow, Layout::Tall];
 
     /// The largest spans of the top-left taps, in pixels across and rows down.
     fn spans(self) -> (i32, i32) {
         match self {
+            Layout::Level => (8, 1),
             Layout::Wide => (19, 1),
             Layout::Narrow => (8, 2),
             Layout::Tall => (3, 6),
@@ -800,7 +853,7 @@ impl Layout {
     fn shift(self) -> u32 {
         match self {
             Layout::Wide => 6,
-            Layout::Narrow => 5,
+            Layout::Level | Layout::Narrow => 5,
             Layout::Tall => 4,
         }
     }
@@ -808,6 +861,7 @@ impl Layout {
     /// Bytes from the window's first byte to one past the last it loads.
     fn end(self, stride: usize) -> usize {
         match self {
+            Layout::Level => 2 * stride + 32,
             Layout::Wide => 2 * stride + 64,
             Layout::Narrow => 3 * stride + 32,
             Layout::Tall => 7 * stride + 16,

@@ -227,20 +227,22 @@ fn bench_stitch(
     let mut out = vec![0u8; (w * h * 3) as usize];
     let mut work: Vec<Vec<u8>> = inputs.clone();
     let mut scratch: Vec<Scratch> = vec![Scratch::default(); comps.len()];
-    // Per frame: fresh decoded frames (a copy stands in for decoding, timed apart),
-    // then compensation of the band pixels in place, then the remap.
+    // Per frame: fresh decoded frames (a copy stands in for decoding, untimed, done
+    // the way the video reader decodes: the seven in parallel, so that they arrive in
+    // the caches of the threads that stitch), then compensation of the band pixels in
+    // place, then the remap.
     let (mut stitch_s, mut compensation_s) = (0.0, 0.0);
     // The fastest frame's stages too: on a shared machine the mean moves with the
     // neighbours' load, the minimum much less.
     let (mut best_compensation, mut best_remap) = (f64::INFINITY, f64::INFINITY);
     let mut best_frame = f64::INFINITY;
+    use rayon::prelude::*;
     for i in 0..frames + 3 {
-        for (wk, inp) in work.iter_mut().zip(&inputs) {
-            wk.copy_from_slice(inp);
-        }
+        work.par_iter_mut()
+            .zip(&inputs)
+            .for_each(|(wk, inp)| wk.copy_from_slice(inp));
         let t = Instant::now();
         if mixing {
-            use rayon::prelude::*;
             work.par_iter_mut()
                 .zip(comps.par_iter().zip(scratch.par_iter_mut()))
                 .for_each(|(wk, (c, s))| c.apply_rgb8_kernel(kernel, wk, s));
