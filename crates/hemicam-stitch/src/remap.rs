@@ -253,6 +253,15 @@ mod simd {
         l
     };
 
+    /// The mask of a register's even bytes (the low bytes of 16-bit lanes), for the
+    /// zero-masked permutes that spread bytes into 16-bit lanes. Opaque to LLVM, which
+    /// would otherwise turn each such permute into a plain one and an AND with a
+    /// constant: one more vector instruction each, about ten per row.
+    #[inline(always)]
+    fn even_mask() -> __mmask64 {
+        std::hint::black_box(0x5555_5555_5555_5555)
+    }
+
     /// The blend shared by smooth and packed rows: the row's source bytes from the
     /// tables at `p` (as `layout` holds them, never [`Layout::Tall`]), each tap's 24
     /// bytes picked out at `idx` (16-bit lanes: byte offset of the top-left sample of
@@ -267,10 +276,10 @@ mod simd {
         p: *const u8,
         stride: usize,
         layout: Layout,
+        even_bytes: __mmask64,
         idx: __m512i,
         w: [__m512i; 4],
     ) -> __m512i {
-        let even_bytes: __mmask64 = 0x5555_5555_5555_5555;
         // SAFETY: the caller's contract.
         let load32 = |o: usize| unsafe { _mm256_loadu_si256(p.add(o).cast()) };
         let pair = |a, b| _mm512_inserti64x4::<1>(_mm512_castsi256_si512(a), b);
@@ -292,13 +301,13 @@ mod simd {
                 ]
             }
             // SAFETY: the caller's contract.
-            Layout::Wide => return unsafe { blend_wide(p, stride, idx, w) },
+            Layout::Wide => return unsafe { blend_wide(p, stride, even_bytes, idx, w) },
             _ => {
                 debug_assert!(layout == Layout::Narrow, "tall rows go to blend_tall");
                 let a = pair(load32(0), load32(stride));
                 let b = pair(load32(2 * stride), load32(3 * stride));
                 // SAFETY: the caller's contract (the features).
-                unsafe { pair_taps(a, b, idx, 32) }
+                unsafe { pair_taps(a, b, even_bytes, idx, 32) }
             }
         };
         // SAFETY: as above.
@@ -310,8 +319,13 @@ mod simd {
     /// # Safety
     /// AVX-512 F, BW, VL and VBMI; the three rows at `p` lie in the frame.
     #[inline(always)]
-    unsafe fn blend_wide(p: *const u8, stride: usize, idx: __m512i, w: [__m512i; 4]) -> __m512i {
-        let even_bytes: __mmask64 = 0x5555_5555_5555_5555;
+    unsafe fn blend_wide(
+        p: *const u8,
+        stride: usize,
+        even_bytes: __mmask64,
+        idx: __m512i,
+        w: [__m512i; 4],
+    ) -> __m512i {
         // SAFETY: the caller's contract.
         let load64 = |o: usize| unsafe { _mm512_loadu_si512(p.add(o).cast()) };
         let right = _mm512_add_epi16(idx, _mm512_set1_epi16(3));
@@ -349,7 +363,12 @@ mod simd {
             _mm512_inserti32x4::<3>(v, load16((r + 3) * stride))
         };
         // SAFETY: the features are enabled.
-        unsafe { finish(blend_words(pair_taps(quad(0), quad(4), idx, 16), w), luts) }
+        unsafe {
+            finish(
+                blend_words(pair_taps(quad(0), quad(4), even_mask(), idx, 16), w),
+                luts,
+            )
+        }
     }
 
     /// The four taps' bytes (in the even bytes of 16-bit lanes) out of one pair of
@@ -358,8 +377,13 @@ mod simd {
     /// # Safety
     /// AVX-512 F, BW and VBMI.
     #[inline(always)]
-    unsafe fn pair_taps(a: __m512i, b: __m512i, idx: __m512i, below: i16) -> [__m512i; 4] {
-        let even_bytes: __mmask64 = 0x5555_5555_5555_5555;
+    unsafe fn pair_taps(
+        a: __m512i,
+        b: __m512i,
+        even_bytes: __mmask64,
+        idx: __m512i,
+        below: i16,
+    ) -> [__m512i; 4] {
         let right = _mm512_add_epi16(idx, _mm512_set1_epi16(3));
         let below = _mm512_set1_epi16(below);
         [
@@ -462,7 +486,7 @@ mod simd {
         out: &mut [u8],
         row_bytes: usize,
     ) {
-        let even_bytes: __mmask64 = 0x5555_5555_5555_5555;
+        let even_bytes = even_mask();
         // SAFETY: 64-byte constant tables.
         let (pixel, channel) = unsafe {
             (
@@ -494,7 +518,7 @@ mod simd {
             let bytes = unsafe {
                 match r.layout {
                     Layout::Tall => blend_tall(p, stride, idx, w, luts),
-                    l => finish(blend_row(p, stride, l, idx, w), luts),
+                    l => finish(blend_row(p, stride, l, even_bytes, idx, w), luts),
                 }
             };
             // SAFETY: out holds the row's pixels (the caller's contract); the store
@@ -615,7 +639,7 @@ mod simd {
             )
         };
         let luts = lut_registers(lut);
-        let even_bytes: __mmask64 = 0x5555_5555_5555_5555;
+        let even_bytes = even_mask();
         // Row j's source tables, lanes and weights.
         let taps = |j: usize| {
             let px = _mm256_add_epi32(set(start_x[j]), _mm256_mullo_epi32(k, set(step_x[j])));
@@ -669,7 +693,7 @@ mod simd {
                     Layout::Narrow
                 };
                 // SAFETY: as above (the macro is used in unsafe blocks).
-                blend_row(p, stride, layout, idx, w)
+                blend_row(p, stride, layout, even_bytes, idx, w)
             }};
         }
         let out = out.as_mut_ptr();
