@@ -300,8 +300,17 @@ mod simd {
                     _mm512_maskz_permutexvar_epi8(even_bytes, right, bottom),
                 ]
             }
-            // SAFETY: the caller's contract.
-            Layout::Wide => return unsafe { blend_wide(p, stride, even_bytes, idx, w) },
+            Layout::Wide => {
+                // SAFETY: the caller's contract.
+                let load64 = |o: usize| unsafe { _mm512_loadu_si512(p.add(o).cast()) };
+                let (r0, r1, r2) = (load64(0), load64(stride), load64(2 * stride));
+                [
+                    _mm512_maskz_permutex2var_epi8(even_bytes, r0, idx, r1),
+                    _mm512_maskz_permutex2var_epi8(even_bytes, r0, right, r1),
+                    _mm512_maskz_permutex2var_epi8(even_bytes, r1, idx, r2),
+                    _mm512_maskz_permutex2var_epi8(even_bytes, r1, right, r2),
+                ]
+            }
             _ => {
                 debug_assert!(layout == Layout::Narrow, "tall rows go to blend_tall");
                 let a = pair(load32(0), load32(stride));
@@ -311,32 +320,6 @@ mod simd {
             }
         };
         // SAFETY: as above.
-        unsafe { blend_words(taps, w) }
-    }
-
-    /// [`blend_row`] for a wide layout (three rows of 64 bytes).
-    ///
-    /// # Safety
-    /// AVX-512 F, BW, VL and VBMI; the three rows at `p` lie in the frame.
-    #[inline(always)]
-    unsafe fn blend_wide(
-        p: *const u8,
-        stride: usize,
-        even_bytes: __mmask64,
-        idx: __m512i,
-        w: [__m512i; 4],
-    ) -> __m512i {
-        // SAFETY: the caller's contract.
-        let load64 = |o: usize| unsafe { _mm512_loadu_si512(p.add(o).cast()) };
-        let right = _mm512_add_epi16(idx, _mm512_set1_epi16(3));
-        let (r0, r1, r2) = (load64(0), load64(stride), load64(2 * stride));
-        let taps = [
-            _mm512_maskz_permutex2var_epi8(even_bytes, r0, idx, r1),
-            _mm512_maskz_permutex2var_epi8(even_bytes, r0, right, r1),
-            _mm512_maskz_permutex2var_epi8(even_bytes, r1, idx, r2),
-            _mm512_maskz_permutex2var_epi8(even_bytes, r1, right, r2),
-        ];
-        // SAFETY: the features are enabled.
         unsafe { blend_words(taps, w) }
     }
 
