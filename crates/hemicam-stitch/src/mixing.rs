@@ -132,6 +132,12 @@ const PAD: usize = 64;
 #[derive(Clone, Debug, Default)]
 pub struct Scratch {
     bytes: Vec<u8>,
+    sums: Sums,
+}
+
+/// The buffers of step 2 of [`Compensator::apply_rgb8_kernel`], shared by its loops.
+#[derive(Clone, Debug, Default)]
+struct Sums {
     /// Horizontal sums of three of I_a and of α·I_a, at the covered pixels of the last
     /// [`SLOTS`] rows.
     sum: Vec<f32>,
@@ -139,6 +145,30 @@ pub struct Scratch {
     /// One run's I_a and α·I_a.
     run: Vec<f32>,
     alpha_run: Vec<f32>,
+}
+
+impl Sums {
+    /// Sized for `c`: [`SLOTS`] rows of sums and the longest run, each plus [`PAD`]
+    /// values for the SIMD loops to read past.
+    fn size_for(&mut self, c: &Compensator) {
+        for b in [&mut self.sum, &mut self.alpha_sum] {
+            b.resize(SLOTS * c.row_values + PAD, 0.0);
+        }
+        for b in [&mut self.run, &mut self.alpha_run] {
+            b.resize(c.longest_run + PAD, 0.0);
+        }
+    }
+
+    /// `sum`, `alpha_sum`, `run` and `alpha_run` as pointers, for the SIMD loops.
+    #[cfg(target_arch = "x86_64")]
+    fn pointers(&mut self) -> [*mut f32; 4] {
+        [
+            self.sum.as_mut_ptr(),
+            self.alpha_sum.as_mut_ptr(),
+            self.run.as_mut_ptr(),
+            self.alpha_run.as_mut_ptr(),
+        ]
+    }
 }
 
 /// How [`Compensator::apply_rgb8_kernel`] runs: the scalar loop, AVX2 (sums 8 at a
@@ -336,24 +366,13 @@ impl Compensator {
         );
         let simd = cfg!(target_arch = "x86_64") && kernel != Kernel::Scalar;
         // 1. The other band pixels, from the frame as it came, into `bytes`.
-        let Scratch {
-            bytes,
-            sum,
-            alpha_sum,
-            run,
-            alpha_run,
-        } = scratch;
+        let Scratch { bytes, sums } = scratch;
         self.general_into(frame, bytes);
         // 2. Row by row: the horizontal sums of three of I_a and α·I_a at the row's
         // covered pixels, then the windows centred on the row above, from the sums
         // straight into the frame (no window reads the frame; no later row's run reads
         // a row already written).
-        for b in [&mut *sum, &mut *alpha_sum] {
-            b.resize(SLOTS * self.row_values + PAD, 0.0);
-        }
-        for b in [&mut *run, &mut *alpha_run] {
-            b.resize(self.longest_run + PAD, 0.0);
-        }
+        sums.size_for(self);
         if simd {
             #[cfg(target_arch = "x86_64")]
             // SAFETY: the kernel is available (checked above); every run and window
@@ -361,12 +380,18 @@ impl Compensator {
             // values and every window's rows inside the buffers (sized above).
             unsafe {
                 if kernel == Kernel::Avx512 {
-                    simd::compensate(self, frame, sum, alpha_sum, run, alpha_run)
+                    simd::compensate(self, frame, sums)
                 } else {
-                    simd::compensate_avx2(self, frame, sum, alpha_sum, run, alpha_run)
+                    simd::compensate_avx2(self, frame, sums)
                 }
             };
         } else {
+            let Sums {
+                sum,
+                alpha_sum,
+                run,
+                alpha_run,
+            } = sums;
             for (runs, windows) in self.rows() {
                 for run_ in &self.runs[runs] {
                     let (src, len) = (run_.src as usize, run_.len as usize);
@@ -504,7 +529,7 @@ fn encode_index(v: f32) -> usize {
 
 #[cfg(target_arch = "x86_64")]
 mod simd {
-    use super::{Compensator, ENCODE_STEPS};
+    use super::{Compensator, Sums, ENCODE_STEPS};
     use std::arch::x86_64::*;
 
     /// Step 2 of [`Compensator::apply_rgb8_kernel`], the same operations in the same
@@ -512,18 +537,10 @@ mod simd {
     /// looked up 64 values at a time with two 128-entry byte permutes.
     ///
     /// # Safety
-    /// AVX-512 F/BW/VL/VBMI; `frame` the compensator's size; `sum` and `alpha_sum` hold
-    /// [`super::SLOTS`] rows plus PAD values, `run` and `alpha_run` the longest run
-    /// plus PAD.
+    /// AVX-512 F/BW/VL/VBMI; `frame` the compensator's size; `sums` sized for it
+    /// ([`Sums::size_for`]).
     #[target_feature(enable = "avx512f,avx512bw,avx512vl,avx512vbmi")]
-    pub unsafe fn compensate(
-        c: &Compensator,
-        frame: &mut [u8],
-        sum: &mut [f32],
-        alpha_sum: &mut [f32],
-        run: &mut [f32],
-        alpha_run: &mut [f32],
-    ) {
+    pub(super) unsafe fn compensate(c: &Compensator, frame: &mut [u8], sums: &mut Sums) {
         // planes[k][v]: byte k of the linear value of v.
         let planes: [[u8; 256]; 4] =
             std::array::from_fn(|k| std::array::from_fn(|v| (c.lut[v].to_bits() >> (8 * k)) as u8));
@@ -543,12 +560,8 @@ mod simd {
         // last read).
         let out = frame.as_mut_ptr();
         let src = out as *const u8;
-        let (sums, alpha_sums) = (sum.as_mut_ptr(), alpha_sum.as_mut_ptr());
-        let (lin, alin, alpha) = (
-            run.as_mut_ptr(),
-            alpha_run.as_mut_ptr(),
-            c.run_alpha.as_ptr(),
-        );
+        let [sums, alpha_sums, lin, alin] = sums.pointers();
+        let alpha = c.run_alpha.as_ptr();
         // The runs are in rows far apart: their bytes are fetched some runs ahead.
         const AHEAD: usize = 12;
         for (runs, windows_above) in c.rows() {
@@ -680,20 +693,12 @@ mod simd {
     /// # Safety
     /// AVX2; as for [`compensate`].
     #[target_feature(enable = "avx2")]
-    pub unsafe fn compensate_avx2(
-        c: &Compensator,
-        frame: &mut [u8],
-        sum: &mut [f32],
-        alpha_sum: &mut [f32],
-        run: &mut [f32],
-        alpha_run: &mut [f32],
-    ) {
+    pub(super) unsafe fn compensate_avx2(c: &Compensator, frame: &mut [u8], sums: &mut Sums) {
         // One raw pointer for the reads and the writes (a byte is written only after its
         // last read).
         let out = frame.as_mut_ptr();
         let src = out as *const u8;
-        let (sums, alpha_sums) = (sum.as_mut_ptr(), alpha_sum.as_mut_ptr());
-        let (lin, alin) = (run.as_mut_ptr(), alpha_run.as_mut_ptr());
+        let [sums, alpha_sums, lin, alin] = sums.pointers();
         let lanes = _mm256_setr_epi32(0, 1, 2, 3, 4, 5, 6, 7);
         for (runs, windows_above) in c.rows() {
             for run in c.runs.get_unchecked(runs) {
@@ -833,11 +838,11 @@ mod tests {
                 // different rounding).
                 let bits = |v: &[f32]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
                 assert!(
-                    bits(&scratch.sum) == bits(&reference.sum),
+                    bits(&scratch.sums.sum) == bits(&reference.sums.sum),
                     "{}",
                     kernel.name()
                 );
-                assert!(bits(&scratch.alpha_sum) == bits(&reference.alpha_sum));
+                assert!(bits(&scratch.sums.alpha_sum) == bits(&reference.sums.alpha_sum));
                 assert!(again == scalar, "{} kernel, second frame", kernel.name());
             }
         }
