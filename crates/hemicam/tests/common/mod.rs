@@ -52,12 +52,18 @@ pub fn ok(out: &Output) -> String {
     String::from_utf8(out.stdout.clone()).unwrap()
 }
 
-/// Asserts failure with exactly one line on stderr that contains every `needles`.
+/// Asserts failure with exactly one line on stderr that contains every `needles` and
+/// does not say the same cause twice in a row.
 pub fn fails(out: &Output, needles: &[&str]) {
     assert!(!out.status.success(), "expected failure, got success");
     let err = String::from_utf8_lossy(&out.stderr);
     let lines: Vec<&str> = err.lines().filter(|l| !l.trim().is_empty()).collect();
     assert_eq!(lines.len(), 1, "error is not one line: {err:?}");
+    let parts: Vec<&str> = lines[0].split(": ").collect();
+    assert!(
+        parts.windows(2).all(|w| w[0] != w[1]),
+        "error repeats a cause: {err:?}"
+    );
     for n in needles {
         assert!(err.contains(n), "error {err:?} does not mention {n:?}");
     }
