@@ -59,14 +59,19 @@ pub fn fails(out: &Output, needles: &[&str]) {
     let err = String::from_utf8_lossy(&out.stderr);
     let lines: Vec<&str> = err.lines().filter(|l| !l.trim().is_empty()).collect();
     assert_eq!(lines.len(), 1, "error is not one line: {err:?}");
-    let parts: Vec<&str> = lines[0].split(": ").collect();
-    assert!(
-        parts.windows(2).all(|w| w[0] != w[1]),
-        "error repeats a cause: {err:?}"
-    );
+    says_each_cause_once(lines[0]);
     for n in needles {
         assert!(err.contains(n), "error {err:?} does not mention {n:?}");
     }
+}
+
+/// Asserts that the error line `line` does not say the same cause twice in a row.
+fn says_each_cause_once(line: &str) {
+    let parts: Vec<&str> = line.split(": ").collect();
+    assert!(
+        parts.windows(2).all(|w| w[0] != w[1]),
+        "error repeats a cause: {line:?}"
+    );
 }
 
 /// A running `hemicam serve`, killed when dropped.
@@ -213,7 +218,8 @@ fn dechunk(mut b: &[u8]) -> Vec<u8> {
 }
 
 /// Asserts failure at run time: progress lines may come first, the error is the last
-/// line, one line, and contains every `needles`.
+/// line, one line, contains every `needles` and does not say the same cause twice in a
+/// row.
 pub fn fails_last(out: &Output, needles: &[&str]) {
     assert!(!out.status.success(), "expected failure, got success");
     let err = String::from_utf8_lossy(&out.stderr);
@@ -223,6 +229,7 @@ pub fn fails_last(out: &Output, needles: &[&str]) {
         .unwrap_or_default();
     assert!(last.starts_with("hemicam: error: "), "{err:?}");
     assert_eq!(err.matches("hemicam: error").count(), 1, "{err:?}");
+    says_each_cause_once(last);
     for n in needles {
         assert!(last.contains(n), "error {last:?} does not mention {n:?}");
     }
