@@ -5,6 +5,7 @@
 //! - [`corners`]: checkerboard corner detection with sub-pixel refinement.
 //! - [`placement`]: each camera's pose from the images of its mirror edges (§3).
 //! - [`mixing`]: per-pixel mixing ratios from controlled illumination (§5).
+//! - [`photometric`]: response, vignetting, exposure and white balance from flat fields.
 //!
 //! # Conventions
 //! As in `hemicam-core`: OpenCV camera frames and distortion model, pixel centres at
@@ -17,6 +18,7 @@ pub mod edges;
 pub mod intrinsics;
 pub mod lm;
 pub mod mixing;
+pub mod photometric;
 pub mod placement;
 
 /// Errors of calibration.

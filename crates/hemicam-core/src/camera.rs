@@ -147,6 +147,22 @@ impl Intrinsics {
         self.dist.undistort(d)
     }
 
+    /// The largest r² (undistorted normalised coordinates) of the image's four corners.
+    pub fn corner_r2(&self) -> f64 {
+        let (w, h) = (self.width as f64 - 0.5, self.height as f64 - 0.5);
+        [(-0.5, -0.5), (w, -0.5), (-0.5, h), (w, h)]
+            .iter()
+            .map(|&(x, y)| {
+                let n = self
+                    .normalized_from_pixel(Point2::new(x, y))
+                    .unwrap_or_else(|| {
+                        Vector2::new((x - self.cx) / self.fx, (y - self.cy) / self.fy)
+                    });
+                n.norm_squared()
+            })
+            .fold(0.0, f64::max)
+    }
+
     /// Projects a point in the camera frame; `None` behind the camera.
     pub fn project(&self, p_cam: &Vector3<f64>) -> Option<Point2<f64>> {
         (p_cam.z > 0.0)

@@ -16,6 +16,8 @@
 //! - [`design`]: §2, equations (1)–(6) and the feasibility analysis.
 //! - [`rig`]: the prism and the cameras placed at the mirror images of O (§2, §6.1).
 //! - [`rig_file`]: the versioned rig file.
+//! - [`photometric`]: what each sensor records of the light that reaches it (response,
+//!   exposure, white balance, vignetting).
 //! - [`camera`]: the pinhole and Brown–Conrady model shared by simulation, calibration
 //!   and stitching.
 #![deny(missing_docs)]
@@ -25,6 +27,7 @@ pub mod camera;
 pub mod design;
 pub mod geometry;
 pub mod image;
+pub mod photometric;
 pub mod resolution;
 pub mod rig;
 pub mod rig_file;

@@ -13,6 +13,7 @@ use nalgebra::{Point2, Point3, Vector3};
 use crate::camera::Intrinsics;
 use crate::design;
 use crate::geometry::{Plane, Pose};
+use crate::photometric::Photometric;
 use crate::RigError;
 
 /// The design angles a rig was built for, in degrees as written in the rig file.
@@ -352,6 +353,9 @@ pub struct Camera {
     pub rig_from_cam: Pose,
     /// Per-pixel mixing-ratio map (§5), relative to the rig file, once calibrated.
     pub alpha_map: Option<String>,
+    /// What the sensor records of the light that reaches it: response, exposure, white
+    /// balance, vignetting ([`crate::photometric`]); the ideal camera until calibrated.
+    pub photometric: Photometric,
 }
 
 impl Camera {
@@ -470,6 +474,19 @@ impl Rig {
             // Pointing away from the face plane: up through the opening, if upward.
             _ => (dir.z > 0.0).then_some(Cell::Centre),
         }
+    }
+
+    /// The direction from O that pixel (x, y) of camera `index` shows through its
+    /// virtual camera (for a side camera: reflected in its face), if the pixel has one.
+    pub fn pixel_dir(&self, index: usize, x: f64, y: f64) -> Option<Vector3<f64>> {
+        let n = self.cameras[index]
+            .intrinsics
+            .normalized_from_pixel(Point2::new(x, y))?;
+        let sx = match self.cameras[index].role {
+            CameraRole::Side { .. } => -n.x,
+            CameraRole::Centre => n.x,
+        };
+        Some(self.virtual_pose(index).rotation * Vector3::new(sx, n.y, 1.0))
     }
 
     /// Whether camera `index` really sees direction `dir` (from O) through its own
@@ -759,6 +776,7 @@ impl RigSpec {
                 },
                 rig_from_cam: Pose::identity(),
                 alpha_map: None,
+                photometric: Photometric::IDEAL,
             });
         }
         for index in 0..rig.cameras.len() {

@@ -1,8 +1,9 @@
-//! The rig file, `format = "hemicam-rig/1"` (documented in `docs/rig-format.md`).
+//! The rig file, `format = "hemicam-rig/2"` (documented in `docs/rig-format.md`).
 //!
 //! TOML with one `[design]` table, one `[prism]` table and one `[[cameras]]` table per
 //! camera (`cam0` the centre camera, then the side cameras of faces 0…N−1), each with its
-//! `rig_from_cam` pose. Reading refuses unknown and missing fields, non-finite and
+//! `rig_from_cam` pose and, where it is not the ideal camera, its `photometric` model.
+//! Version 1 files (no photometric models) are read as well. Reading refuses unknown and missing fields, non-finite and
 //! out-of-range numbers, a camera count that does not match the faces and rotations that
 //! are not orthonormal. Writing is canonical, so reading then writing a rig file gives the
 //! same bytes.
@@ -12,11 +13,15 @@ use serde::{Deserialize, Serialize};
 
 use crate::camera::{Distortion, Intrinsics};
 use crate::geometry::Pose;
+use crate::photometric::{Photometric, Response, Vignetting};
 use crate::rig::{Camera, CameraRole, Lens, Prism, Rig, RigDesign};
 use crate::RigError;
 
 /// The format tag of the current rig file version.
-pub const FORMAT: &str = "hemicam-rig/1";
+pub const FORMAT: &str = "hemicam-rig/2";
+
+/// The format tag of version 1, which had no photometric models; still read.
+pub const FORMAT_V1: &str = "hemicam-rig/1";
 
 #[derive(Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -70,6 +75,128 @@ struct CameraFile {
     #[serde(default, skip_serializing_if = "Option::is_none")]
     alpha_map: Option<String>,
     rig_from_cam: PoseFile,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    photometric: Option<PhotometricFile>,
+}
+
+fn one() -> f64 {
+    1.0
+}
+
+fn ones() -> [f64; 3] {
+    [1.0; 3]
+}
+
+fn srgb() -> String {
+    "srgb".into()
+}
+
+/// A camera's photometric model; every field defaults to the ideal camera's.
+#[derive(Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct PhotometricFile {
+    #[serde(default = "srgb")]
+    response: String,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    gamma: Option<f64>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    curve: Option<[f64; 3]>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    inverse: Option<Vec<f64>>,
+    #[serde(default = "one")]
+    exposure: f64,
+    #[serde(default = "ones")]
+    white_balance: [f64; 3],
+    #[serde(default)]
+    vignetting_cos4: bool,
+    #[serde(default)]
+    vignetting_poly: [f64; 3],
+}
+
+impl PhotometricFile {
+    fn of(p: &Photometric) -> Option<Self> {
+        if p.is_identity() {
+            return None;
+        }
+        let (response, gamma, curve, inverse) = match &p.response {
+            Response::Linear => ("linear", None, None, None),
+            Response::Srgb => ("srgb", None, None, None),
+            Response::Gamma(g) => ("gamma", Some(*g), None, None),
+            Response::Curve(c) => ("curve", None, Some(*c), None),
+            Response::Table(t) => ("table", None, None, Some(t.clone())),
+        };
+        Some(PhotometricFile {
+            response: response.into(),
+            gamma,
+            curve,
+            inverse,
+            exposure: p.exposure,
+            white_balance: p.white_balance,
+            vignetting_cos4: p.vignetting.cos4,
+            vignetting_poly: p.vignetting.poly,
+        })
+    }
+
+    fn model(self, field: &dyn Fn(&str) -> String, r2_max: f64) -> Result<Photometric, RigError> {
+        let extra = |name: &str, present: bool| -> Result<(), RigError> {
+            if present {
+                Err(invalid(
+                    field(&format!("photometric.{name}")),
+                    format!("does not belong to response = {:?}", self.response),
+                ))
+            } else {
+                Ok(())
+            }
+        };
+        let response = match self.response.as_str() {
+            "linear" | "srgb" | "gamma" | "curve" | "table" => {
+                extra("gamma", self.gamma.is_some() && self.response != "gamma")?;
+                extra("curve", self.curve.is_some() && self.response != "curve")?;
+                extra("inverse", self.inverse.is_some() && self.response != "table")?;
+                match self.response.as_str() {
+                    "linear" => Response::Linear,
+                    "srgb" => Response::Srgb,
+                    "gamma" => Response::Gamma(self.gamma.ok_or_else(|| {
+                        invalid(field("photometric.gamma"), "response = \"gamma\" needs it")
+                    })?),
+                    "curve" => Response::Curve(self.curve.ok_or_else(|| {
+                        invalid(field("photometric.curve"), "response = \"curve\" needs it")
+                    })?),
+                    _ => Response::Table(self.inverse.clone().ok_or_else(|| {
+                        invalid(field("photometric.inverse"), "response = \"table\" needs it")
+                    })?),
+                }
+            }
+            other => {
+                return Err(invalid(
+                    field("photometric.response"),
+                    format!("is {other:?}, expected \"linear\", \"srgb\", \"gamma\", \"curve\" or \"table\""),
+                ))
+            }
+        };
+        let p = Photometric {
+            response,
+            exposure: self.exposure,
+            white_balance: self.white_balance,
+            vignetting: Vignetting {
+                cos4: self.vignetting_cos4,
+                poly: self.vignetting_poly,
+            },
+        };
+        p.check(r2_max).map_err(|(f, why)| {
+            let name = match f.as_str() {
+                "response" => match &p.response {
+                    Response::Gamma(_) => "gamma",
+                    Response::Curve(_) => "curve",
+                    Response::Table(_) => "inverse",
+                    _ => "response",
+                },
+                other => other,
+            };
+            invalid(field(&format!("photometric.{name}")), why)
+        })?;
+        Ok(p)
+    }
 }
 
 #[derive(Serialize, Deserialize)]
@@ -97,12 +224,16 @@ pub fn rig_from_toml(text: &str) -> Result<Rig, RigError> {
             message: e.message().trim().to_string(),
         }
     })?;
-    if file.format != FORMAT {
+    if file.format != FORMAT && file.format != FORMAT_V1 {
         return Err(invalid(
             "format",
-            format!("is {:?}, this hemicam reads {FORMAT:?}", file.format),
+            format!(
+                "is {:?}, this hemicam reads {FORMAT:?} and {FORMAT_V1:?}",
+                file.format
+            ),
         ));
     }
+    let v1 = file.format == FORMAT_V1;
     let design = RigDesign {
         faces: file.design.faces,
         tilt_deg: file.design.tilt_deg,
@@ -155,6 +286,34 @@ pub fn rig_from_toml(text: &str) -> Result<Rig, RigError> {
             r[0][0], r[0][1], r[0][2], r[1][0], r[1][1], r[1][2], r[2][0], r[2][1], r[2][2],
         );
         let t = c.rig_from_cam.translation_mm;
+        let photometric = match c.photometric {
+            None => Photometric::IDEAL,
+            Some(_) if v1 => {
+                return Err(invalid(
+                    field("photometric"),
+                    format!("needs format = {FORMAT:?} ({FORMAT_V1:?} has no photometric models)"),
+                ))
+            }
+            Some(p) => {
+                let k = Intrinsics {
+                    width: c.width,
+                    height: c.height,
+                    fx: c.fx,
+                    fy: c.fy,
+                    cx: c.cx,
+                    cy: c.cy,
+                    dist: Distortion::from_array(c.dist),
+                };
+                // The fall-off is checked out to the corners (once the intrinsics are
+                // known to be sane: validation refuses them otherwise).
+                let r2 = if k.fx > 0.0 && k.fy > 0.0 && k.fx.is_finite() && k.fy.is_finite() {
+                    k.corner_r2()
+                } else {
+                    1.0
+                };
+                p.model(&field, r2)?
+            }
+        };
         cameras.push(Camera {
             name: c.name,
             role,
@@ -177,6 +336,7 @@ pub fn rig_from_toml(text: &str) -> Result<Rig, RigError> {
                 translation: Vector3::new(t[0], t[1], t[2]),
             },
             alpha_map: c.alpha_map,
+            photometric,
         });
     }
     let rig = Rig {
@@ -249,6 +409,7 @@ pub fn rig_to_toml(rig: &Rig) -> String {
                             c.rig_from_cam.translation.z,
                         ],
                     },
+                    photometric: PhotometricFile::of(&c.photometric),
                 }
             })
             .collect(),
@@ -472,6 +633,9 @@ pub(crate) fn validate(rig: &Rig) -> Result<(), RigError> {
                 return Err(invalid(f("alpha_map"), "is empty"));
             }
         }
+        if let Err((name, why)) = c.photometric.check(c.intrinsics.corner_r2()) {
+            return Err(invalid(f(&format!("photometric.{name}")), why));
+        }
     }
     Ok(())
 }
@@ -522,7 +686,7 @@ mod tests {
             "prism.apothem_mm",
         );
         expect_err(
-            &good.replacen("hemicam-rig/1", "hemicam-rig/9", 1),
+            &good.replacen("hemicam-rig/2", "hemicam-rig/9", 1),
             "format",
         );
         expect_err(&good.replacen("fy = ", "fy = -", 1), "cameras[0].fy");
@@ -539,5 +703,93 @@ mod tests {
             "cameras[3].name",
         );
         expect_err("format = ", "line 1");
+    }
+
+    /// The prototype with a photometric model on cam2.
+    fn with_photometric(p: Photometric) -> String {
+        let mut rig = RigSpec::prototype().build().unwrap();
+        rig.cameras[2].photometric = p;
+        rig_to_toml(&rig)
+    }
+
+    #[test]
+    fn photometric_models_round_trip() {
+        let table: Vec<f64> = (0..256).map(|i| (i as f64 / 255.0).powf(2.1)).collect();
+        for response in [
+            Response::Linear,
+            Response::Gamma(2.4),
+            Response::Curve([0.02, -0.01, 0.005]),
+            Response::Table(table),
+        ] {
+            let p = Photometric {
+                response,
+                exposure: 1.17,
+                white_balance: [0.93, 1.0, 1.08],
+                vignetting: Vignetting {
+                    cos4: true,
+                    poly: [-0.2, 0.05, 0.0],
+                },
+            };
+            let text = with_photometric(p.clone());
+            let rig = rig_from_toml(&text).unwrap();
+            assert_eq!(rig.cameras[2].photometric, p);
+            assert!(rig.cameras[1].photometric.is_identity());
+            assert_eq!(rig_to_toml(&rig), text);
+        }
+    }
+
+    #[test]
+    fn reads_version_1_and_refuses_bad_photometric_models() {
+        let ideal = prototype_text();
+        let v1 = ideal.replacen("hemicam-rig/2", "hemicam-rig/1", 1);
+        assert_eq!(
+            rig_from_toml(&v1).unwrap(),
+            RigSpec::prototype().build().unwrap()
+        );
+        let good = with_photometric(Photometric {
+            exposure: 1.2,
+            ..Photometric::IDEAL
+        });
+        assert!(good.contains("[cameras.photometric]"));
+        expect_err(
+            &good.replacen("hemicam-rig/2", "hemicam-rig/1", 1),
+            "cameras[2].photometric",
+        );
+        expect_err(
+            &good.replacen("exposure = 1.2", "exposure = -1.0", 1),
+            "cameras[2].photometric.exposure",
+        );
+        expect_err(
+            &good.replacen("response = \"srgb\"", "response = \"gamma\"", 1),
+            "cameras[2].photometric.gamma",
+        );
+        expect_err(
+            &good.replacen("response = \"srgb\"", "response = \"log\"", 1),
+            "cameras[2].photometric.response",
+        );
+        expect_err(
+            &good.replacen(
+                "response = \"srgb\"",
+                "response = \"gamma\"\ngamma = nan",
+                1,
+            ),
+            "cameras[2].photometric.gamma",
+        );
+        expect_err(
+            &good.replacen(
+                "white_balance = [1.0, 1.0, 1.0]",
+                "white_balance = [1.0, inf, 1.0]",
+                1,
+            ),
+            "cameras[2].photometric.white_balance[1]",
+        );
+        expect_err(
+            &good.replacen(
+                "vignetting_poly = [0.0, 0.0, 0.0]",
+                "vignetting_poly = [-2.0, 0.0, 0.0]",
+                1,
+            ),
+            "cameras[2].photometric.vignetting_poly",
+        );
     }
 }

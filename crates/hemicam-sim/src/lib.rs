@@ -18,6 +18,7 @@ pub mod board;
 pub mod font;
 pub mod live;
 pub mod perturb;
+pub mod photometric;
 pub mod render;
 pub mod rng;
 pub mod scene;

@@ -103,9 +103,12 @@ impl LiveScene {
         let world = World::Scene(still.clone());
         let background: Vec<Vec<u8>> = (0..rig.cameras.len())
             .map(|k| {
-                crate::render_camera(rig, k, &world, &settings)
-                    .image
-                    .srgb8_interleaved()
+                let image = crate::render_camera(rig, k, &world, &settings).image;
+                crate::render::encode_camera(&rig.cameras[k], &image)
+                    .data
+                    .into_iter()
+                    .flatten()
+                    .collect()
             })
             .collect();
         // Ray origins lie on the mirrors or at the camera centres: the farthest of those
@@ -243,6 +246,10 @@ impl LiveScene {
             frame.extend_from_slice(&self.background[k]);
             let px = PinholePixels::new(cam, &self.rig, self.exposure);
             let w = cam.intrinsics.width;
+            // The camera's photometric model, as the renderer applies it.
+            let photo = &cam.photometric;
+            let ideal = photo.is_identity();
+            let gains = [photo.gain(0), photo.gain(1), photo.gain(2)];
             for b in (0..BUCKETS).filter(|&b| wanted[b]) {
                 let range = cand.starts[b] as usize..cand.starts[b + 1] as usize;
                 traced += range.len();
@@ -253,9 +260,21 @@ impl LiveScene {
                         continue;
                     };
                     let o = i as usize * 3;
-                    frame[o] = srgb8_from_linear(c[0]);
-                    frame[o + 1] = srgb8_from_linear(c[1]);
-                    frame[o + 2] = srgb8_from_linear(c[2]);
+                    if ideal {
+                        frame[o] = srgb8_from_linear(c[0]);
+                        frame[o + 1] = srgb8_from_linear(c[1]);
+                        frame[o + 2] = srgb8_from_linear(c[2]);
+                    } else {
+                        let v = hemicam_core::photometric::vignetting_at(
+                            cam,
+                            (i % w) as f64,
+                            (i / w) as f64,
+                        );
+                        for ch in 0..3 {
+                            let x = (c[ch] as f64 * v * gains[ch]) as f32;
+                            frame[o + ch] = photo.response.encode8(x as f64);
+                        }
+                    }
                 }
             }
         }

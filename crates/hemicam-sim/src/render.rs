@@ -295,6 +295,16 @@ fn render_with(
     let strata = (samples as f64).sqrt().ceil() as u32;
     let inv_strata = 1.0 / strata as f64;
     let reflectance = tracer.map(|t| t.reflectance).unwrap_or(1.0);
+    // The camera's photometric model, linear part (the response is the encoder's:
+    // [`encode_camera`]): exposure × white balance, and the fall-off — cos⁴ averaged
+    // over the pixel's chief rays, the polynomial at the pixel's centre.
+    let photo = &cam.photometric;
+    let cos4_on = settings.vignetting || photo.vignetting.cos4;
+    let poly = hemicam_core::photometric::Vignetting {
+        cos4: false,
+        ..photo.vignetting
+    };
+    let channel_gain = [photo.gain(0), photo.gain(1), photo.gain(2)];
     let world = world.prepare();
     let mut pixels = vec![[0.0f32; 3]; (w * h) as usize];
     let mut alpha = vec![0.0f32; (w * h) as usize];
@@ -325,7 +335,7 @@ fn render_with(
                         (rng.uniform() - 0.5, rng.uniform() - 0.5)
                     };
                     let (o, d, chief) = gen.ray(x as f64 + jx, y as f64 + jy, lu, lv);
-                    if settings.vignetting {
+                    if cos4_on {
                         let c2 = 1.0 / chief.norm_squared();
                         cos4 += c2 * c2;
                     }
@@ -349,13 +359,17 @@ fn render_with(
                 }
                 let inv = 1.0 / samples as f64;
                 let mut gain = settings.exposure as f64;
-                if settings.vignetting {
+                if cos4_on {
                     gain *= cos4 * inv;
                 }
+                if !poly.is_none() {
+                    let n = gen.undistort.at(x as f64, y as f64);
+                    gain *= poly.factor(n.norm_squared());
+                }
                 let mut c = [
-                    (sum[0] * inv * gain) as f32,
-                    (sum[1] * inv * gain) as f32,
-                    (sum[2] * inv * gain) as f32,
+                    (sum[0] * inv * gain * channel_gain[0]) as f32,
+                    (sum[1] * inv * gain * channel_gain[1]) as f32,
+                    (sum[2] * inv * gain * channel_gain[2]) as f32,
                 ];
                 if let Some(noise) = settings.noise {
                     let mut nrng =
@@ -385,6 +399,19 @@ fn render_with(
             data: alpha,
         },
     }
+}
+
+/// The 8-bit codes a camera writes for its linear sensor image: its response curve
+/// (the linear gains of its photometric model are already in the render).
+pub fn encode_camera(cam: &Camera, image: &Image<Rgb>) -> Image<[u8; 3]> {
+    let r = &cam.photometric.response;
+    image.map(|c| {
+        [
+            r.encode8(c[0] as f64),
+            r.encode8(c[1] as f64),
+            r.encode8(c[2] as f64),
+        ]
+    })
 }
 
 /// Exactly what [`render_camera`] records at one pinhole sample per pixel (no vignetting,
@@ -475,6 +502,7 @@ pub fn render_bare(
         },
         rig_from_cam: world_from_cam,
         alpha_map: None,
+        photometric: hemicam_core::photometric::Photometric::IDEAL,
     };
     let s = RenderSettings {
         thin_lens: false,

@@ -12,9 +12,12 @@
 #![deny(missing_docs)]
 
 pub mod mixing;
+pub mod photometric;
 pub mod projection;
 pub mod quality;
 pub mod remap;
+pub mod stitcher;
 
 pub use projection::{Projection, ViewAngles};
 pub use remap::RemapTable;
+pub use stitcher::Stitcher;

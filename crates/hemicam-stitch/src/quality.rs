@@ -98,3 +98,102 @@ pub fn band_mask(
         })
         .collect()
 }
+
+/// CIEDE2000 colour differences across the cell boundaries.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct SeamColour {
+    /// Per seam (pair of cameras), the ΔE₀₀ between the mean colours (in CIELAB) of the
+    /// two sides' last pixels, averaged over seams weighted by their length: how much
+    /// one cell differs from its neighbour in brightness and colour, whatever the scene
+    /// does across the boundary.
+    pub sides: f64,
+    /// The mean ΔE₀₀ of every pair of adjacent pixels across a boundary (scene detail
+    /// that crosses a seam counts too).
+    pub pairs: f64,
+    /// Pairs of pixels.
+    pub pair_count: usize,
+    /// Seams (pairs of cameras that share a boundary).
+    pub seams: usize,
+}
+
+/// The colour differences across every cell boundary of a stitched panorama: over each
+/// pair of horizontally or vertically adjacent covered output pixels whose cameras
+/// differ (the last pixels of each cell); equirect tables wrap around in x.
+pub fn seam_delta_e(table: &crate::RemapTable, rgb: &[u8], wrap: bool) -> SeamColour {
+    use crate::remap::NO_CAMERA;
+    let (w, h) = (table.width as i64, table.height as i64);
+    let (mut sum, mut n) = (0.0f64, 0usize);
+    let lab = |i: usize| lab::Lab::from_rgb(&[rgb[3 * i], rgb[3 * i + 1], rgb[3 * i + 2]]);
+    // Per seam (lower camera first): Lab sums of each side and the count.
+    type Sides = ([f64; 3], [f64; 3], usize);
+    let mut seams: std::collections::BTreeMap<(u8, u8), Sides> = Default::default();
+    for y in 0..h {
+        for x in 0..w {
+            let i = (y * w + x) as usize;
+            let c = table.taps[i].camera;
+            if c == NO_CAMERA {
+                continue;
+            }
+            for (dx, dy) in [(1i64, 0i64), (0, 1)] {
+                let (nx, ny) = (x + dx, y + dy);
+                if ny >= h || (!wrap && nx >= w) {
+                    continue;
+                }
+                let j = (ny * w + nx.rem_euclid(w)) as usize;
+                let o = table.taps[j].camera;
+                if o == NO_CAMERA || o == c {
+                    continue;
+                }
+                let (li, lj) = (lab(i), lab(j));
+                sum += delta_e::DE2000::new(li, lj) as f64;
+                n += 1;
+                let (lo, hi) = if c < o { (li, lj) } else { (lj, li) };
+                let e = seams
+                    .entry((c.min(o), c.max(o)))
+                    .or_insert(([0.0; 3], [0.0; 3], 0));
+                for (acc, l) in [(&mut e.0, lo), (&mut e.1, hi)] {
+                    acc[0] += l.l as f64;
+                    acc[1] += l.a as f64;
+                    acc[2] += l.b as f64;
+                }
+                e.2 += 1;
+            }
+        }
+    }
+    let (mut sides, mut weight) = (0.0f64, 0usize);
+    for (a, b, count) in seams.values() {
+        let mean = |s: &[f64; 3]| lab::Lab {
+            l: (s[0] / *count as f64) as f32,
+            a: (s[1] / *count as f64) as f32,
+            b: (s[2] / *count as f64) as f32,
+        };
+        sides += delta_e::DE2000::new(mean(a), mean(b)) as f64 * *count as f64;
+        weight += count;
+    }
+    SeamColour {
+        sides: sides / weight.max(1) as f64,
+        pairs: sum / n.max(1) as f64,
+        pair_count: n,
+        seams: seams.len(),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    #[test]
+    fn ciede2000_matches_sharmas_test_data() {
+        // Pairs 1 and 7 of Sharma, Wu and Dalal (2005), Table 1.
+        for (a, b, want) in [
+            ([50.0, 2.6772, -79.7751], [50.0, 0.0, -82.7485], 2.0425),
+            ([50.0, 0.0, 0.0], [50.0, -1.0, 2.0], 2.3669),
+        ] {
+            let lab = |v: [f32; 3]| lab::Lab {
+                l: v[0],
+                a: v[1],
+                b: v[2],
+            };
+            let got = delta_e::DE2000::new(lab(a), lab(b)) as f64;
+            assert!((got - want).abs() < 1e-3, "{got} vs {want}");
+        }
+    }
+}

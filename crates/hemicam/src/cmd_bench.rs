@@ -38,6 +38,11 @@ enum BenchWhat {
         /// Mixing compensation in the per-frame work.
         #[arg(long, value_parser = ["on", "off"], default_value = "on")]
         mixing: String,
+        /// Photometric correction in the per-frame work: every camera with a vignetted,
+        /// mismatched model (`simulate --photometric-jitter`, seed 0), as after
+        /// `calibrate photometric`.
+        #[arg(long, value_parser = ["on", "off"], default_value = "off")]
+        photometric: String,
         /// Threads (default: all cores).
         #[arg(long)]
         threads: Option<usize>,
@@ -118,6 +123,7 @@ pub fn run(a: BenchArgs) -> Result<()> {
         } => crate::bench_live::serve(clients, seconds, stream_width, json),
         BenchWhat::Stitch {
             mixing,
+            photometric,
             threads,
             frames,
             kernel,
@@ -141,7 +147,16 @@ pub fn run(a: BenchArgs) -> Result<()> {
             let pool = rayon::ThreadPoolBuilder::new()
                 .num_threads(threads.unwrap_or(0))
                 .build()?;
-            pool.install(|| bench_stitch(mixing == "on", frames.max(1), kernel, export, json))
+            pool.install(|| {
+                bench_stitch(
+                    mixing == "on",
+                    photometric == "on",
+                    frames.max(1),
+                    kernel,
+                    export,
+                    json,
+                )
+            })
         }
         BenchWhat::Simulate {
             samples,
@@ -194,6 +209,7 @@ pub fn run(a: BenchArgs) -> Result<()> {
 
 fn bench_stitch(
     mixing: bool,
+    photometric: bool,
     frames: u32,
     kernel: hemicam_stitch::remap::Kernel,
     export: Option<std::path::PathBuf>,
@@ -227,6 +243,13 @@ fn bench_stitch(
     let mut out = vec![0u8; (w * h * 3) as usize];
     let mut work: Vec<Vec<u8>> = inputs.clone();
     let mut scratch: Vec<Scratch> = vec![Scratch::default(); comps.len()];
+    let correction = photometric.then(|| {
+        hemicam_stitch::photometric::Correction::every_camera(&hemicam_sim::photometric::jitter(
+            &rig,
+            &hemicam_sim::photometric::Jitter::default(),
+        ))
+    });
+    let (mut photometric_s, mut best_photometric) = (0.0, f64::INFINITY);
     // Per frame: fresh decoded frames (a copy stands in for decoding, untimed, done
     // the way the video reader decodes: the seven in parallel, so that they arrive in
     // the caches of the threads that stitch), then compensation of the band pixels in
@@ -242,6 +265,14 @@ fn bench_stitch(
             .zip(&inputs)
             .for_each(|(wk, inp)| wk.copy_from_slice(inp));
         let t = Instant::now();
+        if let Some(c) = &correction {
+            work.par_iter_mut().zip(&c.cameras).for_each(|(wk, c)| {
+                if let Some(c) = c {
+                    c.apply_rgb8(wk);
+                }
+            });
+        }
+        let corrected = t.elapsed().as_secs_f64();
         if mixing {
             work.par_iter_mut()
                 .zip(comps.par_iter().zip(scratch.par_iter_mut()))
@@ -253,8 +284,10 @@ fn bench_stitch(
         if i >= 3 {
             let stitched = t.elapsed().as_secs_f64();
             stitch_s += stitched;
-            compensation_s += compensated;
-            best_compensation = best_compensation.min(compensated);
+            compensation_s += compensated - corrected;
+            photometric_s += corrected;
+            best_photometric = best_photometric.min(corrected);
+            best_compensation = best_compensation.min(compensated - corrected);
             best_remap = best_remap.min(stitched - compensated);
             best_frame = best_frame.min(stitched);
         }
@@ -302,15 +335,18 @@ fn bench_stitch(
     if json {
         return print_json(
             &json!({"projection": "equirect", "width": w, "height": h, "frames_per_s": fps, "mixing": mixing, "threads": threads,
+                "photometric": photometric, "photometric_ms": per_frame_ms(photometric_s), "best_photometric_ms": if photometric { 1e3 * best_photometric } else { 0.0 },
                 "compensation_ms": per_frame_ms(compensation_s), "remap_ms": per_frame_ms(stitch_s - compensation_s),
                 "kernel": kernel.name(), "best_compensation_ms": 1e3 * best_compensation, "best_remap_ms": 1e3 * best_remap,
                 "best_frame_ms": 1e3 * best_frame}),
         );
     }
     println!(
-        "stitch: 7 × 640 × 480 RGB8 → {w}×{h} equirect, mixing {}: {fps:.1} frames/s on {threads} thread(s) ({:.1} % of pixels interpolated; per frame: compensation {:.2} ms, remap {:.2} ms with the {} kernel; fastest frame's: {:.2} and {:.2} ms)",
+        "stitch: 7 × 640 × 480 RGB8 → {w}×{h} equirect, mixing {}, photometric {}: {fps:.1} frames/s on {threads} thread(s) ({:.1} % of pixels interpolated; per frame: photometric {:.2} ms, compensation {:.2} ms, remap {:.2} ms with the {} kernel; fastest frame's: {:.2} and {:.2} ms)",
         if mixing { "on" } else { "off" },
+        if photometric { "on" } else { "off" },
         100.0 * table.interpolated_fraction(),
+        per_frame_ms(photometric_s),
         per_frame_ms(compensation_s),
         per_frame_ms(stitch_s - compensation_s),
         kernel.name(),

@@ -28,6 +28,208 @@ enum CalibrateWhat {
     Placement(PlacementArgs),
     /// Every camera's pose (and α map) from a folder of images: the calibrated rig.
     Rig(RigCalArgs),
+    /// Every camera's response, vignetting, exposure and white balance from flat
+    /// fields (a uniform light: a light box, an overcast sky, builtin:uniform).
+    Photometric(PhotometricArgs),
+}
+
+#[derive(Args)]
+struct PhotometricArgs {
+    /// The rig (placed, as `calibrate rig` writes it: the flats are read deep inside
+    /// each camera's cell).
+    #[arg(long)]
+    rig: PathBuf,
+    /// Folder of reference flat-field frames cam0.png … camN.png.
+    #[arg(long)]
+    flat: PathBuf,
+    /// Exposure series that measures the response curves: a folder of folders, each
+    /// named by its exposure relative to --flat (`0.5/cam0.png …`, `0.25/…`, `2/…`).
+    /// Without it every camera keeps the response the rig gives it (sRGB by default).
+    #[arg(long)]
+    exposures: Option<PathBuf>,
+    /// Radiance of the flat field at the reference exposure (builtin:uniform: 0.5),
+    /// in units where 1 is a camera's full scale at exposure 1.
+    #[arg(long, default_value_t = crate::cmd_simulate::UNIFORM_RADIANCE)]
+    flat_radiance: f64,
+    /// Side of the pixel blocks averaged into one sample.
+    #[arg(long, default_value_t = 8)]
+    block: u32,
+    /// Keep this far (px) from the edges of each cell (default: the mirror edges'
+    /// defocus blur at the camera's aperture, plus 3 px).
+    #[arg(long)]
+    margin_px: Option<f64>,
+    /// The rig to write, with every camera's photometric model.
+    #[arg(long)]
+    out: PathBuf,
+    /// Print JSON.
+    #[arg(long)]
+    json: bool,
+}
+
+/// Flags shared by `calibrate photometric` and `calibrate rig`.
+struct FlatInputs<'a> {
+    flat: &'a Path,
+    exposures: Option<&'a Path>,
+    settings: hemicam_calib::photometric::PhotometricSettings,
+}
+
+/// The exposure series under `dir`: (relative exposure, folder), sorted by exposure.
+fn exposure_series(dir: &Path) -> Result<Vec<(f64, PathBuf)>> {
+    let mut v = Vec::new();
+    for e in std::fs::read_dir(dir)
+        .with_context(|| format!("{}: cannot read the folder", dir.display()))?
+    {
+        let path = e?.path();
+        if !path.is_dir() {
+            continue;
+        }
+        let name = path
+            .file_name()
+            .map(|n| n.to_string_lossy().into_owned())
+            .unwrap_or_default();
+        let t: f64 = name.parse().with_context(|| {
+            format!("{}: the folders of an exposure series are named by their relative exposure (0.5, 0.25, 2), not {name:?}", dir.display())
+        })?;
+        if !(t.is_finite() && t > 0.0) {
+            bail!("{}: exposure {name} must be positive", path.display());
+        }
+        v.push((t, path));
+    }
+    if v.is_empty() {
+        bail!("{}: no exposure folders (0.5/cam0.png …)", dir.display());
+    }
+    v.sort_by(|a, b| a.0.total_cmp(&b.0));
+    Ok(v)
+}
+
+/// Calibrates the photometric model of every camera of `rig` in place; a report per
+/// camera.
+fn calibrate_photometric(
+    rig: &mut hemicam_core::Rig,
+    inputs: &FlatInputs,
+) -> Result<Vec<serde_json::Value>> {
+    let series = inputs
+        .exposures
+        .map(exposure_series)
+        .transpose()?
+        .unwrap_or_default();
+    let placed = rig.clone();
+    let mut reports = Vec::new();
+    for (i, cam) in placed.cameras.iter().enumerate() {
+        let k = cam.intrinsics;
+        let load = |dir: &Path| -> Result<hemicam_core::image::Image<[u8; 3]>> {
+            let path = dir.join(format!("{}.png", cam.name));
+            let img = hemicam_io::images::read_rgb8(&path)?;
+            if (img.width, img.height) != (k.width, k.height) {
+                bail!(
+                    "{}: is {}×{}, but {} is {}×{}",
+                    path.display(),
+                    img.width,
+                    img.height,
+                    cam.name,
+                    k.width,
+                    k.height
+                );
+            }
+            Ok(img)
+        };
+        let mut frames = vec![(1.0, load(inputs.flat)?)];
+        for (t, dir) in &series {
+            frames.push((*t, load(dir)?));
+        }
+        let flats: Vec<hemicam_calib::photometric::Flat> = frames
+            .iter()
+            .map(|(t, f)| hemicam_calib::photometric::Flat {
+                exposure: *t,
+                frame: f,
+            })
+            .collect();
+        let fit =
+            hemicam_calib::photometric::calibrate_camera(&placed, i, &flats, &inputs.settings)?;
+        let m = &fit.model;
+        let mut modelled = cam.clone();
+        modelled.photometric = m.clone();
+        let corner = hemicam_stitch::photometric::vignetting_at(&modelled, 0, 0);
+        reports.push(json!({
+            "camera": cam.name,
+            "response": m.response.describe(),
+            "response_measured": fit.response_measured,
+            "exposure": m.exposure,
+            "white_balance": m.white_balance,
+            "vignetting_poly": m.vignetting.poly,
+            "corner_falloff": corner,
+            "blocks": fit.blocks,
+            "margin_px": fit.margin_px,
+            "rms_percent": fit.rms_percent,
+        }));
+        rig.cameras[i].photometric = fit.model;
+    }
+    Ok(reports)
+}
+
+fn photometric(a: PhotometricArgs) -> Result<()> {
+    if !(a.flat_radiance.is_finite() && a.flat_radiance > 0.0) {
+        bail!("--flat-radiance must be positive, got {}", a.flat_radiance);
+    }
+    if !(2..=64).contains(&a.block) {
+        bail!("--block must be 2…64 px, got {}", a.block);
+    }
+    if let Some(m) = a.margin_px {
+        if !(m.is_finite() && (0.0..=200.0).contains(&m)) {
+            bail!("--margin-px must be 0…200, got {m}");
+        }
+    }
+    let mut rig = crate::files::read_rig(&a.rig)?;
+    let inputs = FlatInputs {
+        flat: &a.flat,
+        exposures: a.exposures.as_deref(),
+        settings: hemicam_calib::photometric::PhotometricSettings {
+            radiance: a.flat_radiance,
+            block: a.block,
+            margin_px: a.margin_px,
+            ..Default::default()
+        },
+    };
+    let reports = calibrate_photometric(&mut rig, &inputs)?;
+    rig.validate()?;
+    crate::files::write_rig(&a.out, &rig)?;
+    if a.json {
+        return print_json(&json!({"out": a.out, "cameras": reports}));
+    }
+    print_photometric(&reports);
+    eprintln!("wrote {}", a.out.display());
+    Ok(())
+}
+
+fn print_photometric(reports: &[serde_json::Value]) {
+    println!("camera  response     exposure  white balance (r g b)   corner  fit rms");
+    for r in reports {
+        let wb: Vec<String> = r["white_balance"]
+            .as_array()
+            .map(|v| {
+                v.iter()
+                    .map(|x| format!("{:.3}", x.as_f64().unwrap_or(f64::NAN)))
+                    .collect()
+            })
+            .unwrap_or_default();
+        println!(
+            "{:<7} {:<12} {:>8.4}  {:<22}  {:>6.3}  {:.2} %",
+            r["camera"].as_str().unwrap_or("?"),
+            format!(
+                "{}{}",
+                r["response"].as_str().unwrap_or("?"),
+                if r["response_measured"].as_bool() == Some(true) {
+                    " (fit)"
+                } else {
+                    ""
+                }
+            ),
+            r["exposure"].as_f64().unwrap_or(f64::NAN),
+            wb.join(" "),
+            r["corner_falloff"].as_f64().unwrap_or(f64::NAN),
+            r["rms_percent"].as_f64().unwrap_or(f64::NAN),
+        );
+    }
 }
 
 #[derive(Args)]
@@ -63,6 +265,16 @@ struct RigCalArgs {
     /// Folder of dark frames camK.png.
     #[arg(long)]
     dark: Option<PathBuf>,
+    /// Folder of flat-field frames camK.png: calibrates every camera's photometric model
+    /// (as `calibrate photometric`, radiance --flat-radiance), before the α maps.
+    #[arg(long)]
+    flat: Option<PathBuf>,
+    /// With --flat: an exposure series for the response curves (`0.5/camK.png …`).
+    #[arg(long, requires = "flat")]
+    exposures: Option<PathBuf>,
+    /// With --flat: the flat field's radiance.
+    #[arg(long, default_value_t = crate::cmd_simulate::UNIFORM_RADIANCE)]
+    flat_radiance: f64,
     /// The calibrated rig to write; α maps go to `<stem>-alpha/camK.exr` beside it.
     #[arg(long)]
     out: PathBuf,
@@ -168,6 +380,7 @@ pub fn run(a: CalibrateArgs) -> Result<()> {
         CalibrateWhat::Mixing(args) => mixing(args),
         CalibrateWhat::Placement(args) => placement(args),
         CalibrateWhat::Rig(args) => rig_calibration(args),
+        CalibrateWhat::Photometric(args) => photometric(args),
     }
 }
 
@@ -189,6 +402,46 @@ fn frame_of(
         );
     }
     Ok(img)
+}
+
+/// A frame of a camera as the light that reached its lens: decoded with its response
+/// and divided by its exposure, white balance and fall-off (the identity for the ideal
+/// camera, whose frames are sRGB).
+fn frame_with_model(
+    path: &Path,
+    cam: &hemicam_core::Camera,
+) -> Result<hemicam_core::image::Image<[f32; 3]>> {
+    let k = cam.intrinsics;
+    if cam.photometric.is_identity() {
+        return frame_of(path, &k, &cam.name);
+    }
+    let img = hemicam_io::images::read_rgb8(path)?;
+    if (img.width, img.height) != (k.width, k.height) {
+        bail!(
+            "{}: is {}×{}, but {} is {}×{}",
+            path.display(),
+            img.width,
+            img.height,
+            cam.name,
+            k.width,
+            k.height
+        );
+    }
+    let p = &cam.photometric;
+    let decode = p.response.decode8_table();
+    let mut out = hemicam_core::image::Image::filled(k.width, k.height, [0.0f32; 3]);
+    for y in 0..k.height {
+        for x in 0..k.width {
+            let v = hemicam_stitch::photometric::vignetting_at(cam, x, y);
+            let c = img.get(x, y);
+            out.set(
+                x,
+                y,
+                std::array::from_fn(|ch| (decode[c[ch] as usize] / (p.gain(ch) * v)) as f32),
+            );
+        }
+    }
+    Ok(out)
 }
 
 /// A frame as linear luminance.
@@ -332,6 +585,9 @@ fn rig_calibration(a: RigCalArgs) -> Result<()> {
         .unwrap_or_else(|| "rig".into());
     let alpha_dir_name = format!("{stem}-alpha");
     let alpha_dir = a.out.with_file_name(&alpha_dir_name);
+    if !(a.flat_radiance.is_finite() && a.flat_radiance > 0.0) {
+        bail!("--flat-radiance must be positive, got {}", a.flat_radiance);
+    }
     let mut reports = Vec::new();
     let mut alpha_maps = Vec::new();
     for (i, cam) in ideal.cameras.iter().enumerate() {
@@ -340,9 +596,27 @@ fn rig_calibration(a: RigCalArgs) -> Result<()> {
         let p = hemicam_calib::placement::estimate_placement(&ideal, i, &gray)?;
         reports.push(placement_json(&ideal, &p));
         calibrated.cameras[i].rig_from_cam = p.rig_from_cam;
+    }
+    // The photometric models, read inside the placed cells, then the α maps from frames
+    // linearised with them.
+    let photometric = match &a.flat {
+        Some(flat) => Some(calibrate_photometric(
+            &mut calibrated,
+            &FlatInputs {
+                flat,
+                exposures: a.exposures.as_deref(),
+                settings: hemicam_calib::photometric::PhotometricSettings {
+                    radiance: a.flat_radiance,
+                    ..Default::default()
+                },
+            },
+        )?),
+        None => None,
+    };
+    for (i, cam) in ideal.cameras.iter().enumerate() {
         if let Some(dir) = &a.alpha_mirror {
-            let k = cam.intrinsics;
-            let load = |d: &Path| frame_of(&d.join(format!("{}.png", cam.name)), &k, &cam.name);
+            let model = calibrated.cameras[i].clone();
+            let load = |d: &Path| frame_with_model(&d.join(format!("{}.png", cam.name)), &model);
             let lit = load(dir)?;
             let direct = a.alpha_direct.as_deref().map(load).transpose()?;
             let dark = a.dark.as_deref().map(load).transpose()?;
@@ -363,9 +637,15 @@ fn rig_calibration(a: RigCalArgs) -> Result<()> {
     }
     crate::files::write_rig(&a.out, &calibrated)?;
     if a.json {
-        return print_json(
-            &json!({"out": a.out, "cameras": reports, "alpha_maps": !alpha_maps.is_empty()}),
-        );
+        return print_json(&json!({
+            "out": a.out,
+            "cameras": reports,
+            "alpha_maps": !alpha_maps.is_empty(),
+            "photometric": photometric,
+        }));
+    }
+    if let Some(p) = &photometric {
+        print_photometric(p);
     }
     for r in &reports {
         println!(

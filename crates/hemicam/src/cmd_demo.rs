@@ -2,7 +2,7 @@
 //! a misplaced rig, simulated calibration (intrinsics, placement with the paper's
 //! move-and-measure loop, mixing ratios), a real-aperture render stitched without and
 //! with mixing compensation, a resolution-uniformity comparison with the alternatives,
-//! and `report.html`.
+//! live video, photometric calibration of mismatched cameras, and `report.html`.
 
 use std::path::PathBuf;
 use std::time::Instant;
@@ -77,7 +77,7 @@ impl Timings {
     }
 }
 
-fn rgb8(w: u32, h: u32, bytes: &[u8]) -> Image<[u8; 3]> {
+pub(crate) fn rgb8(w: u32, h: u32, bytes: &[u8]) -> Image<[u8; 3]> {
     Image {
         width: w,
         height: h,
@@ -214,6 +214,12 @@ pub fn run(a: DemoArgs) -> Result<()> {
         live_video(&scene, &actual, &calibrated, &budget, &out)
     })?;
 
+    // 7. Photometry: cameras that disagree, calibrated from flat fields; auto-exposure
+    // followed from the seams.
+    let (photometric, _) = t.time("photometry", || {
+        crate::demo_photometric::run(&scene, &actual, &calibrated, a.quick, a.seed, &out)
+    })?;
+
     let total_s = t_all.elapsed().as_secs_f64();
     let summary = json!({
         "scene": a.scene,
@@ -251,6 +257,7 @@ pub fn run(a: DemoArgs) -> Result<()> {
             "frames_per_s": video.report.frames_per_s, "ms_per_frame": video.report.ms_per_frame,
             "moving": video.moving,
         },
+        "photometric": photometric.json(),
         "timings_s": t.0.iter().map(|(n, s)| json!({"stage": n, "seconds": s})).collect::<Vec<_>>(),
         "total_s": total_s,
         "report": a.out.join("report.html"),
@@ -264,6 +271,7 @@ pub fn run(a: DemoArgs) -> Result<()> {
         &stitched,
         &uniformity,
         &video,
+        &photometric.html(6),
         &t,
         total_s,
     );
@@ -329,6 +337,15 @@ pub fn run(a: DemoArgs) -> Result<()> {
         video.height,
         video.report.frames_per_s,
         video.report.stages("render")
+    );
+    println!(
+        "  photometry  mismatched cameras: WS-PSNR {:.2} dB uncorrected → {:.2} dB calibrated from flats; seam ΔE00 {:.2} → {:.2} (ideal cameras {:.2}); auto-exposure tracked within {:.2} %",
+        photometric.ws_before,
+        photometric.ws_after,
+        photometric.seam_before,
+        photometric.seam_after,
+        photometric.seam_ideal,
+        photometric.tracking_worst_pct
     );
     println!("  report      {}", dir.join("report.html").display());
     Ok(())
@@ -991,6 +1008,11 @@ fn esc(s: &str) -> String {
         .replace('>', "&gt;")
 }
 
+/// A linked figure with its caption.
+pub(crate) fn figure(src: &str, caption: &str) -> String {
+    img(src, caption)
+}
+
 fn img(src: &str, caption: &str) -> String {
     format!(
         "<figure><a href=\"{src}\"><img src=\"{src}\" alt=\"{c}\" loading=\"lazy\"></a><figcaption>{c}</figcaption></figure>",
@@ -1015,6 +1037,7 @@ impl Report {
         st: &Stitched,
         uni: &Uniformity,
         video: &LiveVideo,
+        photometric: &str,
         t: &Timings,
         total_s: f64,
     ) -> String {
@@ -1210,6 +1233,7 @@ impl Report {
         }
         h.push_str("</div>");
         // Timings.
+        h.push_str(photometric);
         h.push_str("<h2>Timings</h2><table><tr><th>stage</th><th>seconds</th></tr>");
         for (n, s) in &t.0 {
             h.push_str(&format!("<tr><td>{n}</td><td>{s:.1}</td></tr>"));
@@ -1217,7 +1241,7 @@ impl Report {
         h.push_str(&format!(
             "<tr><td><b>total</b></td><td><b>{total_s:.1}</b></td></tr></table>"
         ));
-        h.push_str("<h2>Files</h2><p><code>rig-ideal.toml</code>, <code>rig-actual.toml</code> (the truth after the placement loop is not written: it is the simulator's secret), <code>rig-calibrated.toml</code> with <code>alpha/camK.exr</code>, <code>frames/camK.png</code>, <code>panorama/</code>, <code>uniformity/</code>, <code>video/</code> (the live frames), <code>summary.json</code>.</p>");
+        h.push_str("<h2>Files</h2><p><code>rig-ideal.toml</code>, <code>rig-actual.toml</code> (the truth after the placement loop is not written: it is the simulator's secret), <code>rig-calibrated.toml</code> with <code>alpha/camK.exr</code>, <code>frames/camK.png</code>, <code>panorama/</code>, <code>uniformity/</code>, <code>video/</code> (the live frames), <code>photometric/</code> (the mismatched cameras' panorama before and after calibration, and the ideal cameras'), <code>summary.json</code>.</p>");
         h.push_str("<footer>Made by <code>hemicam demo</code>.</footer></main></body></html>\n");
         h
     }

@@ -35,6 +35,10 @@ pub struct ServeArgs {
     /// Mixing compensation (needs a rig with α maps).
     #[arg(long, value_enum, default_value = "off")]
     mixing: Mixing,
+    /// Track each camera's exposure and white balance from the seams, frame by frame
+    /// (cameras with auto-exposure); the gains show in /api/stats.
+    #[arg(long)]
+    track_exposure: bool,
     /// Stop after this many frames (default: until Ctrl-C).
     #[arg(long)]
     max_frames: Option<u64>,
@@ -66,8 +70,8 @@ pub fn run(a: ServeArgs) -> Result<()> {
     crate::video::install_ctrl_c();
     let table = RemapTable::build(&rig, &projection);
     let pano = (table.width, table.height);
-    let comps = crate::cmd_stitch::compensators(&rig_path, &rig, a.mixing, 3, &table)?;
-    let mut stitcher = crate::video::Stitcher::new(table, comps);
+    let mut stitcher =
+        crate::cmd_stitch::stitcher(&rig_path, &rig, a.mixing, 3, table, a.track_exposure, true)?;
     let (bound, sink) = crate::server::start_live(
         &a.addr,
         &rig,

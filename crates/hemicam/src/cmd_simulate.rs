@@ -5,11 +5,15 @@ use std::time::Instant;
 
 use anyhow::{bail, Context, Result};
 use clap::Args;
+use hemicam_core::photometric::Response;
 use hemicam_core::rig_file;
 use hemicam_core::Rig;
 use hemicam_sim::board::{Board, BoardScene};
 use hemicam_sim::perturb::{perturb, Perturbation};
-use hemicam_sim::render::{render_bare, render_camera_with_progress, truth_panorama};
+use hemicam_sim::photometric::{jitter, AutoExposure, Jitter};
+use hemicam_sim::render::{
+    encode_camera, render_bare, render_camera_with_progress, truth_panorama,
+};
 use hemicam_sim::scene::{self, Illumination, Scene};
 use hemicam_sim::{Noise, RenderSettings, World};
 use serde_json::json;
@@ -25,8 +29,9 @@ pub struct SimulateArgs {
     #[arg(long)]
     rig: PathBuf,
     /// builtin:lobby (default), builtin:mirror-light, builtin:alpha-mirror,
-    /// builtin:alpha-direct, builtin:checkerboard, an environment map (EXR, HDR, PNG,
-    /// JPEG; zenith +Z) or a TOML scene file.
+    /// builtin:alpha-direct, builtin:uniform (radiance 0.5 from every direction: the
+    /// flat field of `calibrate photometric`), builtin:checkerboard, an environment map
+    /// (EXR, HDR, PNG, JPEG; zenith +Z) or a TOML scene file.
     #[arg(long, default_value = "builtin:lobby")]
     scene: String,
     /// Output folder: camK.png, truth.exr, alpha/camK.exr, rig-actual.toml.
@@ -44,9 +49,26 @@ pub struct SimulateArgs {
     /// Radiance multiplier before the sensor.
     #[arg(long, default_value_t = 1.0)]
     exposure: f32,
-    /// Natural cos⁴ vignetting.
+    /// Natural cos⁴ vignetting (recorded in each camera's photometric model).
     #[arg(long)]
     vignetting: bool,
+    /// Cameras that disagree as real ones do: per camera, seeded by --seed, exposure
+    /// ±20 %, white balance ±10 % per channel, cos⁴ plus a random radial fall-off, and
+    /// an sRGB or gamma 1.8…2.6 response; recorded in rig-actual.toml.
+    #[arg(long)]
+    photometric_jitter: bool,
+    /// Every camera's response curve: srgb, linear, gamma:G (code = x^(1/G)) or
+    /// curve:C1,C2,C3 (sRGB plus the EMoR-style basis, docs/rig-format.md).
+    #[arg(long)]
+    response: Option<String>,
+    /// Sequences: auto-exposure that swings each camera's exposure by this fraction
+    /// (0.2 = ±20 %) over --auto-exposure-period frames, independently per camera;
+    /// the factors are written to exposures.json.
+    #[arg(long)]
+    auto_exposure: Option<f64>,
+    /// Frames of one auto-exposure swing.
+    #[arg(long, default_value_t = 60.0)]
+    auto_exposure_period: f64,
     /// Sensor noise (shot + read), seeded.
     #[arg(long)]
     noise: bool,
@@ -102,6 +124,41 @@ pub struct SimulateArgs {
     json: bool,
 }
 
+/// The radiance of `builtin:uniform` (the default flat-field level of `calibrate
+/// photometric`).
+pub const UNIFORM_RADIANCE: f64 = 0.5;
+
+/// Parses `--response`.
+pub fn parse_response(s: &str) -> Result<Response> {
+    let r = match s.split_once(':') {
+        None if s == "srgb" => Response::Srgb,
+        None if s == "linear" => Response::Linear,
+        Some(("gamma", g)) => Response::Gamma(
+            g.trim()
+                .parse()
+                .with_context(|| format!("--response {s}: {g:?} is not a number"))?,
+        ),
+        Some(("curve", c)) => {
+            let v: Vec<f64> = c
+                .split(',')
+                .map(|x| x.trim().parse::<f64>())
+                .collect::<Result<_, _>>()
+                .with_context(|| format!("--response {s}: the coefficients must be numbers"))?;
+            let coeffs: [f64; 3] = v.try_into().map_err(|v: Vec<f64>| {
+                anyhow::anyhow!(
+                    "--response {s}: a curve has 3 coefficients, got {}",
+                    v.len()
+                )
+            })?;
+            Response::Curve(coeffs)
+        }
+        _ => bail!("--response {s}: expected srgb, linear, gamma:G or curve:C1,C2,C3"),
+    };
+    r.check()
+        .map_err(|e| anyhow::anyhow!("--response {s}: {e}"))?;
+    Ok(r)
+}
+
 /// What `--scene` names.
 pub enum SceneSpec {
     World(World),
@@ -116,9 +173,13 @@ pub fn load_scene(spec: &str) -> Result<SceneSpec> {
         "builtin:mirror-light" => SceneSpec::World(World::Calibration(Illumination::MirrorLight { level: 0.9 })),
         "builtin:alpha-mirror" => SceneSpec::World(World::Calibration(Illumination::AlphaMirror { level })),
         "builtin:alpha-direct" => SceneSpec::World(World::Calibration(Illumination::AlphaDirect { level })),
+        "builtin:uniform" => SceneSpec::World(World::Scene(Scene {
+            background: [UNIFORM_RADIANCE as f32; 3],
+            ..Scene::default()
+        })),
         "builtin:checkerboard" => SceneSpec::Checkerboard,
         s if s.starts_with("builtin:") => bail!(
-            "--scene {s}: unknown built-in scene (builtin:lobby, builtin:mirror-light, builtin:alpha-mirror, builtin:alpha-direct, builtin:checkerboard)"
+            "--scene {s}: unknown built-in scene (builtin:lobby, builtin:mirror-light, builtin:alpha-mirror, builtin:alpha-direct, builtin:uniform, builtin:checkerboard)"
         ),
         path => {
             let p = Path::new(path);
@@ -173,6 +234,21 @@ pub fn run(a: SimulateArgs) -> Result<()> {
     if !a.no_truth && (a.truth_width < 8 || a.truth_width > 16384) {
         bail!("--truth-width must be 8…16384, got {}", a.truth_width);
     }
+    let response = a.response.as_deref().map(parse_response).transpose()?;
+    if let Some(ae) = a.auto_exposure {
+        if !(ae.is_finite() && (0.0..0.9).contains(&ae)) {
+            bail!("--auto-exposure must be 0…0.9 (a fraction of the exposure), got {ae}");
+        }
+        if a.frames.is_none() {
+            bail!("--auto-exposure needs a sequence (--frames N)");
+        }
+    }
+    if !(a.auto_exposure_period.is_finite() && a.auto_exposure_period >= 1.0) {
+        bail!(
+            "--auto-exposure-period must be at least 1 frame, got {}",
+            a.auto_exposure_period
+        );
+    }
     let ideal = read_rig(&a.rig)?;
     let scene = load_scene(&a.scene)?;
     let cameras: Vec<usize> = match &a.cameras {
@@ -201,6 +277,26 @@ pub fn run(a: SimulateArgs) -> Result<()> {
     } else {
         ideal.clone()
     };
+    let mut rig = if a.photometric_jitter {
+        jitter(
+            &rig,
+            &Jitter {
+                response: response.clone(),
+                seed: a.seed,
+                ..Jitter::default()
+            },
+        )
+    } else {
+        rig
+    };
+    for cam in &mut rig.cameras {
+        if let Some(r) = &response {
+            cam.photometric.response = r.clone();
+        }
+        if a.vignetting {
+            cam.photometric.vignetting.cos4 = true;
+        }
+    }
     let settings = RenderSettings {
         samples: a.samples,
         seed: a.seed,
@@ -291,7 +387,25 @@ fn render_world(
     let mut files = Vec::new();
     let mut rays = 0u64;
     let mut first_frame = Vec::new();
+    let auto_exposure = a.auto_exposure.map(|amplitude| AutoExposure {
+        amplitude,
+        period_frames: a.auto_exposure_period,
+        seed: a.seed,
+    });
+    let mut exposures = Vec::new();
     for frame in 0..frames {
+        let frame_rig = match &auto_exposure {
+            Some(ae) => {
+                exposures.push(
+                    (0..rig.cameras.len())
+                        .map(|k| ae.factor(k, frame as u64))
+                        .collect::<Vec<f64>>(),
+                );
+                ae.at_frame(rig, frame as u64)
+            }
+            None => rig.clone(),
+        };
+        let rig = &frame_rig;
         let t = frame as f64 / a.fps;
         let world_t = match world {
             // Orbiting objects stand where their orbit puts them at t (0 for one frame).
@@ -316,7 +430,7 @@ fn render_world(
                 cam.name.clone()
             };
             let png = format!("{stem}.png");
-            hemicam_io::images::write_png(&out.path(&png)?, &img.image)?;
+            hemicam_io::images::write_png_rgb8(&out.path(&png)?, &encode_camera(cam, &img.image))?;
             files.push(png);
             if a.exr {
                 let exr = format!("{stem}.exr");
@@ -350,6 +464,18 @@ fn render_world(
         }
     }
     progress.finish();
+    if !exposures.is_empty() {
+        // The truth of auto-exposure: per frame, each camera's factor on the exposure
+        // recorded in rig-actual.toml.
+        let body = serde_json::to_vec_pretty(&json!({
+            "cameras": rig.cameras.iter().map(|c| c.name.clone()).collect::<Vec<_>>(),
+            "amplitude": a.auto_exposure,
+            "period_frames": a.auto_exposure_period,
+            "factors": exposures,
+        }))?;
+        hemicam_io::atomic::write_atomic(&out.path("exposures.json")?, &body)?;
+        files.push("exposures.json".into());
+    }
     // All views at half size on one sheet, four per row (cam0 top left), as in the
     // reference figure.
     if first_frame.len() > 1 {

@@ -86,6 +86,10 @@ pub struct StitchArgs {
     /// Window side for the compensation (odd).
     #[arg(long, default_value_t = 3)]
     window: u32,
+    /// Video: track each camera's exposure and white balance from frame to frame by
+    /// the seams (cameras with auto-exposure), on top of the rig's photometric model.
+    #[arg(long)]
+    track_exposure: bool,
     /// Output image: .png, .jpg (equirectangular JPEGs carry GPano XMP for 360°
     /// viewers) or .exr (linear).
     #[arg(long)]
@@ -152,10 +156,12 @@ pub fn run(a: StitchArgs) -> Result<()> {
         )?;
         frames.push(frame);
     }
+    if a.track_exposure {
+        bail!("--track-exposure follows a video (--video); one set of frames has nothing to track");
+    }
     let table = RemapTable::build(&rig, &projection);
     let (w, h) = (table.width, table.height);
-    let comps = compensators(&a.rig, &rig, a.mixing, a.window, &table)?;
-    let mut stitcher = crate::video::Stitcher::new(table, comps);
+    let mut stitcher = stitcher(&a.rig, &rig, a.mixing, a.window, table, false, false)?;
     let mut out = vec![0u8; (w * h * 3) as usize];
     stitcher.stitch(&mut frames, &mut out);
     let table = &stitcher.table;
@@ -292,6 +298,36 @@ fn projection_of(a: &StitchArgs, rig: &hemicam_core::Rig) -> Result<Projection> 
     Ok(projection)
 }
 
+/// The per-frame stitcher of a rig: its photometric correction (where a camera's model
+/// is not the ideal camera's), the mixing compensation if on, exposure tracking from the
+/// seams if asked for.
+pub fn stitcher(
+    rig_path: &std::path::Path,
+    rig: &hemicam_core::Rig,
+    mixing: Mixing,
+    window: u32,
+    table: RemapTable,
+    track_exposure: bool,
+    wrap: bool,
+) -> Result<hemicam_stitch::Stitcher> {
+    use hemicam_stitch::photometric::{Correction, ExposureTracker};
+    let comps = compensators(rig_path, rig, mixing, window, &table)?;
+    Ok(if track_exposure {
+        let tracker = ExposureTracker::new(&table, rig.cameras.len(), TRACKER_GAP_PX, wrap);
+        if tracker.seams() == 0 {
+            bail!("--track-exposure: the output shows no seam between two cameras to track from");
+        }
+        hemicam_stitch::Stitcher::new(table, comps)
+            .with_tracker(tracker, Correction::every_camera(rig))
+    } else {
+        hemicam_stitch::Stitcher::new(table, comps).with_photometric(Correction::new(rig))
+    })
+}
+
+/// How far from a cell boundary exposure tracking compares the two sides (output px):
+/// past the mixing bands of f/2 lenses.
+pub const TRACKER_GAP_PX: u32 = 4;
+
 /// The mixing compensation of every camera (empty when off), from the rig's α maps,
 /// prepared for the pixels `table` reads.
 pub fn compensators(
@@ -388,8 +424,16 @@ fn run_video(
     let src = crate::video::open_source(source, rig, a.fps)?;
     let table = RemapTable::build(rig, &projection);
     let (w, h) = (table.width, table.height);
-    let comps = compensators(&a.rig, rig, a.mixing, a.window, &table)?;
-    let mut stitcher = crate::video::Stitcher::new(table, comps);
+    let wrap = matches!(projection, Projection::Equirect { .. });
+    let mut stitcher = stitcher(
+        &a.rig,
+        rig,
+        a.mixing,
+        a.window,
+        table,
+        a.track_exposure,
+        wrap,
+    )?;
     let gpano = gpano_of(&projection);
     let live = matches!(kind, SinkKind::Server(_));
     let sink: Box<dyn crate::video::Sink> = match &kind {
@@ -439,6 +483,14 @@ fn run_video(
         report.frames_per_s,
         report.stages("decode")
     );
+    if let Some(gains) = stitcher.tracked_gains() {
+        for (cam, g) in rig.cameras.iter().zip(gains) {
+            eprintln!(
+                "{}: tracked gains r {:.4} g {:.4} b {:.4}",
+                cam.name, g[0], g[1], g[2]
+            );
+        }
+    }
     Ok(())
 }
 

@@ -12,7 +12,7 @@
 //! | `/api/rig` | the rig, its cells and the panorama's layout (JSON) |
 //! | `/api/frame.jpg[?after=N]` | the latest panorama (waits for one newer than N) |
 //! | `/api/stream.mjpg` | MJPEG (`multipart/x-mixed-replace`) |
-//! | `/api/stats` | frames per second, latency, clients (JSON) |
+//! | `/api/stats` | frames per second, latency, clients, tracked exposure gains (JSON) |
 
 use std::collections::VecDeque;
 use std::io::{BufRead, BufReader, Read, Write};
@@ -53,6 +53,8 @@ pub struct Hub {
     frames_sent: AtomicU64,
     window: Mutex<Window>,
     rig_json: String,
+    /// Tracked exposure gains per camera (`--track-exposure`), for `/api/stats`.
+    exposure: Mutex<Option<Vec<[f64; 3]>>>,
 }
 
 #[derive(Default)]
@@ -77,6 +79,7 @@ impl Hub {
             frames_sent: AtomicU64::new(0),
             window: Mutex::new(Window::default()),
             rig_json,
+            exposure: Mutex::new(None),
         })
     }
 
@@ -135,8 +138,10 @@ impl Hub {
 
     pub fn stats(&self) -> serde_json::Value {
         let fps = self.fps();
+        let exposure = self.exposure.lock().expect("exposure").clone();
         let w = self.window.lock().expect("stats");
         json!({
+            "exposure_gains": exposure,
             "frames_per_s": fps,
             "frames": w.frames,
             "latency_ms": w.latency_ms,
@@ -588,6 +593,10 @@ impl Sink for ServerSink {
         self.hub
             .publish(jpeg, captured, t.elapsed().as_secs_f64() * 1e3);
         Ok(())
+    }
+
+    fn exposure(&mut self, gains: &[[f64; 3]]) {
+        *self.hub.exposure.lock().expect("exposure") = Some(gains.to_vec());
     }
 
     fn finish(&mut self) -> Result<String> {

@@ -16,8 +16,6 @@ use std::time::{Duration, Instant};
 
 use anyhow::{anyhow, bail, Context, Result};
 use hemicam_core::Rig;
-use hemicam_stitch::mixing::Compensator;
-use hemicam_stitch::RemapTable;
 
 /// Set by Ctrl-C: the reader stops and the pipeline drains.
 pub static STOP: AtomicBool = AtomicBool::new(false);
@@ -468,6 +466,9 @@ pub trait Sink: Send {
     fn write(&mut self, index: u64, rgb: &[u8], captured: Instant) -> Result<()>;
     /// Closes the output; returns what was written, for the summary.
     fn finish(&mut self) -> Result<String>;
+    /// The exposure gains tracked up to the next panorama (per camera: red, green, blue),
+    /// for sinks that report them.
+    fn exposure(&mut self, _gains: &[[f64; 3]]) {}
 }
 
 /// A folder of numbered frames, each written whole (temporary name, then renamed).
@@ -649,36 +650,8 @@ impl Sink for FfmpegSink {
     }
 }
 
-/// The stitching stage: the remap table and the mixing compensation, if on.
-pub struct Stitcher {
-    pub table: RemapTable,
-    pub compensators: Vec<Compensator>,
-    scratch: Vec<hemicam_stitch::mixing::Scratch>,
-}
-
-impl Stitcher {
-    pub fn new(table: RemapTable, compensators: Vec<Compensator>) -> Self {
-        Stitcher {
-            table,
-            compensators,
-            scratch: Vec::new(),
-        }
-    }
-
-    /// Stitches one set of frames (compensated in place) into `out`.
-    pub fn stitch(&mut self, frames: &mut [Vec<u8>], out: &mut [u8]) {
-        use rayon::prelude::*;
-        self.scratch
-            .resize_with(self.compensators.len(), Default::default);
-        self.compensators
-            .par_iter()
-            .zip(frames.par_iter_mut())
-            .zip(self.scratch.par_iter_mut())
-            .for_each(|((comp, frame), scratch)| comp.apply_rgb8(frame, scratch));
-        let refs: Vec<&[u8]> = frames.iter().map(|f| f.as_slice()).collect();
-        self.table.apply_into(&refs, [0, 0, 0], out);
-    }
-}
+/// The stitching stage (photometric correction, mixing compensation, remap).
+pub use hemicam_stitch::Stitcher;
 
 /// How to run the pipeline.
 pub struct PipelineOptions {
@@ -738,6 +711,8 @@ struct Stitched {
     pano: Vec<u8>,
     decode: f64,
     stitch: f64,
+    /// The tracked exposure gains after this frame, when tracking.
+    gains: Option<Vec<[f64; 3]>>,
 }
 
 /// Runs source → stitcher → sink until the source ends, `max_frames`, an error or
@@ -830,6 +805,9 @@ pub fn run_pipeline(
             let mut n = 0u64;
             while let Ok(f) = from_stitcher.recv() {
                 let e0 = Instant::now();
+                if let Some(g) = &f.gains {
+                    sink.exposure(g);
+                }
                 if let Err(e) = sink.write(n, &f.pano, f.at) {
                     failed.store(true, Ordering::SeqCst);
                     return Err(e.context(format!("panorama {n} (source frame {})", f.index)));
@@ -860,6 +838,7 @@ pub fn run_pipeline(
                     pano,
                     decode: c.decode,
                     stitch,
+                    gains: stitcher.tracked_gains(),
                 })
                 .is_err()
             {

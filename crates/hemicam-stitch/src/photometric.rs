@@ -1,0 +1,539 @@
+//! Photometric correction: each camera's frame turned into what the ideal camera (sRGB,
+//! exposure 1, white balance 1, no vignetting; [`hemicam_core::photometric`]) would
+//! have recorded, before mixing compensation and the remap — so both keep working on
+//! sRGB codes of the light that reached the lens, and the cells agree.
+//!
+//! Code Z of channel c at pixel p becomes the sRGB code of f⁻¹(Z) / (g_c · V(p)), g_c
+//! = exposure · white balance_c · (a tracked per-frame gain, [`CameraCorrection::set_gains`]).
+//! Per frame this costs two table look-ups and a multiply per value, no powers: with
+//! x = f⁻¹(Z) / g_c, the sRGB curve's two segments give
+//! enc(x / V) = L(x) / V where that is below 10.31 (the linear segment, L(x) = 255 ·
+//! 12.92 · x), else P(x) · V^(−1/2.4) − K (the power segment, P(x) = 255 · 1.055 ·
+//! x^(1/2.4), K = 0.055 · 255). L and P are tables per channel over the codes Z, 1 / V and
+//! V^(−1/2.4) maps over the pixels. [`CameraCorrection::apply_exact`] is the oracle in
+//! `f64`; the per-frame loop agrees with it to one code (tested).
+//!
+//! Exposure tracking from the seams lives in [`ExposureTracker`].
+
+use hemicam_core::photometric::Photometric;
+use hemicam_core::rig::{Camera, Rig};
+
+/// The offset of the sRGB curve's power segment, in 8-bit codes.
+const K: f32 = 0.055 * 255.0;
+/// The sRGB code where the linear segment ends.
+const LINEAR_END: f32 = 0.040_45 * 255.0;
+
+/// sRGB code (0…255 scale, not clamped above) of a linear value ≥ 0.
+fn srgb_code_unclamped(x: f64) -> f64 {
+    if x <= 0.003_130_8 {
+        255.0 * 12.92 * x.max(0.0)
+    } else {
+        255.0 * (1.055 * x.powf(1.0 / 2.4) - 0.055)
+    }
+}
+
+/// One camera's correction.
+#[derive(Clone, Debug)]
+pub struct CameraCorrection {
+    model: Photometric,
+    width: u32,
+    height: u32,
+    /// f⁻¹ of every code.
+    decode: [f64; 256],
+    /// Per channel and code Z, L(x) and P(x) of x = f⁻¹(Z) / g_c (module docs).
+    lin: [[f32; 256]; 3],
+    pow: [[f32; 256]; 3],
+    /// Per channel, the output byte where there is no fall-off.
+    bytes: [[u8; 256]; 3],
+    /// Per pixel, 1 / V and V^(−1/2.4); empty without vignetting.
+    inv_v: Vec<f32>,
+    m: Vec<f32>,
+    /// The tracked gains on top of the model's (1 until tracked).
+    gains: [f64; 3],
+}
+
+impl CameraCorrection {
+    /// The correction of a camera, `None` for the ideal camera.
+    pub fn new(cam: &Camera) -> Option<Self> {
+        (!cam.photometric.is_identity()).then(|| Self::build(cam))
+    }
+
+    /// The correction of a camera, the ideal one included (which does nothing until
+    /// gains are set).
+    pub fn build(cam: &Camera) -> Self {
+        let k = cam.intrinsics;
+        let (mut inv_v, mut m) = (Vec::new(), Vec::new());
+        if !cam.photometric.vignetting.is_none() {
+            inv_v.reserve((k.width * k.height) as usize);
+            m.reserve((k.width * k.height) as usize);
+            for y in 0..k.height {
+                for x in 0..k.width {
+                    let v = vignetting_at(cam, x, y);
+                    inv_v.push((1.0 / v) as f32);
+                    m.push(v.powf(-1.0 / 2.4) as f32);
+                }
+            }
+        }
+        let mut c = CameraCorrection {
+            model: cam.photometric.clone(),
+            width: k.width,
+            height: k.height,
+            decode: cam.photometric.response.decode8_table(),
+            lin: [[0.0; 256]; 3],
+            pow: [[0.0; 256]; 3],
+            bytes: [[0; 256]; 3],
+            inv_v,
+            m,
+            gains: [1.0; 3],
+        };
+        c.set_gains([1.0; 3]);
+        c
+    }
+
+    /// Sets per-channel gains on top of the model's (exposure and white balance as
+    /// tracked from frame to frame); the frame is divided by them too.
+    pub fn set_gains(&mut self, gains: [f64; 3]) {
+        self.gains = gains;
+        for (ch, extra) in gains.iter().enumerate() {
+            let g = self.model.gain(ch) * extra;
+            for z in 0..256 {
+                let x = self.decode[z] / g;
+                self.lin[ch][z] = (255.0 * 12.92 * x) as f32;
+                self.pow[ch][z] = (255.0 * 1.055 * x.powf(1.0 / 2.4)) as f32;
+                self.bytes[ch][z] = (srgb_code_unclamped(x).min(255.0) + 0.5) as u8;
+            }
+        }
+    }
+
+    /// The tracked gains on top of the model's.
+    pub fn gains(&self) -> [f64; 3] {
+        self.gains
+    }
+
+    /// The camera's model.
+    pub fn model(&self) -> &Photometric {
+        &self.model
+    }
+
+    /// Corrects an interleaved 8-bit RGB frame of the camera in place.
+    ///
+    /// # Panics
+    /// If the frame is smaller than the camera's image.
+    pub fn apply_rgb8(&self, frame: &mut [u8]) {
+        let n = (self.width * self.height) as usize;
+        let frame = &mut frame[..3 * n];
+        if self.m.is_empty() {
+            for px in frame.chunks_exact_mut(3) {
+                for (ch, v) in px.iter_mut().enumerate() {
+                    *v = self.bytes[ch][*v as usize];
+                }
+            }
+            return;
+        }
+        for ((px, &m), &inv_v) in frame.chunks_exact_mut(3).zip(&self.m).zip(&self.inv_v) {
+            for (ch, v) in px.iter_mut().enumerate() {
+                let z = *v as usize;
+                let l = self.lin[ch][z] * inv_v;
+                let o = if l < LINEAR_END {
+                    l
+                } else {
+                    self.pow[ch][z] * m - K
+                };
+                *v = (o.min(255.0) + 0.5) as u8;
+            }
+        }
+    }
+
+    /// The oracle: the exact model in `f64`, sRGB code of f⁻¹(Z) / (g_c · V(p)).
+    pub fn apply_exact(&self, frame: &[u8]) -> Vec<u8> {
+        frame
+            .chunks_exact(3)
+            .take((self.width * self.height) as usize)
+            .enumerate()
+            .flat_map(|(i, px)| {
+                let v = if self.inv_v.is_empty() {
+                    1.0
+                } else {
+                    1.0 / self.inv_v[i] as f64
+                };
+                (0..3).map(move |ch| {
+                    let x =
+                        self.decode[px[ch] as usize] / (self.model.gain(ch) * self.gains[ch] * v);
+                    (srgb_code_unclamped(x).min(255.0) + 0.5) as u8
+                })
+            })
+            .collect()
+    }
+}
+
+/// The model's fall-off at pixel (x, y) of a camera.
+pub fn vignetting_at(cam: &Camera, x: u32, y: u32) -> f64 {
+    hemicam_core::photometric::vignetting_at(cam, x as f64, y as f64)
+}
+
+/// The corrections of a rig's cameras (`None` for ideal ones).
+#[derive(Clone, Debug)]
+pub struct Correction {
+    /// One per camera.
+    pub cameras: Vec<Option<CameraCorrection>>,
+}
+
+impl Correction {
+    /// The rig's correction, `None` when every camera is ideal (nothing to do).
+    pub fn new(rig: &Rig) -> Option<Self> {
+        let cameras: Vec<_> = rig.cameras.iter().map(CameraCorrection::new).collect();
+        cameras
+            .iter()
+            .any(Option::is_some)
+            .then_some(Correction { cameras })
+    }
+
+    /// A correction for every camera, ideal ones included (as exposure tracking needs:
+    /// it sets gains on all of them).
+    pub fn every_camera(rig: &Rig) -> Self {
+        Correction {
+            cameras: rig
+                .cameras
+                .iter()
+                .map(|c| Some(CameraCorrection::build(c)))
+                .collect(),
+        }
+    }
+}
+
+/// The brightest output code the tracker reads: a camera whose exposure runs 50 % over
+/// the ideal one clips at full scale where the panorama shows about this code, and a
+/// clipped value would read as a low gain.
+const TRACK_MAX_CODE: u8 = 200;
+
+/// How far beyond its near sample each side's far sample lies (px).
+pub const SLOPE_SPAN: u32 = 3;
+
+/// One boundary between two cameras' cells: camera a, camera b (a < b), and per place
+/// along it the output pixel indices [a far, a near, b near, b far] on the line across
+/// it ([`ExposureTracker::new`]).
+type Seam = (u8, u8, Vec<[u32; 4]>);
+
+/// Per-frame exposure and white-balance gains from the seams: both sides of a cell
+/// boundary see (nearly) the same scene, so the ratio of their values there is the
+/// ratio of the cameras' gains.
+///
+/// Samples across each boundary are collected once from the remap table: on each side
+/// a near pixel `gap` px from the boundary and a far one [`SLOPE_SPAN`] px beyond it.
+/// Per place along the seam and per channel, each side's linear value is extrapolated
+/// to the boundary (so that the scene's own gradient across the seam does not read as a
+/// gain ratio); over the places where all four samples are well exposed and no edge lies
+/// between them, the middle half by ratio is kept and the seam's ratio is that of the
+/// two sides' sums over it (a mean of log ratios would be biased by the coarser 8-bit
+/// steps of the darker side). Each seam gives a brightness ratio (the channels summed)
+/// and per channel a colour ratio relative to it; the cameras' log exposures and log
+/// white balances are the least-squares solutions of "y_a − y_b = ratio" over all seams
+/// with their mean over cameras fixed at 0 (the seams fix ratios only, and
+/// auto-exposure loops swing about their set point). Exposure goes through an α–β
+/// filter per camera (it follows a ramping auto-exposure without lag and predicts the
+/// next frame's), white balance through a slow running mean (auto white balance moves
+/// slowly, and the per-channel ratios are the noisier). It measures on the output the
+/// stitcher made with the predicted gains, so each update corrects what they left.
+#[derive(Clone, Debug)]
+pub struct ExposureTracker {
+    cameras: usize,
+    gap: u32,
+    seams: Vec<Seam>,
+    /// Per camera, its log exposure and its change per frame.
+    exposure: Vec<ExposureState>,
+    /// Per camera and channel, the log white balance relative to the exposure.
+    balance: Vec<[f64; 3]>,
+    /// Weight of a frame's exposure measurement in the estimate (α of the α–β filter).
+    pub alpha: f64,
+    /// Weight of it in the estimated change per frame (β).
+    pub beta: f64,
+    /// Weight of a frame's white-balance measurement (white balance drifts slowly;
+    /// averaging over frames takes out the measurement's noise).
+    pub balance_smoothing: f64,
+    /// Frames tracked.
+    pub frames: u64,
+}
+
+impl ExposureTracker {
+    /// The seams of a table (an equirectangular one wraps around in x), compared `gap`
+    /// px to either side of each boundary.
+    pub fn new(table: &crate::RemapTable, cameras: usize, gap: u32, wrap: bool) -> Self {
+        use crate::remap::NO_CAMERA;
+        let (w, h) = (table.width as i64, table.height as i64);
+        let g = gap as i64;
+        let cam = |x: i64, y: i64| -> u8 {
+            if y < 0 || y >= h || (!wrap && (x < 0 || x >= w)) {
+                return NO_CAMERA;
+            }
+            table.taps[(y * w + x.rem_euclid(w)) as usize].camera
+        };
+        let idx = |x: i64, y: i64| (y * w + x.rem_euclid(w)) as u32;
+        let d = SLOPE_SPAN as i64;
+        let mut map: std::collections::BTreeMap<(u8, u8), Vec<[u32; 4]>> = Default::default();
+        for y in 0..h {
+            for x in 0..w {
+                let c = cam(x, y);
+                if c == NO_CAMERA {
+                    continue;
+                }
+                // A boundary between (x, y) and its right or lower neighbour.
+                for (dx, dy) in [(1i64, 0i64), (0, 1)] {
+                    let o = cam(x + dx, y + dy);
+                    if o == NO_CAMERA || o == c {
+                        continue;
+                    }
+                    // `gap` (and `gap + d`) px back into c's cell and on into o's.
+                    let at = |t: i64| (x + dx * t, y + dy * t);
+                    let (cn, cf, on, of) = (at(-g), at(-g - d), at(1 + g), at(1 + g + d));
+                    if [cn, cf].iter().any(|p| cam(p.0, p.1) != c)
+                        || [on, of].iter().any(|p| cam(p.0, p.1) != o)
+                    {
+                        continue;
+                    }
+                    let i = |p: (i64, i64)| idx(p.0, p.1);
+                    let (a, b, v) = if c < o {
+                        (c, o, [i(cf), i(cn), i(on), i(of)])
+                    } else {
+                        (o, c, [i(of), i(on), i(cn), i(cf)])
+                    };
+                    map.entry((a, b)).or_default().push(v);
+                }
+            }
+        }
+        ExposureTracker {
+            cameras,
+            gap,
+            seams: map
+                .into_iter()
+                .filter(|(_, v)| v.len() >= 16)
+                .map(|((a, b), v)| (a, b, v))
+                .collect(),
+            exposure: vec![ExposureState::default(); cameras],
+            balance: vec![[0.0; 3]; cameras],
+            alpha: 0.8,
+            beta: 0.3,
+            balance_smoothing: 0.2,
+            frames: 0,
+        }
+    }
+
+    /// Number of seams (pairs of cameras) it measures.
+    pub fn seams(&self) -> usize {
+        self.seams.len()
+    }
+
+    /// The gains per camera and channel of the frame last measured (geometric mean 1
+    /// over cameras, per channel).
+    pub fn gains(&self) -> Vec<[f64; 3]> {
+        self.exposure
+            .iter()
+            .zip(&self.balance)
+            .map(|(e, w)| w.map(|wc| (e.x + wc).exp()))
+            .collect()
+    }
+
+    /// The gains to correct the next frame with: exposure predicted one frame on.
+    pub fn next_gains(&self) -> Vec<[f64; 3]> {
+        self.exposure
+            .iter()
+            .zip(&self.balance)
+            .map(|(e, w)| w.map(|wc| (e.x + e.v + wc).exp()))
+            .collect()
+    }
+
+    /// Measures the seams of a stitched frame (corrected with [`Self::next_gains`] of
+    /// the previous frame) and updates the estimates; returns [`Self::next_gains`].
+    pub fn update(&mut self, pano: &[u8]) -> Vec<[f64; 3]> {
+        let lin = hemicam_core::image::linear_from_srgb8_table();
+        let n = self.cameras;
+        let reach = (self.gap as f64 + 0.5) / SLOPE_SPAN as f64;
+        // Per seam: (a, b, weight, the sides' sums per channel over the kept places).
+        let mut measured: Vec<Measured> = Vec::new();
+        for (a, b, samples) in &self.seams {
+            // Per place: both sides' linear values per channel, extrapolated to the
+            // boundary.
+            let mut places: Vec<(f64, [f64; 3], [f64; 3])> = samples
+                .iter()
+                .filter_map(|p| {
+                    let (mut ea, mut eb) = ([0.0f64; 3], [0.0f64; 3]);
+                    for ch in 0..3 {
+                        let mut l = [0.0f64; 4];
+                        for (li, &pi) in l.iter_mut().zip(p) {
+                            let v = pano[3 * pi as usize + ch];
+                            // Well exposed everywhere.
+                            if !(12..=TRACK_MAX_CODE).contains(&v) {
+                                return None;
+                            }
+                            *li = lin[v as usize] as f64;
+                        }
+                        // No edge: each side nearly flat.
+                        let (sa, sb) = (l[1] - l[0], l[2] - l[3]);
+                        if sa.abs() > 0.1 * l[1] || sb.abs() > 0.1 * l[2] {
+                            return None;
+                        }
+                        ea[ch] = l[1] + sa * reach;
+                        eb[ch] = l[2] + sb * reach;
+                        if ea[ch] <= 0.0 || eb[ch] <= 0.0 {
+                            return None;
+                        }
+                    }
+                    let r = (ea.iter().sum::<f64>() / eb.iter().sum::<f64>()).ln();
+                    (r.abs() < 0.5).then_some((r, ea, eb))
+                })
+                .collect();
+            if places.len() < 16 {
+                continue;
+            }
+            // The middle half by ratio (robust to the scene's edges), then the ratio of
+            // the sides' sums over it: a mean of logs would read the darker side's
+            // coarser 8-bit steps as a lower gain (E ln(x + n) < ln x).
+            places.sort_unstable_by(|x, y| x.0.total_cmp(&y.0));
+            let q = places.len() / 4;
+            let (mut sa, mut sb) = ([0.0f64; 3], [0.0f64; 3]);
+            for p in &places[q..places.len() - q] {
+                for ch in 0..3 {
+                    sa[ch] += p.1[ch];
+                    sb[ch] += p.2[ch];
+                }
+            }
+            measured.push((
+                *a as usize,
+                *b as usize,
+                (samples.len() as f64).sqrt(),
+                sa,
+                sb,
+            ));
+        }
+        // The brightness ratio of each seam, and each channel's ratio relative to it.
+        let lum: Vec<f64> = measured
+            .iter()
+            .map(|m| (m.3.iter().sum::<f64>() / m.4.iter().sum::<f64>()).ln())
+            .collect();
+        let exposure_r = solve_ratios(n, &measured, |i, _| lum[i]);
+        let balance_r: Vec<Option<Vec<f64>>> = (0..3)
+            .map(|ch| solve_ratios(n, &measured, |i, m| (m.3[ch] / m.4[ch]).ln() - lum[i]))
+            .collect();
+        for k in 0..n {
+            // What remains of camera k's exposure after the gains it was corrected with
+            // (its prediction x + v): the measurement is x + v + r.
+            let e = &mut self.exposure[k];
+            let innovation = exposure_r.as_ref().map_or(0.0, |r| r[k]);
+            let predicted = e.x + e.v;
+            e.x = predicted + self.alpha * innovation;
+            e.v += self.beta * innovation;
+            for (w, r) in self.balance[k].iter_mut().zip(&balance_r) {
+                *w += self.balance_smoothing * r.as_ref().map_or(0.0, |r| r[k]);
+            }
+        }
+        // Keep the means at zero (the seams fix ratios only).
+        let mean = self.exposure.iter().map(|e| e.x).sum::<f64>() / n as f64;
+        let mean_v = self.exposure.iter().map(|e| e.v).sum::<f64>() / n as f64;
+        for e in &mut self.exposure {
+            e.x -= mean;
+            e.v -= mean_v;
+        }
+        for ch in 0..3 {
+            let mean = self.balance.iter().map(|w| w[ch]).sum::<f64>() / n as f64;
+            for w in &mut self.balance {
+                w[ch] -= mean;
+            }
+        }
+        self.frames += 1;
+        self.next_gains()
+    }
+}
+
+/// One seam as measured in a frame: cameras a and b, its weight, and the sides' sums
+/// per channel over the places kept.
+type Measured = (usize, usize, f64, [f64; 3], [f64; 3]);
+
+/// One camera's log exposure estimate and its change per frame (an α–β filter: it
+/// follows an exposure that ramps, as an auto-exposure loop's does, without lag).
+#[derive(Clone, Copy, Debug, Default)]
+struct ExposureState {
+    x: f64,
+    v: f64,
+}
+
+/// Least squares of "y_a − y_b = value(seam)" over the measured seams with Σ y = 0;
+/// `None` when no seam was measured.
+fn solve_ratios(
+    n: usize,
+    measured: &[Measured],
+    value: impl Fn(usize, &Measured) -> f64,
+) -> Option<Vec<f64>> {
+    if measured.is_empty() {
+        return None;
+    }
+    let mut ata = nalgebra::DMatrix::<f64>::zeros(n, n);
+    let mut atb = nalgebra::DVector::<f64>::zeros(n);
+    for (i, m) in measured.iter().enumerate() {
+        let (a, b, w) = (m.0, m.1, m.2);
+        let r = value(i, m);
+        ata[(a, a)] += w;
+        ata[(b, b)] += w;
+        ata[(a, b)] -= w;
+        ata[(b, a)] -= w;
+        atb[a] += w * r;
+        atb[b] -= w * r;
+    }
+    // The mean constraint: adding 1·1ᵀ (the null space direction) makes it regular.
+    let scale = ata.diagonal().max().max(1.0);
+    ata.add_scalar_mut(scale / n as f64);
+    ata.lu().solve(&atb).map(|x| x.iter().copied().collect())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use hemicam_core::photometric::{Response, Vignetting};
+    use hemicam_core::RigSpec;
+
+    #[test]
+    fn the_per_frame_loop_agrees_with_the_exact_model() {
+        let rig = RigSpec::prototype().build().unwrap();
+        for (i, response) in [Response::Srgb, Response::Gamma(2.2), Response::Linear]
+            .into_iter()
+            .enumerate()
+        {
+            let mut cam = rig.cameras[i].clone();
+            cam.photometric = Photometric {
+                response,
+                exposure: 1.15,
+                white_balance: [0.92, 1.0, 1.07],
+                vignetting: Vignetting {
+                    cos4: true,
+                    poly: [-0.2, 0.05, 0.0],
+                },
+            };
+            let mut c = CameraCorrection::new(&cam).unwrap();
+            c.set_gains([1.02, 0.99, 1.0]);
+            let n = (cam.intrinsics.width * cam.intrinsics.height) as usize;
+            let frame: Vec<u8> = (0..3 * n).map(|i| ((i * 7919) % 256) as u8).collect();
+            let want = c.apply_exact(&frame);
+            let mut got = frame.clone();
+            c.apply_rgb8(&mut got);
+            let worst = got
+                .iter()
+                .zip(&want)
+                .map(|(&a, &b)| (a as i32 - b as i32).abs())
+                .max()
+                .unwrap();
+            assert!(worst <= 1, "camera {i}: off by {worst} codes");
+            // And it does correct: a mid-grey at the corner is brightened.
+            assert!(got[3 * (n - 1)] != frame[3 * (n - 1)]);
+        }
+    }
+
+    #[test]
+    fn the_ideal_camera_needs_no_correction() {
+        let rig = RigSpec::prototype().build().unwrap();
+        assert!(Correction::new(&rig).is_none());
+        let every = Correction::every_camera(&rig);
+        let c = every.cameras[1].as_ref().unwrap();
+        let frame: Vec<u8> = (0..3 * 640 * 480).map(|i| (i % 256) as u8).collect();
+        let mut got = frame.clone();
+        c.apply_rgb8(&mut got);
+        assert_eq!(got, frame);
+    }
+}

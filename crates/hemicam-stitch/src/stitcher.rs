@@ -1,0 +1,85 @@
+//! The per-frame stitch: photometric correction, mixing compensation, remap, and
+//! (optionally) exposure tracking from the seams of the result.
+
+use rayon::prelude::*;
+
+use crate::mixing::{Compensator, Scratch};
+use crate::photometric::{Correction, ExposureTracker};
+use crate::RemapTable;
+
+/// The stitching stage of a pipeline: built once, applied to every set of frames.
+pub struct Stitcher {
+    /// The remap table.
+    pub table: RemapTable,
+    /// The mixing compensation of every camera, or none (off).
+    pub compensators: Vec<Compensator>,
+    /// The photometric correction of the cameras, if any camera needs one.
+    pub photometric: Option<Correction>,
+    /// Per-frame exposure tracking from the seams, if on.
+    pub tracker: Option<ExposureTracker>,
+    scratch: Vec<Scratch>,
+}
+
+impl Stitcher {
+    /// A stitcher with no photometric correction.
+    pub fn new(table: RemapTable, compensators: Vec<Compensator>) -> Self {
+        Stitcher {
+            table,
+            compensators,
+            photometric: None,
+            tracker: None,
+            scratch: Vec::new(),
+        }
+    }
+
+    /// The rig's photometric correction (`None`: every camera ideal).
+    pub fn with_photometric(mut self, correction: Option<Correction>) -> Self {
+        self.photometric = correction;
+        self
+    }
+
+    /// Tracks each camera's exposure and white balance from the seams of every stitched
+    /// frame and corrects the next frames by it (needs a photometric correction of
+    /// every camera, [`Correction::every_camera`]).
+    pub fn with_tracker(mut self, tracker: ExposureTracker, correction: Correction) -> Self {
+        self.tracker = Some(tracker);
+        self.photometric = Some(correction);
+        self
+    }
+
+    /// Stitches one set of frames (corrected and compensated in place) into `out`.
+    pub fn stitch(&mut self, frames: &mut [Vec<u8>], out: &mut [u8]) {
+        if let Some(corr) = &self.photometric {
+            corr.cameras
+                .par_iter()
+                .zip(frames.par_iter_mut())
+                .for_each(|(c, frame)| {
+                    if let Some(c) = c {
+                        c.apply_rgb8(frame);
+                    }
+                });
+        }
+        self.scratch
+            .resize_with(self.compensators.len(), Default::default);
+        self.compensators
+            .par_iter()
+            .zip(frames.par_iter_mut())
+            .zip(self.scratch.par_iter_mut())
+            .for_each(|((comp, frame), scratch)| comp.apply_rgb8(frame, scratch));
+        let refs: Vec<&[u8]> = frames.iter().map(|f| f.as_slice()).collect();
+        self.table.apply_into(&refs, [0, 0, 0], out);
+        if let (Some(tracker), Some(corr)) = (&mut self.tracker, &mut self.photometric) {
+            let gains = tracker.update(out);
+            for (c, g) in corr.cameras.iter_mut().zip(gains) {
+                if let Some(c) = c {
+                    c.set_gains(g);
+                }
+            }
+        }
+    }
+
+    /// The tracked gains per camera and channel, if tracking.
+    pub fn tracked_gains(&self) -> Option<Vec<[f64; 3]>> {
+        self.tracker.as_ref().map(|t| t.gains())
+    }
+}

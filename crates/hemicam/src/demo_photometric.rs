@@ -1,0 +1,336 @@
+//! The demo's photometric section: the placed rig given seven cameras that disagree
+//! (jittered response, exposure, white balance, vignetting), calibrated from simulated
+//! flat fields, the scene stitched before and after against the same scene recorded by
+//! ideal cameras; then auto-exposure followed from the seams (docs/photometric.md).
+
+use anyhow::Result;
+use hemicam_calib::photometric::{calibrate_camera, Flat, PhotometricSettings};
+use hemicam_core::image::Image;
+use hemicam_core::Rig;
+use hemicam_sim::photometric::{auto_exposure, jitter, AutoExposure, Jitter};
+use hemicam_sim::render::encode_camera;
+use hemicam_sim::scene::Scene;
+use hemicam_sim::{render_camera, RenderSettings, World};
+use hemicam_stitch::photometric::{Correction, ExposureTracker};
+use hemicam_stitch::quality::{seam_delta_e, ws_psnr};
+use hemicam_stitch::{Projection, RemapTable, Stitcher};
+use serde_json::json;
+
+use crate::outdir::OutputDir;
+
+/// What the section measured.
+pub struct PhotometricDemo {
+    /// Per camera: name, true model, fitted model.
+    pub cameras: Vec<(String, String, String)>,
+    /// Flat-field exposures.
+    pub flats: usize,
+    pub exposure: f32,
+    pub ws_before: f64,
+    pub ws_after: f64,
+    pub seam_before: f64,
+    pub seam_after: f64,
+    pub seam_ideal: f64,
+    pub tracking_frames: u64,
+    pub tracking_worst_pct: f64,
+    pub tracking_seam_tracked: f64,
+    pub tracking_seam_untracked: f64,
+}
+
+/// A model in comparable terms: the response, each channel's gain (exposure × white
+/// balance) and the fall-off 15° and 25° off axis.
+fn describe(p: &hemicam_core::photometric::Photometric) -> String {
+    let at = |deg: f64| p.vignetting.factor(deg.to_radians().tan().powi(2));
+    format!(
+        "{}; gains {:.3} {:.3} {:.3}; fall-off {:.3} at 15°, {:.3} at 25°",
+        p.response.describe(),
+        p.gain(0),
+        p.gain(1),
+        p.gain(2),
+        at(15.0),
+        at(25.0)
+    )
+}
+
+/// 8-bit frames of every camera of `rig` looking at `scene` (pinhole).
+fn frames(rig: &Rig, scene: &Scene, samples: u32, exposure: f32, seed: u64) -> Vec<Vec<u8>> {
+    let world = World::Scene(scene.clone());
+    let settings = RenderSettings {
+        samples,
+        seed,
+        thin_lens: false,
+        exposure,
+        ..Default::default()
+    };
+    (0..rig.cameras.len())
+        .map(|k| {
+            encode_camera(
+                &rig.cameras[k],
+                &render_camera(rig, k, &world, &settings).image,
+            )
+            .data
+            .into_iter()
+            .flatten()
+            .collect()
+        })
+        .collect()
+}
+
+fn image(rig: &Rig, k: usize, bytes: &[u8]) -> Image<[u8; 3]> {
+    let c = &rig.cameras[k].intrinsics;
+    Image {
+        width: c.width,
+        height: c.height,
+        data: bytes.chunks_exact(3).map(|p| [p[0], p[1], p[2]]).collect(),
+    }
+}
+
+/// Runs the section: `actual` is the rig as it stands (ideal cameras), `calibrated` its
+/// calibrated geometry.
+pub fn run(
+    scene: &Scene,
+    actual: &Rig,
+    calibrated: &Rig,
+    quick: bool,
+    seed: u64,
+    out: &OutputDir,
+) -> Result<(PhotometricDemo, Rig)> {
+    let mismatched = jitter(
+        actual,
+        &Jitter {
+            seed,
+            ..Jitter::default()
+        },
+    );
+    // Flat fields: builtin:uniform at an exposure series, the reference at 1.
+    let uniform = Scene {
+        background: [crate::cmd_simulate::UNIFORM_RADIANCE as f32; 3],
+        ..Scene::default()
+    };
+    let series: Vec<f64> = if quick {
+        vec![
+            1.0 / 1024.0,
+            1.0 / 256.0,
+            1.0 / 64.0,
+            1.0 / 16.0,
+            0.25,
+            1.0,
+            2.0,
+        ]
+    } else {
+        (-10..=1).map(|e| 2f64.powi(e)).collect()
+    };
+    let progress = crate::progress::Progress::new(series.len() as u64, "rendering flat fields");
+    let shots: Vec<(f64, Vec<Vec<u8>>)> = series
+        .iter()
+        .map(|&t| {
+            let f = frames(&mismatched, &uniform, 1, t as f32, seed);
+            progress.inc(1);
+            (t, f)
+        })
+        .collect();
+    progress.finish();
+    let mut fitted = calibrated.clone();
+    let mut cameras = Vec::new();
+    for k in 0..fitted.cameras.len() {
+        let images: Vec<(f64, Image<[u8; 3]>)> = shots
+            .iter()
+            .map(|(t, f)| (*t, image(&mismatched, k, &f[k])))
+            .collect();
+        let flats: Vec<Flat> = images
+            .iter()
+            .map(|(t, f)| Flat {
+                exposure: *t,
+                frame: f,
+            })
+            .collect();
+        let fit = calibrate_camera(calibrated, k, &flats, &PhotometricSettings::default())
+            .map_err(|e| anyhow::anyhow!("{}: {e}", fitted.cameras[k].name))?;
+        cameras.push((
+            fitted.cameras[k].name.clone(),
+            describe(&mismatched.cameras[k].photometric),
+            describe(&fit.model),
+        ));
+        fitted.cameras[k].photometric = fit.model;
+    }
+    fitted.validate()?;
+
+    // The scene, exposed as an auto-exposure would, recorded by the mismatched cameras
+    // and by ideal ones; stitched with the calibrated geometry.
+    let exposure = auto_exposure(scene, 0.6);
+    let samples = if quick { 1 } else { 4 };
+    let ideal_frames = frames(actual, scene, samples, exposure, seed ^ 0x5a);
+    let recorded = frames(&mismatched, scene, samples, exposure, seed ^ 0x5a);
+    let proj = Projection::rig_equirect(calibrated, Projection::native_equirect_width(calibrated));
+    let Projection::Equirect { min_elevation, .. } = proj else {
+        unreachable!("rig_equirect is equirectangular")
+    };
+    let table = RemapTable::build(calibrated, &proj);
+    let (w, h) = (table.width, table.height);
+    let stitch = |s: &mut Stitcher, f: &[Vec<u8>]| {
+        let mut f = f.to_vec();
+        let mut o = vec![0u8; (w * h * 3) as usize];
+        s.stitch(&mut f, &mut o);
+        o
+    };
+    let mut plain = Stitcher::new(table.clone(), Vec::new());
+    let want = stitch(&mut plain, &ideal_frames);
+    let before = stitch(&mut plain, &recorded);
+    let mut corrected =
+        Stitcher::new(table.clone(), Vec::new()).with_photometric(Correction::new(&fitted));
+    let after = stitch(&mut corrected, &recorded);
+    let psnr = |a: &[u8]| {
+        ws_psnr(
+            a,
+            &want,
+            w,
+            h,
+            std::f64::consts::FRAC_PI_2,
+            min_elevation,
+            &|i| table.covered(i),
+        )
+    };
+    std::fs::create_dir_all(out.path("photometric")?)?;
+    for (name, px) in [("ideal", &want), ("before", &before), ("after", &after)] {
+        hemicam_io::images::write_png_rgb8(
+            &out.path(format!("photometric/{name}.png"))?,
+            &crate::cmd_demo::rgb8(w, h, px),
+        )?;
+    }
+
+    // Auto-exposure: ±20 % per camera over 60 frames, on top of the calibrated models,
+    // followed from the seams. Exposure is a linear gain before the response, so each
+    // frame is the same linear render scaled, then encoded.
+    let world = World::Scene(scene.clone());
+    let settings = RenderSettings {
+        samples: 1,
+        thin_lens: false,
+        exposure,
+        seed,
+        ..Default::default()
+    };
+    let linear: Vec<_> = (0..mismatched.cameras.len())
+        .map(|k| render_camera(&mismatched, k, &world, &settings).image)
+        .collect();
+    let ae = AutoExposure {
+        amplitude: 0.2,
+        period_frames: 60.0,
+        seed,
+    };
+    let tracker = ExposureTracker::new(
+        &table,
+        fitted.cameras.len(),
+        crate::cmd_stitch::TRACKER_GAP_PX,
+        true,
+    );
+    let mut tracked = Stitcher::new(table.clone(), Vec::new())
+        .with_tracker(tracker, Correction::every_camera(&fitted));
+    let frames_n: u64 = if quick { 20 } else { 60 };
+    let (mut worst, mut seam_t, mut seam_u, mut counted) = (0.0f64, 0.0, 0.0, 0u32);
+    for frame in 0..frames_n {
+        let factors: Vec<f64> = (0..linear.len()).map(|k| ae.factor(k, frame)).collect();
+        let fr: Vec<Vec<u8>> = linear
+            .iter()
+            .enumerate()
+            .map(|(k, img)| {
+                let f = factors[k] as f32;
+                let scaled = img.map(|c| [c[0] * f, c[1] * f, c[2] * f]);
+                encode_camera(&mismatched.cameras[k], &scaled)
+                    .data
+                    .into_iter()
+                    .flatten()
+                    .collect()
+            })
+            .collect();
+        let o = stitch(&mut tracked, &fr);
+        if frame >= 10 {
+            let gains = tracked.tracked_gains().unwrap_or_default();
+            let mean = (factors.iter().map(|f| f.ln()).sum::<f64>() / factors.len() as f64).exp();
+            for (g, f) in gains.iter().zip(&factors) {
+                for gc in g {
+                    worst = worst.max((gc / (f / mean) - 1.0).abs());
+                }
+            }
+            let u = stitch(&mut corrected, &fr);
+            seam_t += seam_delta_e(&table, &o, true).sides;
+            seam_u += seam_delta_e(&table, &u, true).sides;
+            counted += 1;
+        }
+    }
+    let demo = PhotometricDemo {
+        cameras,
+        flats: series.len(),
+        exposure,
+        ws_before: psnr(&before),
+        ws_after: psnr(&after),
+        seam_before: seam_delta_e(&table, &before, true).sides,
+        seam_after: seam_delta_e(&table, &after, true).sides,
+        seam_ideal: seam_delta_e(&table, &want, true).sides,
+        tracking_frames: frames_n,
+        tracking_worst_pct: 100.0 * worst,
+        tracking_seam_tracked: seam_t / counted.max(1) as f64,
+        tracking_seam_untracked: seam_u / counted.max(1) as f64,
+    };
+    Ok((demo, fitted))
+}
+
+impl PhotometricDemo {
+    pub fn json(&self) -> serde_json::Value {
+        json!({
+            "scene_exposure": self.exposure,
+            "flat_exposures": self.flats,
+            "ws_psnr_db_uncorrected": self.ws_before,
+            "ws_psnr_db_corrected": self.ws_after,
+            "seam_delta_e_uncorrected": self.seam_before,
+            "seam_delta_e_corrected": self.seam_after,
+            "seam_delta_e_ideal_cameras": self.seam_ideal,
+            "auto_exposure": {
+                "frames": self.tracking_frames,
+                "worst_gain_error_pct_after_10_frames": self.tracking_worst_pct,
+                "seam_delta_e_tracked": self.tracking_seam_tracked,
+                "seam_delta_e_untracked": self.tracking_seam_untracked,
+            },
+            "cameras": self.cameras.iter().map(|(n, t, f)| json!({"camera": n, "truth": t, "fitted": f})).collect::<Vec<_>>(),
+        })
+    }
+
+    pub fn html(&self, section: u32) -> String {
+        let mut h = format!(
+            "<h2>{section} · Photometry: seven cameras that agree</h2><p>The placed rig given seven cameras that disagree as real ones do (seeded: exposure ±20 %, white balance ±10 %, cos⁴ and a radial fall-off, sRGB or gamma responses), calibrated from simulated flat fields (<code>builtin:uniform</code> at {} exposures: Debevec–Malik response, radial fall-off, gains; see <code>docs/photometric.md</code>). The scene (exposure {:.3}) stitched from their frames against the same scene recorded by ideal cameras: <b>WS-PSNR {:.2} dB</b> uncorrected, <b>{:.2} dB</b> corrected. Colour difference between the two sides of the seams (CIEDE2000 of the sides' mean colours): <b>{:.2}</b> uncorrected, <b>{:.2}</b> corrected, {:.2} with ideal cameras (what the scene itself differs across the seams).</p><div class=\"grid2\">",
+            self.flats,
+            self.exposure,
+            self.ws_before,
+            self.ws_after,
+            self.seam_before,
+            self.seam_after,
+            self.seam_ideal
+        );
+        for (src, cap) in [
+            (
+                "photometric/before.png",
+                "Uncorrected: every cell its own brightness, colour and fall-off",
+            ),
+            (
+                "photometric/after.png",
+                "Corrected with the calibrated models",
+            ),
+            (
+                "photometric/ideal.png",
+                "The same scene recorded by ideal cameras",
+            ),
+        ] {
+            h.push_str(&crate::cmd_demo::figure(src, cap));
+        }
+        h.push_str("</div><table><tr><th>camera</th><th>simulated (response; red, green, blue gains; fall-off)</th><th>calibrated</th></tr>");
+        for (n, t, f) in &self.cameras {
+            h.push_str(&format!("<tr><td>{n}</td><td>{t}</td><td>{f}</td></tr>"));
+        }
+        h.push_str(&format!(
+            "</table><p>Auto-exposure: each camera's exposure swinging ±20 % over 60 frames on its own, {} frames followed from the twelve seams with no calibration frames for it (<code>--track-exposure</code>): after 10 frames every camera's gain within <b>{:.2} %</b> of the truth (relative to the cameras' geometric mean, which the seams cannot see); seam colour difference {:.2} tracked against {:.2} with the static calibration alone.</p>",
+            self.tracking_frames,
+            self.tracking_worst_pct,
+            self.tracking_seam_tracked,
+            self.tracking_seam_untracked
+        ));
+        h
+    }
+}
