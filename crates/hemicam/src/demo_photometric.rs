@@ -36,16 +36,18 @@ pub struct PhotometricDemo {
     pub tracking_seam_untracked: f64,
 }
 
-/// A model in comparable terms: the response, each channel's gain (exposure × white
-/// balance) and the fall-off 15° and 25° off axis.
+/// A model in comparable terms (a measured response fixes f⁻¹ and the gains only
+/// together): the response, the light at the lens that code 128 stands for in each
+/// channel, f⁻¹(128) / gain, and the fall-off 15° and 25° off axis.
 fn describe(p: &hemicam_core::photometric::Photometric) -> String {
     let at = |deg: f64| p.vignetting.factor(deg.to_radians().tan().powi(2));
+    let mid = |ch: usize| p.response.decode(128.0 / 255.0) / p.gain(ch);
     format!(
-        "{}; gains {:.3} {:.3} {:.3}; fall-off {:.3} at 15°, {:.3} at 25°",
+        "{}; code 128 = {:.4} {:.4} {:.4}; fall-off {:.3} at 15°, {:.3} at 25°",
         p.response.describe(),
-        p.gain(0),
-        p.gain(1),
-        p.gain(2),
+        mid(0),
+        mid(1),
+        mid(2),
         at(15.0),
         at(25.0)
     )
@@ -320,7 +322,7 @@ impl PhotometricDemo {
         ] {
             h.push_str(&crate::cmd_demo::figure(src, cap));
         }
-        h.push_str("</div><table><tr><th>camera</th><th>simulated (response; red, green, blue gains; fall-off)</th><th>calibrated</th></tr>");
+        h.push_str("</div><table><tr><th>camera</th><th>simulated (response; the light code 128 stands for in red, green, blue; fall-off)</th><th>calibrated</th></tr>");
         for (n, t, f) in &self.cameras {
             h.push_str(&format!("<tr><td>{n}</td><td>{t}</td><td>{f}</td></tr>"));
         }

@@ -28,12 +28,30 @@ fn flats_calibrate_mismatched_cameras() {
     let d = dir.path();
     ok(&hemicam(&["rig", "--out", "rig.toml"], d));
     let jitter = ["--photometric-jitter", "--seed", "4"];
-    simulate(d, &[&jitter[..], &["--scene", "builtin:uniform", "--out", "flat"]].concat());
-    for t in ["0.0009765625", "0.00390625", "0.015625", "0.0625", "0.25", "2"] {
+    simulate(
+        d,
+        &[
+            &jitter[..],
+            &["--scene", "builtin:uniform", "--out", "flat"],
+        ]
+        .concat(),
+    );
+    for t in [
+        "0.0009765625",
+        "0.00390625",
+        "0.015625",
+        "0.0625",
+        "0.25",
+        "2",
+    ] {
         let out = format!("series/{t}");
         simulate(
             d,
-            &[&jitter[..], &["--scene", "builtin:uniform", "--exposure", t, "--out", &out]].concat(),
+            &[
+                &jitter[..],
+                &["--scene", "builtin:uniform", "--exposure", t, "--out", &out],
+            ]
+            .concat(),
         );
     }
     // The truth the simulator used, and what calibration finds.
@@ -64,19 +82,40 @@ fn flats_calibrate_mismatched_cameras() {
     assert_eq!(v["cameras"].as_array().unwrap().len(), 7);
     for (t, c) in truth.cameras.iter().zip(&cal.cameras) {
         assert_eq!(c.photometric.response.describe(), "table");
+        // The light at the lens that a code stands for, f⁻¹(Z) / gain (a measured
+        // response fixes f⁻¹ and the gains only together).
         for ch in 0..3 {
-            let (gt, gc) = (t.photometric.gain(ch), c.photometric.gain(ch));
-            assert!((gc / gt - 1.0).abs() < 0.03, "{}: gain {gc} vs {gt}", t.name);
+            for z in [40.0, 128.0, 220.0] {
+                let light = |p: &hemicam_core::photometric::Photometric| {
+                    p.response.decode(z / 255.0) / p.gain(ch)
+                };
+                let (lt, lc) = (light(&t.photometric), light(&c.photometric));
+                assert!(
+                    (lc / lt - 1.0).abs() < 0.03,
+                    "{}: code {z} channel {ch} reads {lc}, truth {lt}",
+                    t.name
+                );
+            }
         }
     }
     // A frame of the same flat field stitched with the calibrated rig is flat: the
     // cells agree.
     ok(&hemicam(
-        &["stitch", "--rig", "calibrated.toml", "--frames", "flat", "--out", "flat.png"],
+        &[
+            "stitch",
+            "--rig",
+            "calibrated.toml",
+            "--frames",
+            "flat",
+            "--out",
+            "flat.png",
+        ],
         d,
     ));
     ok(&hemicam(
-        &["stitch", "--rig", "rig.toml", "--frames", "flat", "--out", "raw.png"],
+        &[
+            "stitch", "--rig", "rig.toml", "--frames", "flat", "--out", "raw.png",
+        ],
         d,
     ));
     let spread = |name: &str| {
@@ -91,11 +130,23 @@ fn flats_calibrate_mismatched_cameras() {
         (vals.iter().map(|v| (v - mean).powi(2)).sum::<f64>() / vals.len() as f64).sqrt()
     };
     let (raw, flat) = (spread("raw.png"), spread("flat.png"));
-    assert!(flat < 1.5 && flat < raw / 4.0, "flat field spread {flat} codes calibrated, {raw} raw");
+    assert!(
+        flat < 1.5 && flat < raw / 4.0,
+        "flat field spread {flat} codes calibrated, {raw} raw"
+    );
 
     fails(
         &hemicam(
-            &["calibrate", "photometric", "--rig", "rig.toml", "--flat", "nowhere", "--out", "x.toml"],
+            &[
+                "calibrate",
+                "photometric",
+                "--rig",
+                "rig.toml",
+                "--flat",
+                "nowhere",
+                "--out",
+                "x.toml",
+            ],
             d,
         ),
         &["nowhere"],
@@ -104,8 +155,16 @@ fn flats_calibrate_mismatched_cameras() {
     fails(
         &hemicam(
             &[
-                "calibrate", "photometric", "--rig", "rig.toml", "--flat", "flat", "--exposures",
-                "bad-series", "--out", "x.toml",
+                "calibrate",
+                "photometric",
+                "--rig",
+                "rig.toml",
+                "--flat",
+                "flat",
+                "--exposures",
+                "bad-series",
+                "--out",
+                "x.toml",
             ],
             d,
         ),
@@ -114,8 +173,16 @@ fn flats_calibrate_mismatched_cameras() {
     fails(
         &hemicam(
             &[
-                "calibrate", "photometric", "--rig", "rig.toml", "--flat", "flat",
-                "--flat-radiance", "nan", "--out", "x.toml",
+                "calibrate",
+                "photometric",
+                "--rig",
+                "rig.toml",
+                "--flat",
+                "flat",
+                "--flat-radiance",
+                "nan",
+                "--out",
+                "x.toml",
             ],
             d,
         ),
@@ -130,15 +197,29 @@ fn simulate_refuses_bad_photometric_flags() {
     let d = dir.path();
     ok(&hemicam(&["rig", "--out", "rig.toml"], d));
     let run = |extra: &[&str]| {
-        let mut args = vec!["simulate", "--rig", "rig.toml", "--out", "o", "--samples", "1"];
+        let mut args = vec![
+            "simulate",
+            "--rig",
+            "rig.toml",
+            "--out",
+            "o",
+            "--samples",
+            "1",
+        ];
         args.extend_from_slice(extra);
         hemicam(&args, d)
     };
     fails(&run(&["--response", "log"]), &["--response log"]);
-    fails(&run(&["--response", "gamma:nan"]), &["--response gamma:nan"]);
+    fails(
+        &run(&["--response", "gamma:nan"]),
+        &["--response gamma:nan"],
+    );
     fails(&run(&["--response", "curve:2,0,0"]), &["not increasing"]);
     fails(&run(&["--auto-exposure", "0.2"]), &["--frames"]);
-    fails(&run(&["--auto-exposure", "inf", "--frames", "2"]), &["--auto-exposure"]);
+    fails(
+        &run(&["--auto-exposure", "inf", "--frames", "2"]),
+        &["--auto-exposure"],
+    );
     assert!(!d.join("o").exists());
 }
 
@@ -150,18 +231,29 @@ fn auto_exposure_sequences_record_their_factors() {
     simulate(
         d,
         &[
-            "--scene", "builtin:uniform", "--frames", "3", "--auto-exposure", "0.2", "--cameras",
-            "0,1", "--out", "seq",
+            "--scene",
+            "builtin:uniform",
+            "--frames",
+            "3",
+            "--auto-exposure",
+            "0.2",
+            "--cameras",
+            "0,1",
+            "--out",
+            "seq",
         ],
     );
     let v: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(d.join("seq/exposures.json")).unwrap()).unwrap();
+        serde_json::from_str(&std::fs::read_to_string(d.join("seq/exposures.json")).unwrap())
+            .unwrap();
     let f = v["factors"].as_array().unwrap();
     assert_eq!(f.len(), 3);
     // Brighter frames where the factor is larger (cam1 sees the flat field via its
     // mirror, with no fall-off).
     let level = |frame: usize| {
-        let img = image::open(d.join(format!("seq/cam1/{frame:06}.png"))).unwrap().to_rgb8();
+        let img = image::open(d.join(format!("seq/cam1/{frame:06}.png")))
+            .unwrap()
+            .to_rgb8();
         img.get_pixel(320, 240)[1]
     };
     let (f0, f2) = (f[0][1].as_f64().unwrap(), f[2][1].as_f64().unwrap());
