@@ -15,6 +15,9 @@
 
 use hemicam_core::image::{linear_from_srgb8_table, srgb8_from_linear, Image};
 
+/// The largest window side a compensator takes.
+pub const MAX_WINDOW: u32 = 15;
+
 /// How to compensate.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct MixingSettings {

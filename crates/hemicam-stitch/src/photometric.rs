@@ -50,6 +50,8 @@ pub struct CameraCorrection {
     m: Vec<f32>,
     /// The tracked gains on top of the model's (1 until tracked).
     gains: [f64; 3],
+    /// Runs of pixels (first index, length) to correct; `None`: all.
+    spans: Option<Vec<(u32, u32)>>,
 }
 
 impl CameraCorrection {
@@ -85,6 +87,7 @@ impl CameraCorrection {
             inv_v,
             m,
             gains: [1.0; 3],
+            spans: None,
         };
         c.set_gains([1.0; 3]);
         c
@@ -122,26 +125,77 @@ impl CameraCorrection {
     pub fn apply_rgb8(&self, frame: &mut [u8]) {
         let n = (self.width * self.height) as usize;
         let frame = &mut frame[..3 * n];
-        if self.m.is_empty() {
-            for px in frame.chunks_exact_mut(3) {
+        let all = [(0u32, n as u32)];
+        let spans: &[(u32, u32)] = self.spans.as_deref().unwrap_or(&all);
+        for &(start, len) in spans {
+            let (a, b) = (start as usize, (start + len) as usize);
+            let vals = &mut frame[3 * a..3 * b];
+            if self.m.is_empty() {
+                for px in vals.chunks_exact_mut(3) {
+                    for (ch, v) in px.iter_mut().enumerate() {
+                        *v = self.bytes[ch][*v as usize];
+                    }
+                }
+                continue;
+            }
+            for ((px, &m), &inv_v) in vals
+                .chunks_exact_mut(3)
+                .zip(&self.m[a..b])
+                .zip(&self.inv_v[a..b])
+            {
                 for (ch, v) in px.iter_mut().enumerate() {
-                    *v = self.bytes[ch][*v as usize];
+                    let z = *v as usize;
+                    // The power segment's formula; below its start (x / V under the
+                    // curve's knee, the same test: the formula is increasing) the
+                    // linear segment's.
+                    let mut o = self.pow[ch][z] * m - K;
+                    if o < LINEAR_END {
+                        o = self.lin[ch][z] * inv_v;
+                    }
+                    *v = (o.min(255.0) + 0.5) as u8;
                 }
             }
-            return;
         }
-        for ((px, &m), &inv_v) in frame.chunks_exact_mut(3).zip(&self.m).zip(&self.inv_v) {
-            for (ch, v) in px.iter_mut().enumerate() {
-                let z = *v as usize;
-                let l = self.lin[ch][z] * inv_v;
-                let o = if l < LINEAR_END {
-                    l
-                } else {
-                    self.pow[ch][z] * m - K
-                };
-                *v = (o.min(255.0) + 0.5) as u8;
+    }
+
+    /// Corrects only the pixels where `needed` is true (and their row neighbours up to
+    /// `radius` px, e.g. a compensation window's): the pixels the remap and the mixing
+    /// compensation read ([`crate::RemapTable::source_usage`]). The others are left as
+    /// recorded.
+    ///
+    /// # Panics
+    /// If `needed` is not one flag per pixel.
+    pub fn restrict_to(&mut self, needed: &[bool], radius: u32) {
+        let (w, h) = (self.width as usize, self.height as usize);
+        assert_eq!(needed.len(), w * h, "one flag per pixel");
+        let r = radius as usize;
+        let mut wanted = vec![false; w * h];
+        for y in 0..h {
+            for x in 0..w {
+                if needed[y * w + x] {
+                    for yy in y.saturating_sub(r)..(y + r + 1).min(h) {
+                        let row = &mut wanted[yy * w..(yy + 1) * w];
+                        row[x.saturating_sub(r)..(x + r + 1).min(w)].fill(true);
+                    }
+                }
             }
         }
+        let mut spans = Vec::new();
+        for y in 0..h {
+            let mut x = 0;
+            while x < w {
+                if wanted[y * w + x] {
+                    let start = x;
+                    while x < w && wanted[y * w + x] {
+                        x += 1;
+                    }
+                    spans.push(((y * w + start) as u32, (x - start) as u32));
+                } else {
+                    x += 1;
+                }
+            }
+        }
+        self.spans = Some(spans);
     }
 
     /// The oracle: the exact model in `f64`, sRGB code of f⁻¹(Z) / (g_c · V(p)).
@@ -186,6 +240,16 @@ impl Correction {
             .iter()
             .any(Option::is_some)
             .then_some(Correction { cameras })
+    }
+
+    /// Restricts every camera's correction to the pixels a table (and the mixing
+    /// compensation's windows, `radius` px around them) reads.
+    pub fn restrict_to(&mut self, table: &crate::RemapTable, radius: u32) {
+        for (c, used) in self.cameras.iter_mut().zip(table.source_usage()) {
+            if let Some(c) = c {
+                c.restrict_to(&used, radius);
+            }
+        }
     }
 
     /// A correction for every camera, ideal ones included (as exposure tracking needs:

@@ -32,16 +32,30 @@ impl Stitcher {
         }
     }
 
-    /// The rig's photometric correction (`None`: every camera ideal).
+    /// The rig's photometric correction (`None`: every camera ideal), restricted to the
+    /// pixels the table and the compensation read.
     pub fn with_photometric(mut self, correction: Option<Correction>) -> Self {
-        self.photometric = correction;
+        self.photometric = correction.map(|mut c| {
+            c.restrict_to(&self.table, self.window_radius());
+            c
+        });
         self
+    }
+
+    /// How far around a pixel the mixing compensation reads (0 when off).
+    fn window_radius(&self) -> u32 {
+        if self.compensators.is_empty() {
+            0
+        } else {
+            crate::mixing::MAX_WINDOW / 2
+        }
     }
 
     /// Tracks each camera's exposure and white balance from the seams of every stitched
     /// frame and corrects the next frames by it (needs a photometric correction of
     /// every camera, [`Correction::every_camera`]).
-    pub fn with_tracker(mut self, tracker: ExposureTracker, correction: Correction) -> Self {
+    pub fn with_tracker(mut self, tracker: ExposureTracker, mut correction: Correction) -> Self {
+        correction.restrict_to(&self.table, self.window_radius());
         self.tracker = Some(tracker);
         self.photometric = Some(correction);
         self

@@ -244,10 +244,11 @@ fn bench_stitch(
     let mut work: Vec<Vec<u8>> = inputs.clone();
     let mut scratch: Vec<Scratch> = vec![Scratch::default(); comps.len()];
     let correction = photometric.then(|| {
-        hemicam_stitch::photometric::Correction::every_camera(&hemicam_sim::photometric::jitter(
-            &rig,
-            &hemicam_sim::photometric::Jitter::default(),
-        ))
+        let mut c = hemicam_stitch::photometric::Correction::every_camera(
+            &hemicam_sim::photometric::jitter(&rig, &hemicam_sim::photometric::Jitter::default()),
+        );
+        c.restrict_to(&table, if mixing { hemicam_stitch::mixing::MAX_WINDOW / 2 } else { 0 });
+        c
     });
     let (mut photometric_s, mut best_photometric) = (0.0, f64::INFINITY);
     // Per frame: fresh decoded frames (a copy stands in for decoding, untimed, done
@@ -336,7 +337,7 @@ fn bench_stitch(
         return print_json(
             &json!({"projection": "equirect", "width": w, "height": h, "frames_per_s": fps, "mixing": mixing, "threads": threads,
                 "photometric": photometric, "photometric_ms": per_frame_ms(photometric_s), "best_photometric_ms": if photometric { 1e3 * best_photometric } else { 0.0 },
-                "compensation_ms": per_frame_ms(compensation_s), "remap_ms": per_frame_ms(stitch_s - compensation_s),
+                "compensation_ms": per_frame_ms(compensation_s), "remap_ms": per_frame_ms(stitch_s - compensation_s - photometric_s),
                 "kernel": kernel.name(), "best_compensation_ms": 1e3 * best_compensation, "best_remap_ms": 1e3 * best_remap,
                 "best_frame_ms": 1e3 * best_frame}),
         );
@@ -348,7 +349,7 @@ fn bench_stitch(
         100.0 * table.interpolated_fraction(),
         per_frame_ms(photometric_s),
         per_frame_ms(compensation_s),
-        per_frame_ms(stitch_s - compensation_s),
+        per_frame_ms(stitch_s - compensation_s - photometric_s),
         kernel.name(),
         1e3 * best_compensation,
         1e3 * best_remap,

@@ -340,8 +340,11 @@ pub fn compensators(
     if mixing == Mixing::Off {
         return Ok(Vec::new());
     }
-    if window.is_multiple_of(2) || window > 15 {
-        bail!("--window {window}: must be odd and at most 15");
+    if window.is_multiple_of(2) || window > hemicam_stitch::mixing::MAX_WINDOW {
+        bail!(
+            "--window {window}: must be odd and at most {}",
+            hemicam_stitch::mixing::MAX_WINDOW
+        );
     }
     let settings = hemicam_stitch::mixing::MixingSettings {
         window,
