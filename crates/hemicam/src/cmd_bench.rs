@@ -247,7 +247,14 @@ fn bench_stitch(
         let mut c = hemicam_stitch::photometric::Correction::every_camera(
             &hemicam_sim::photometric::jitter(&rig, &hemicam_sim::photometric::Jitter::default()),
         );
-        c.restrict_to(&table, if mixing { hemicam_stitch::mixing::MAX_WINDOW / 2 } else { 0 });
+        c.restrict_to(
+            &table,
+            if mixing {
+                hemicam_stitch::mixing::MAX_WINDOW / 2
+            } else {
+                0
+            },
+        );
         c
     });
     let (mut photometric_s, mut best_photometric) = (0.0, f64::INFINITY);

@@ -53,6 +53,7 @@ fn quick_demo_writes_a_complete_report_whose_figures_follow_the_inputs() {
         "Panoramas",
         "uniformly",
         "Live video",
+        "Photometry",
         "Timings",
     ] {
         assert!(html.contains(section), "no {section} section");
@@ -78,6 +79,27 @@ fn quick_demo_writes_a_complete_report_whose_figures_follow_the_inputs() {
     assert_eq!(f0.width() as u64, v["width"].as_u64().unwrap());
     let moved = pixels_differing(&f0, &f29, 60);
     assert!(moved > 100, "the live frames do not change: {moved}");
+    // The mismatched cameras: calibrated from flats, their panorama matches the ideal
+    // cameras' far better than uncorrected, and the seams agree.
+    let p = &a["photometric"];
+    let (before, after) = (
+        p["ws_psnr_db_uncorrected"].as_f64().unwrap(),
+        p["ws_psnr_db_corrected"].as_f64().unwrap(),
+    );
+    assert!(
+        after > 45.0 && after > before + 15.0,
+        "{before} → {after} dB"
+    );
+    assert!(
+        p["seam_delta_e_corrected"].as_f64().unwrap()
+            < p["seam_delta_e_uncorrected"].as_f64().unwrap()
+    );
+    assert!(
+        p["auto_exposure"]["worst_gain_error_pct_after_10_frames"]
+            .as_f64()
+            .unwrap()
+            < 2.0
+    );
     // …and follow the inputs: a larger misplacement changes the placement figures and
     // the stitched panorama's.
     ok(&hemicam(
@@ -98,6 +120,7 @@ fn quick_demo_writes_a_complete_report_whose_figures_follow_the_inputs() {
         ("placement", "before_mm_max"),
         ("placement", "after_mm_max"),
         ("panorama", "ws_psnr_db_mixing_off"),
+        ("photometric", "ws_psnr_db_uncorrected"),
     ] {
         let (x, y) = (
             a[section][key].as_f64().unwrap(),

@@ -105,6 +105,7 @@ fn serve_api_streams_the_live_panorama() {
     let stats: serde_json::Value = serde_json::from_slice(&stats).unwrap();
     assert!(stats["frames"].as_u64().unwrap() > 10, "{stats}");
     assert!(stats["frames_per_s"].as_f64().unwrap() > 1.0, "{stats}");
+    assert!(stats["exposure_gains"].is_null(), "not tracking: {stats}");
     drop(r);
 
     // Only its own assets and the API; GET only.
@@ -199,4 +200,56 @@ fn stitch_video_streams_frame_folders_to_the_live_server() {
     let (status, head, jpeg) = http(server.addr, "GET", "/api/frame.jpg?after=5", None);
     assert_eq!(status, 200, "{head}");
     assert_eq!(decode(&jpeg).width(), 800);
+}
+
+#[test]
+fn serve_tracks_exposure_and_reports_the_gains() {
+    let d = tempfile::tempdir().unwrap();
+    // A rig whose cameras disagree (the simulator records the models it rendered).
+    ok(&hemicam(&["rig", "--out", "rig.toml"], d.path()));
+    ok(&hemicam(
+        &[
+            "simulate",
+            "--rig",
+            "rig.toml",
+            "--photometric-jitter",
+            "--seed",
+            "5",
+            "--cameras",
+            "0",
+            "--samples",
+            "1",
+            "--pinhole",
+            "--no-truth",
+            "--out",
+            "j",
+        ],
+        d.path(),
+    ));
+    let server = serve(
+        &[
+            "--rig",
+            "j/rig-actual.toml",
+            "--track-exposure",
+            "--stream-width",
+            "512",
+        ],
+        d.path(),
+    );
+    // Wait for a dozen frames, then read the gains: the live simulator renders the
+    // rig's own models, which the stitcher undoes, so what is left to track is ~1.
+    let (_, head, _) = http(server.addr, "GET", "/api/frame.jpg?after=12", None);
+    assert!(head.contains("200"), "{head}");
+    let (_, _, stats) = http(server.addr, "GET", "/api/stats", None);
+    let stats: serde_json::Value = serde_json::from_slice(&stats).unwrap();
+    let gains = stats["exposure_gains"]
+        .as_array()
+        .unwrap_or_else(|| panic!("{stats}"));
+    assert_eq!(gains.len(), 7);
+    for g in gains {
+        for c in g.as_array().unwrap() {
+            let c = c.as_f64().unwrap();
+            assert!((c - 1.0).abs() < 0.03, "{stats}");
+        }
+    }
 }
