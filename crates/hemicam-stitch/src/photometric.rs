@@ -18,6 +18,14 @@
 use hemicam_core::photometric::Photometric;
 use hemicam_core::rig::{Camera, Rig};
 
+use crate::remap::Kernel;
+
+/// The fixed-point unit of the per-pixel fall-off factor V^(−1/2.4) (which lies in
+/// 1…4 for fall-offs down to 3 %).
+const M_ONE: u32 = 1 << 14;
+/// Its inverse.
+const M_UNIT: f32 = 1.0 / M_ONE as f32;
+
 /// The offset of the sRGB curve's power segment, in 8-bit codes.
 const K: f32 = 0.055 * 255.0;
 /// The sRGB code where the linear segment ends.
@@ -29,6 +37,89 @@ fn srgb_code_unclamped(x: f64) -> f64 {
         255.0 * 12.92 * x.max(0.0)
     } else {
         255.0 * (1.055 * x.powf(1.0 / 2.4) - 0.055)
+    }
+}
+
+/// The SIMD loops: the same arithmetic as [`CameraCorrection::vignetted_scalar`] in
+/// the same order (separate multiply and subtract, no fused multiply-add), so the same
+/// bytes.
+#[cfg(target_arch = "x86_64")]
+mod simd {
+    use super::{K, LINEAR_END, M_UNIT};
+    use std::arch::x86_64::*;
+
+    /// Corrects whole groups of eight pixels of one span; returns how many pixels it did
+    /// (the rest, fewer than eight, are the caller's).
+    ///
+    /// # Safety
+    /// AVX2 must be available; `vals` holds three values per pixel of `m` and `inv_v`
+    /// (the same length).
+    #[target_feature(enable = "avx2")]
+    pub(super) unsafe fn vignetted_avx2(
+        lin: &[[f32; 256]; 3],
+        pow: &[[f32; 256]; 3],
+        vals: &mut [u8],
+        m: &[u16],
+        inv_v: &[f32],
+    ) -> usize {
+        let groups = m.len().min(inv_v.len()).min(vals.len() / 3) / 8;
+        // The 24 values of eight pixels as three vectors of eight: value j is channel
+        // j mod 3 of pixel j / 3.
+        let chan = [
+            _mm256_setr_epi32(0, 256, 512, 0, 256, 512, 0, 256),
+            _mm256_setr_epi32(512, 0, 256, 512, 0, 256, 512, 0),
+            _mm256_setr_epi32(256, 512, 0, 256, 512, 0, 256, 512),
+        ];
+        let spread = [
+            _mm256_setr_epi32(0, 0, 0, 1, 1, 1, 2, 2),
+            _mm256_setr_epi32(2, 3, 3, 3, 4, 4, 4, 5),
+            _mm256_setr_epi32(5, 5, 6, 6, 6, 7, 7, 7),
+        ];
+        // The low byte of each 32-bit lane, gathered into the low 8 bytes.
+        let low_bytes = _mm256_setr_epi8(
+            0, 4, 8, 12, -1, -1, -1, -1, -1, -1, -1, -1, -1, -1, -1, -1, 0, 4, 8, 12, -1, -1, -1,
+            -1, -1, -1, -1, -1, -1, -1, -1, -1,
+        );
+        let join = _mm256_setr_epi32(0, 4, 1, 1, 1, 1, 1, 1);
+        let unit = _mm256_set1_ps(M_UNIT);
+        let (k, knee, top, half, zero) = (
+            _mm256_set1_ps(K),
+            _mm256_set1_ps(LINEAR_END),
+            _mm256_set1_ps(255.0),
+            _mm256_set1_ps(0.5),
+            _mm256_setzero_ps(),
+        );
+        let (lin, pow) = (lin.as_ptr() as *const f32, pow.as_ptr() as *const f32);
+        for g in 0..groups {
+            // SAFETY (whole body): group g's 24 values and 8 factors lie inside the
+            // slices (groups is bounded by all three lengths); the table indices are
+            // channel·256 + a byte, inside the 3 × 256 tables.
+            unsafe {
+                let p = vals.as_mut_ptr().add(24 * g);
+                let mi =
+                    _mm256_cvtepu16_epi32(_mm_loadu_si128(m.as_ptr().add(8 * g) as *const __m128i));
+                let mv = _mm256_mul_ps(_mm256_cvtepi32_ps(mi), unit);
+                for (q, (c, s)) in chan.iter().zip(&spread).enumerate() {
+                    let z = _mm256_cvtepu8_epi32(_mm_loadl_epi64(p.add(8 * q) as *const __m128i));
+                    let idx = _mm256_add_epi32(z, *c);
+                    let mq = _mm256_permutevar8x32_ps(mv, *s);
+                    let mut o =
+                        _mm256_sub_ps(_mm256_mul_ps(_mm256_i32gather_ps::<4>(pow, idx), mq), k);
+                    let dark = _mm256_cmp_ps::<_CMP_LT_OQ>(o, knee);
+                    if _mm256_movemask_ps(dark) != 0 {
+                        let iv = _mm256_loadu_ps(inv_v.as_ptr().add(8 * g));
+                        let iq = _mm256_permutevar8x32_ps(iv, *s);
+                        let l = _mm256_mul_ps(_mm256_i32gather_ps::<4>(lin, idx), iq);
+                        o = _mm256_blendv_ps(o, l, dark);
+                    }
+                    let o = _mm256_add_ps(_mm256_min_ps(_mm256_max_ps(o, zero), top), half);
+                    let bytes = _mm256_shuffle_epi8(_mm256_cvttps_epi32(o), low_bytes);
+                    let packed = _mm256_permutevar8x32_epi32(bytes, join);
+                    _mm_storel_epi64(p.add(8 * q) as *mut __m128i, _mm256_castsi256_si128(packed));
+                }
+            }
+        }
+        8 * groups
     }
 }
 
@@ -45,9 +136,11 @@ pub struct CameraCorrection {
     pow: [[f32; 256]; 3],
     /// Per channel, the output byte where there is no fall-off.
     bytes: [[u8; 256]; 3],
-    /// Per pixel, 1 / V and V^(−1/2.4); empty without vignetting.
+    /// Per pixel, 1 / V, and V^(−1/2.4) in units of 1 / [`M_ONE`] (half the memory
+    /// to stream per frame: the loop is bound by it); empty without vignetting. 1 / V
+    /// is read only for the darkest values.
     inv_v: Vec<f32>,
-    m: Vec<f32>,
+    m: Vec<u16>,
     /// The tracked gains on top of the model's (1 until tracked).
     gains: [f64; 3],
     /// Runs of pixels (first index, length) to correct; `None`: all.
@@ -72,7 +165,11 @@ impl CameraCorrection {
                 for x in 0..k.width {
                     let v = vignetting_at(cam, x, y);
                     inv_v.push((1.0 / v) as f32);
-                    m.push(v.powf(-1.0 / 2.4) as f32);
+                    m.push(
+                        (v.powf(-1.0 / 2.4) * M_ONE as f64)
+                            .round()
+                            .min(u16::MAX as f64) as u16,
+                    );
                 }
             }
         }
@@ -123,6 +220,18 @@ impl CameraCorrection {
     /// # Panics
     /// If the frame is smaller than the camera's image.
     pub fn apply_rgb8(&self, frame: &mut [u8]) {
+        self.apply_rgb8_kernel(Kernel::best(), frame);
+    }
+
+    /// [`CameraCorrection::apply_rgb8`] with a given inner loop (panics if the CPU lacks
+    /// it): `scalar`, or `avx2` (eight pixels at a time, the tables read by gathers; the
+    /// AVX-512 machines run it too). Every kernel gives the same bytes (tested).
+    pub fn apply_rgb8_kernel(&self, kernel: Kernel, frame: &mut [u8]) {
+        assert!(
+            kernel.is_available(),
+            "this CPU lacks the {} kernel",
+            kernel.name()
+        );
         let n = (self.width * self.height) as usize;
         let frame = &mut frame[..3 * n];
         let all = [(0u32, n as u32)];
@@ -138,22 +247,35 @@ impl CameraCorrection {
                 }
                 continue;
             }
-            for ((px, &m), &inv_v) in vals
-                .chunks_exact_mut(3)
-                .zip(&self.m[a..b])
-                .zip(&self.inv_v[a..b])
-            {
-                for (ch, v) in px.iter_mut().enumerate() {
-                    let z = *v as usize;
-                    // The power segment's formula; below its start (x / V under the
-                    // curve's knee, the same test: the formula is increasing) the
-                    // linear segment's.
-                    let mut o = self.pow[ch][z] * m - K;
-                    if o < LINEAR_END {
-                        o = self.lin[ch][z] * inv_v;
-                    }
-                    *v = (o.min(255.0) + 0.5) as u8;
+            let (m, inv_v) = (&self.m[a..b], &self.inv_v[a..b]);
+            let done = match kernel {
+                Kernel::Scalar => 0,
+                #[cfg(target_arch = "x86_64")]
+                // SAFETY: the kernel is available (asserted above); the slices are
+                // one span's values and its pixels' factors, of matching lengths.
+                Kernel::Avx2 | Kernel::Avx512 => unsafe {
+                    simd::vignetted_avx2(&self.lin, &self.pow, vals, m, inv_v)
+                },
+                #[cfg(not(target_arch = "x86_64"))]
+                _ => 0,
+            };
+            self.vignetted_scalar(&mut vals[3 * done..], &m[done..], &inv_v[done..]);
+        }
+    }
+
+    /// The per-value loop with fall-off, pixel by pixel: the oracle of the SIMD loops.
+    fn vignetted_scalar(&self, vals: &mut [u8], m: &[u16], inv_v: &[f32]) {
+        for ((px, &m), &inv_v) in vals.chunks_exact_mut(3).zip(m).zip(inv_v) {
+            let m = m as f32 * M_UNIT;
+            for (ch, v) in px.iter_mut().enumerate() {
+                let z = *v as usize;
+                // The power segment's formula; below its start (x / V under the curve's
+                // knee, the same test: the formula is increasing) the linear segment's.
+                let mut o = self.pow[ch][z] * m - K;
+                if o < LINEAR_END {
+                    o = self.lin[ch][z] * inv_v;
                 }
+                *v = (o.min(255.0) + 0.5) as u8;
             }
         }
     }
@@ -587,6 +709,50 @@ mod tests {
             // And it does correct: a mid-grey at the corner is brightened.
             assert!(got[3 * (n - 1)] != frame[3 * (n - 1)]);
         }
+    }
+
+    #[test]
+    fn every_kernel_gives_the_same_bytes() {
+        let rig = RigSpec::prototype().build().unwrap();
+        let mut cam = rig.cameras[1].clone();
+        cam.photometric = Photometric {
+            response: Response::Gamma(2.4),
+            exposure: 0.83,
+            white_balance: [1.08, 1.0, 0.93],
+            vignetting: Vignetting {
+                cos4: true,
+                poly: [-0.25, 0.08, 0.0],
+            },
+        };
+        let mut c = CameraCorrection::new(&cam).unwrap();
+        c.set_gains([0.97, 1.02, 1.01]);
+        // Spans of every length mod 8, so the SIMD loops' tails are exercised.
+        let n = (cam.intrinsics.width * cam.intrinsics.height) as usize;
+        let needed: Vec<bool> = (0..n).map(|i| (i * 31 / 17) % 11 != 0).collect();
+        c.restrict_to(&needed, 0);
+        let frame: Vec<u8> = (0..3 * n)
+            .map(|i| ((i * 7919 + i / 5) % 256) as u8)
+            .collect();
+        let mut want = frame.clone();
+        c.apply_rgb8_kernel(Kernel::Scalar, &mut want);
+        assert_ne!(want, frame);
+        let mut ran = Vec::new();
+        for kernel in Kernel::available() {
+            let mut got = frame.clone();
+            c.apply_rgb8_kernel(kernel, &mut got);
+            assert!(
+                got == want,
+                "{} differs from the scalar loop",
+                kernel.name()
+            );
+            ran.push(kernel.name());
+        }
+        let skipped: Vec<&str> = Kernel::ALL
+            .iter()
+            .filter(|k| !k.is_available())
+            .map(|k| k.name())
+            .collect();
+        println!("photometric kernels compared: {ran:?}; not on this CPU: {skipped:?}");
     }
 
     #[test]

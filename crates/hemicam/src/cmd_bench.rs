@@ -276,7 +276,7 @@ fn bench_stitch(
         if let Some(c) = &correction {
             work.par_iter_mut().zip(&c.cameras).for_each(|(wk, c)| {
                 if let Some(c) = c {
-                    c.apply_rgb8(wk);
+                    c.apply_rgb8_kernel(kernel, wk);
                 }
             });
         }
