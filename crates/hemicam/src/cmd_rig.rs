@@ -334,6 +334,18 @@ fn rig_summary(rig: &Rig) -> Value {
                     CameraRole::Side { .. } => edge_name(e.side).to_string(),
                 }).collect::<Vec<_>>(),
                 "alpha_map": c.alpha_map,
+                "photometric": (!c.photometric.is_identity()).then(|| {
+                    let m = &c.photometric;
+                    let fall = |deg: f64| m.vignetting.factor(deg.to_radians().tan().powi(2));
+                    json!({
+                        "response": m.response.describe(),
+                        "exposure": m.exposure,
+                        "white_balance": m.white_balance,
+                        "vignetting_cos4": m.vignetting.cos4,
+                        "vignetting_poly": m.vignetting.poly,
+                        "falloff_at_20_deg": fall(20.0),
+                    })
+                }),
             })
         })
         .collect();
@@ -442,5 +454,24 @@ fn show(rig: &Rig, as_json: bool) -> Result<()> {
         );
     }
     println!("virtual cameras (the side cameras reflected in their faces): at O, axes at elevation {:.2}°, azimuths k·{:.1}°", rig.design.tilt_deg, 360.0 / rig.faces() as f64);
+    for c in &rig.cameras {
+        let m = &c.photometric;
+        if m.is_identity() {
+            continue;
+        }
+        println!(
+            "{:<5} photometric: {}, exposure {:.4}, white balance {:.4} {:.4} {:.4}, fall-off {:.3} at 20° off axis",
+            c.name,
+            m.response.describe(),
+            m.exposure,
+            m.white_balance[0],
+            m.white_balance[1],
+            m.white_balance[2],
+            m.vignetting.factor(20f64.to_radians().tan().powi(2))
+        );
+    }
+    if rig.cameras.iter().all(|c| c.photometric.is_identity()) {
+        println!("photometric: every camera the ideal one (sRGB, exposure 1, no fall-off; `calibrate photometric` measures them)");
+    }
     Ok(())
 }

@@ -139,6 +139,27 @@ fn calibrate_rig_recovers_a_perturbed_rig_with_alpha_maps() {
             out,
         ]);
     }
+    // A flat field through the same misplaced rig, its lenses vignetting (cos⁴).
+    run(&[
+        "simulate",
+        "--rig",
+        "ideal.toml",
+        "--scene",
+        "builtin:uniform",
+        "--samples",
+        "16",
+        "--noise",
+        "--vignetting",
+        "--perturb-rot-deg",
+        "0.8",
+        "--perturb-mm",
+        "1.5",
+        "--seed",
+        "31",
+        "--no-truth",
+        "--out",
+        "flat",
+    ]);
     let out = run(&[
         "calibrate",
         "rig",
@@ -150,6 +171,8 @@ fn calibrate_rig_recovers_a_perturbed_rig_with_alpha_maps() {
         "am",
         "--alpha-direct",
         "ad",
+        "--flat",
+        "flat",
         "--out",
         "calibrated.toml",
         "--json",
@@ -170,7 +193,26 @@ fn calibrate_rig_recovers_a_perturbed_rig_with_alpha_maps() {
         assert!(rot < 0.15 && pos < 0.3, "{}: {rot}° {pos} mm", c.name);
         let alpha = c.alpha_map.as_ref().expect("an α map per camera");
         assert!(d.join(alpha).exists(), "{alpha}");
+        // The flat field's truth: sRGB, gains 1, cos⁴.
+        let p = &c.photometric;
+        assert_eq!(p.response, hemicam_core::photometric::Response::Srgb);
+        for ch in 0..3 {
+            assert!(
+                (p.gain(ch) - 1.0).abs() < 0.02,
+                "{}: gain {}",
+                c.name,
+                p.gain(ch)
+            );
+        }
+        let r2 = 20f64.to_radians().tan().powi(2);
+        let (fitted, cos4) = (p.vignetting.factor(r2), 20f64.to_radians().cos().powi(4));
+        assert!(
+            (fitted / cos4 - 1.0).abs() < 0.02,
+            "{}: fall-off {fitted} vs {cos4}",
+            c.name
+        );
     }
+    assert_eq!(v["photometric"].as_array().unwrap().len(), 7);
     // A missing image names the camera's file.
     std::fs::remove_file(d.join("ml/cam3.png")).unwrap();
     let out = hemicam(
