@@ -11,9 +11,9 @@ use hemicam_core::photometric::Response;
 use hemicam_core::rig::Rig;
 use hemicam_core::RigSpec;
 use hemicam_sim::photometric::{auto_exposure, jitter, Jitter};
-use hemicam_sim::render::encode_camera;
+use hemicam_sim::render::record_frames;
 use hemicam_sim::scene::{lobby, Scene};
-use hemicam_sim::{render_camera, RenderSettings, World};
+use hemicam_sim::{RenderSettings, World};
 use hemicam_stitch::photometric::Correction;
 use hemicam_stitch::quality::{seam_delta_e, ws_psnr};
 use hemicam_stitch::{Projection, RemapTable, Stitcher};
@@ -26,19 +26,19 @@ fn env_scene(name: &str) -> Scene {
 
 /// What every camera of `rig` records of `scene` (pinhole), as 8-bit codes.
 fn frames(rig: &Rig, scene: &Scene, samples: u32, exposure: f32) -> Vec<Image<[u8; 3]>> {
-    let world = World::Scene(scene.clone());
     let settings = RenderSettings {
         samples,
         thin_lens: false,
         exposure,
         ..Default::default()
     };
-    (0..rig.cameras.len())
-        .map(|k| {
-            encode_camera(
-                &rig.cameras[k],
-                &render_camera(rig, k, &world, &settings).image,
-            )
+    record_frames(rig, &World::Scene(scene.clone()), &settings)
+        .iter()
+        .zip(&rig.cameras)
+        .map(|(f, c)| Image {
+            width: c.intrinsics.width,
+            height: c.intrinsics.height,
+            data: f.chunks_exact(3).map(|p| [p[0], p[1], p[2]]).collect(),
         })
         .collect()
 }

@@ -97,6 +97,31 @@ impl AutoExposure {
             * (std::f64::consts::TAU * frame as f64 / self.period_frames + phase).sin()
     }
 
+    /// Frame `frame` of a still scene as the rig records it under auto-exposure, from
+    /// each camera's linear render at the base exposure (exposure is a linear gain
+    /// before the response, so that is the render scaled, then encoded): interleaved
+    /// RGB8 per camera.
+    pub fn record(
+        &self,
+        rig: &Rig,
+        linear: &[hemicam_core::image::Image<hemicam_core::image::Rgb>],
+        frame: u64,
+    ) -> Vec<Vec<u8>> {
+        linear
+            .iter()
+            .enumerate()
+            .map(|(k, img)| {
+                let f = self.factor(k, frame) as f32;
+                let scaled = img.map(|c| [c[0] * f, c[1] * f, c[2] * f]);
+                crate::render::encode_camera(&rig.cameras[k], &scaled)
+                    .data
+                    .into_iter()
+                    .flatten()
+                    .collect()
+            })
+            .collect()
+    }
+
     /// The rig as it records frame `frame`: every camera's exposure times its factor.
     pub fn at_frame(&self, rig: &Rig, frame: u64) -> Rig {
         let mut out = rig.clone();

@@ -414,6 +414,21 @@ pub fn encode_camera(cam: &Camera, image: &Image<Rgb>) -> Image<[u8; 3]> {
     })
 }
 
+/// What every camera of `rig` records of `world`: rendered and encoded with its
+/// response, interleaved RGB8 per camera (the frames a stitcher takes).
+pub fn record_frames(rig: &Rig, world: &World, settings: &RenderSettings) -> Vec<Vec<u8>> {
+    (0..rig.cameras.len())
+        .map(|k| {
+            let image = render_camera(rig, k, world, settings).image;
+            encode_camera(&rig.cameras[k], &image)
+                .data
+                .into_iter()
+                .flatten()
+                .collect()
+        })
+        .collect()
+}
+
 /// Exactly what [`render_camera`] records at one pinhole sample per pixel (no vignetting,
 /// no noise), for single pixels: the live simulator re-renders only the pixels a moving
 /// object can reach.

@@ -7,7 +7,6 @@ use std::path::PathBuf;
 use hemicam_core::image::{Image, Rgb};
 use hemicam_core::RigSpec;
 use hemicam_sim::photometric::{jitter, AutoExposure, Jitter};
-use hemicam_sim::render::encode_camera;
 use hemicam_sim::scene::Scene;
 use hemicam_sim::{render_camera, RenderSettings, World};
 use hemicam_stitch::photometric::{Correction, ExposureTracker};
@@ -65,20 +64,7 @@ fn auto_exposure_is_tracked_within_two_percent_after_ten_frames() {
             let factors: Vec<f64> = (0..rig.cameras.len())
                 .map(|k| ae.factor(k, frame))
                 .collect();
-            let frames: Vec<Vec<u8>> = linear
-                .iter()
-                .enumerate()
-                .map(|(k, img)| {
-                    let f = factors[k] as f32;
-                    let scaled = img.map(|c| [c[0] * f, c[1] * f, c[2] * f]);
-                    encode_camera(&rig.cameras[k], &scaled)
-                        .data
-                        .iter()
-                        .flatten()
-                        .copied()
-                        .collect()
-                })
-                .collect();
+            let frames = ae.record(&rig, &linear, frame);
             let mut a = frames.clone();
             stitcher.stitch(&mut a, &mut out);
             let gains = stitcher.tracked_gains().unwrap();

@@ -8,7 +8,7 @@ use hemicam_calib::photometric::{calibrate_camera, Flat, PhotometricSettings};
 use hemicam_core::image::Image;
 use hemicam_core::Rig;
 use hemicam_sim::photometric::{auto_exposure, jitter, AutoExposure, Jitter};
-use hemicam_sim::render::encode_camera;
+use hemicam_sim::render::record_frames;
 use hemicam_sim::scene::Scene;
 use hemicam_sim::{render_camera, RenderSettings, World};
 use hemicam_stitch::photometric::{Correction, ExposureTracker};
@@ -55,7 +55,6 @@ fn describe(p: &hemicam_core::photometric::Photometric) -> String {
 
 /// 8-bit frames of every camera of `rig` looking at `scene` (pinhole).
 fn frames(rig: &Rig, scene: &Scene, samples: u32, exposure: f32, seed: u64) -> Vec<Vec<u8>> {
-    let world = World::Scene(scene.clone());
     let settings = RenderSettings {
         samples,
         seed,
@@ -63,18 +62,7 @@ fn frames(rig: &Rig, scene: &Scene, samples: u32, exposure: f32, seed: u64) -> V
         exposure,
         ..Default::default()
     };
-    (0..rig.cameras.len())
-        .map(|k| {
-            encode_camera(
-                &rig.cameras[k],
-                &render_camera(rig, k, &world, &settings).image,
-            )
-            .data
-            .into_iter()
-            .flatten()
-            .collect()
-        })
-        .collect()
+    record_frames(rig, &World::Scene(scene.clone()), &settings)
 }
 
 fn image(rig: &Rig, k: usize, bytes: &[u8]) -> Image<[u8; 3]> {
@@ -230,19 +218,7 @@ pub fn run(
     let (mut worst, mut seam_t, mut seam_u, mut counted) = (0.0f64, 0.0, 0.0, 0u32);
     for frame in 0..frames_n {
         let factors: Vec<f64> = (0..linear.len()).map(|k| ae.factor(k, frame)).collect();
-        let fr: Vec<Vec<u8>> = linear
-            .iter()
-            .enumerate()
-            .map(|(k, img)| {
-                let f = factors[k] as f32;
-                let scaled = img.map(|c| [c[0] * f, c[1] * f, c[2] * f]);
-                encode_camera(&mismatched.cameras[k], &scaled)
-                    .data
-                    .into_iter()
-                    .flatten()
-                    .collect()
-            })
-            .collect();
+        let fr = ae.record(&mismatched, &linear, frame);
         let o = stitch(&mut tracked, &fr);
         if frame >= 10 {
             let gains = tracked.tracked_gains().unwrap_or_default();
