@@ -116,23 +116,7 @@ fn calibrate_photometric(
     let placed = rig.clone();
     let mut reports = Vec::new();
     for (i, cam) in placed.cameras.iter().enumerate() {
-        let k = cam.intrinsics;
-        let load = |dir: &Path| -> Result<hemicam_core::image::Image<[u8; 3]>> {
-            let path = dir.join(format!("{}.png", cam.name));
-            let img = hemicam_io::images::read_rgb8(&path)?;
-            if (img.width, img.height) != (k.width, k.height) {
-                bail!(
-                    "{}: is {}×{}, but {} is {}×{}",
-                    path.display(),
-                    img.width,
-                    img.height,
-                    cam.name,
-                    k.width,
-                    k.height
-                );
-            }
-            Ok(img)
-        };
+        let load = |dir: &Path| codes_of(&dir.join(format!("{}.png", cam.name)), cam);
         let mut frames = vec![(1.0, load(inputs.flat)?)];
         for (t, dir) in &series {
             frames.push((*t, load(dir)?));
@@ -404,17 +388,13 @@ fn frame_of(
     Ok(img)
 }
 
-/// A frame of a camera as the light that reached its lens: decoded with its response
-/// and divided by its exposure, white balance and fall-off (the identity for the ideal
-/// camera, whose frames are sRGB).
-fn frame_with_model(
+/// A frame of camera `cam` as recorded (8-bit codes), refused unless it is the camera's
+/// size.
+fn codes_of(
     path: &Path,
     cam: &hemicam_core::Camera,
-) -> Result<hemicam_core::image::Image<[f32; 3]>> {
+) -> Result<hemicam_core::image::Image<[u8; 3]>> {
     let k = cam.intrinsics;
-    if cam.photometric.is_identity() {
-        return frame_of(path, &k, &cam.name);
-    }
     let img = hemicam_io::images::read_rgb8(path)?;
     if (img.width, img.height) != (k.width, k.height) {
         bail!(
@@ -427,6 +407,21 @@ fn frame_with_model(
             k.height
         );
     }
+    Ok(img)
+}
+
+/// A frame of a camera as the light that reached its lens: decoded with its response
+/// and divided by its exposure, white balance and fall-off (the identity for the ideal
+/// camera, whose frames are sRGB).
+fn frame_with_model(
+    path: &Path,
+    cam: &hemicam_core::Camera,
+) -> Result<hemicam_core::image::Image<[f32; 3]>> {
+    let k = cam.intrinsics;
+    if cam.photometric.is_identity() {
+        return frame_of(path, &k, &cam.name);
+    }
+    let img = codes_of(path, cam)?;
     let p = &cam.photometric;
     let decode = p.response.decode8_table();
     let mut out = hemicam_core::image::Image::filled(k.width, k.height, [0.0f32; 3]);
