@@ -387,6 +387,13 @@ impl Correction {
     }
 }
 
+/// The darkest output code the tracker reads (the sums over many places average the
+/// coarse steps of dark codes out; darker still is mostly noise).
+const TRACK_MIN_CODE: u8 = 4;
+/// How much a side may change over [`SLOPE_SPAN`] px (relative) and still count as
+/// flat: steeper means an edge between the samples.
+const FLAT_TOLERANCE: f64 = 0.1;
+
 /// The brightest output code the tracker reads: a camera whose exposure runs 50 % over
 /// the ideal one clips at full scale where the panorama shows about this code, and a
 /// clipped value would read as a low gain.
@@ -547,14 +554,14 @@ impl ExposureTracker {
                         for (li, &pi) in l.iter_mut().zip(p) {
                             let v = pano[3 * pi as usize + ch];
                             // Well exposed everywhere.
-                            if !(12..=TRACK_MAX_CODE).contains(&v) {
+                            if !(TRACK_MIN_CODE..=TRACK_MAX_CODE).contains(&v) {
                                 return None;
                             }
                             *li = lin[v as usize] as f64;
                         }
                         // No edge: each side nearly flat.
                         let (sa, sb) = (l[1] - l[0], l[2] - l[3]);
-                        if sa.abs() > 0.1 * l[1] || sb.abs() > 0.1 * l[2] {
+                        if sa.abs() > FLAT_TOLERANCE * l[1] || sb.abs() > FLAT_TOLERANCE * l[2] {
                             return None;
                         }
                         ea[ch] = l[1] + sa * reach;
@@ -599,16 +606,29 @@ impl ExposureTracker {
         let balance_r: Vec<Option<Vec<f64>>> = (0..3)
             .map(|ch| solve_ratios(n, &measured, |i, m| (m.3[ch] / m.4[ch]).ln() - lum[i]))
             .collect();
+        // Cameras with a measured seam this frame.
+        let mut seen = vec![false; n];
+        for m in &measured {
+            seen[m.0] = true;
+            seen[m.1] = true;
+        }
         for k in 0..n {
             // What remains of camera k's exposure after the gains it was corrected with
-            // (its prediction x + v): the measurement is x + v + r.
+            // (its prediction x + v): the measurement is x + v + r. A camera no seam
+            // measured this frame (too dark, clipped, all edges) keeps its estimate and
+            // lets its change per frame die away, so it never drifts on its own.
             let e = &mut self.exposure[k];
+            if !seen[k] {
+                e.v *= 0.5;
+                continue;
+            }
             let innovation = exposure_r.as_ref().map_or(0.0, |r| r[k]);
             let predicted = e.x + e.v;
-            e.x = predicted + self.alpha * innovation;
-            e.v += self.beta * innovation;
+            e.x = (predicted + self.alpha * innovation).clamp(-MAX_LOG_GAIN, MAX_LOG_GAIN);
+            e.v = (e.v + self.beta * innovation).clamp(-MAX_LOG_STEP, MAX_LOG_STEP);
             for (w, r) in self.balance[k].iter_mut().zip(&balance_r) {
-                *w += self.balance_smoothing * r.as_ref().map_or(0.0, |r| r[k]);
+                *w = (*w + self.balance_smoothing * r.as_ref().map_or(0.0, |r| r[k]))
+                    .clamp(-MAX_LOG_GAIN, MAX_LOG_GAIN);
             }
         }
         // Keep the means at zero (the seams fix ratios only).
@@ -628,6 +648,12 @@ impl ExposureTracker {
         self.next_gains()
     }
 }
+
+/// The largest log gain the tracker reaches (a factor of 2 either way: beyond, a
+/// camera is not auto-exposing but broken, and the seams say something else).
+const MAX_LOG_GAIN: f64 = std::f64::consts::LN_2;
+/// The largest change of log exposure per frame it follows (10 %).
+const MAX_LOG_STEP: f64 = 0.1;
 
 /// One seam as measured in a frame: cameras a and b, its weight, and the sides' sums
 /// per channel over the places kept.
@@ -663,9 +689,13 @@ fn solve_ratios(
         atb[a] += w * r;
         atb[b] -= w * r;
     }
-    // The mean constraint: adding 1·1ᵀ (the null space direction) makes it regular.
+    // A faint pull of every camera toward no change makes it regular: it fixes the
+    // common shift the seams cannot see (the means are re-centred afterwards) and
+    // leaves a camera without a measured seam where it is.
     let scale = ata.diagonal().max().max(1.0);
-    ata.add_scalar_mut(scale / n as f64);
+    for i in 0..n {
+        ata[(i, i)] += 1e-3 * scale;
+    }
     ata.lu().solve(&atb).map(|x| x.iter().copied().collect())
 }
 

@@ -325,8 +325,9 @@ pub fn stitcher(
 }
 
 /// How far from a cell boundary exposure tracking compares the two sides (output px):
-/// past the mixing bands of f/2 lenses.
-pub const TRACKER_GAP_PX: u32 = 4;
+/// as near as the remap's last exact pixels allow (farther, the scene itself differs
+/// more across the seam; within f/2 mixing bands the bias is static).
+pub const TRACKER_GAP_PX: u32 = 1;
 
 /// The mixing compensation of every camera (empty when off), from the rig's α maps,
 /// prepared for the pixels `table` reads.
