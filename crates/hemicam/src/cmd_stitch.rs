@@ -30,7 +30,8 @@ enum ProjectionKind {
 #[derive(Args)]
 #[command(allow_negative_numbers = true)]
 pub struct StitchArgs {
-    /// The (calibrated) rig.
+    /// The (calibrated) rig. Its cameras' photometric models (`calibrate photometric`),
+    /// where they are not the ideal camera, are undone before stitching.
     #[arg(long)]
     rig: PathBuf,
     /// Folder with cam0.png … camN.png (one panorama).
