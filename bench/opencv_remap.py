@@ -8,6 +8,8 @@ hemicam's figure with mixing on is printed too.
 
 Usage: python3 bench/opencv_remap.py   (creates bench/.venv with opencv-python-headless)
        FRAMES=300 ROUNDS=5 python3 bench/opencv_remap.py
+       PHOTOMETRIC=on python3 bench/opencv_remap.py   (hemicam also undoes seven mismatched,
+                                                      vignetted cameras' photometry)
 """
 import json
 import os
@@ -53,6 +55,7 @@ def main():
         mapx = np.fromfile(os.path.join(tmp, "mapx.f32"), dtype="<f4").reshape(h, w)
         mapy = np.fromfile(os.path.join(tmp, "mapy.f32"), dtype="<f4").reshape(h, w)
     rounds = int(os.environ.get("ROUNDS", "3"))
+    photometric = os.environ.get("PHOTOMETRIC", "off")
 
     # Like hemicam's benchmark, each frame starts from freshly "decoded" input: a copy,
     # untimed, of the pristine atlas (for cv2.remap it changes little either way).
@@ -74,7 +77,7 @@ def main():
         return frames / total, 1.0 / best
 
     def ours(threads, mixing):
-        r = hemicam("bench", "stitch", "--mixing", mixing, "--threads", str(threads), "--frames", str(frames), "--json")
+        r = hemicam("bench", "stitch", "--mixing", mixing, "--photometric", photometric, "--threads", str(threads), "--frames", str(frames), "--json")
         return r["frames_per_s"], 1e3 / r["best_frame_ms"]
 
     # Rounds of (cv2, hemicam mixing off, hemicam mixing on), interleaved so that a
@@ -88,7 +91,8 @@ def main():
         fastest.append((threads, *[max(r[k][1] for r in runs) for k in range(3)]))
     med = lambda v: v[len(v) // 2]
     span = lambda v: f"{v[0]:.0f}-{v[-1]:.0f}"
-    print(f"7 x 640 x 480 RGB8 -> {w} x {h} equirect, {frames} frames, {rounds} interleaved rounds (median, range), OpenCV {cv2.__version__}")
+    print(f"7 x 640 x 480 RGB8 -> {w} x {h} equirect, {frames} frames, {rounds} interleaved rounds (median, range), OpenCV {cv2.__version__}"
+          + (", hemicam's photometric correction on (seven mismatched, vignetted cameras)" if photometric == "on" else ""))
     print(f"{'threads':>7}  {'cv2.remap':>16}  {'hemicam':>16}  {'ratio':>6}  {'hemicam+mixing':>16}  {'ratio':>6}")
     for threads, cv, off, on in rows:
         print(
