@@ -352,7 +352,7 @@ pub fn calibrate_camera(
             .collect();
         if pts.len() < 16 {
             return Err(CalibError::IllConditioned(format!(
-                "{}: channel {c} is clipped in all but {} blocks: lower the flat's exposure",
+                "{}: channel {c} is clipped (at code 0 or 255) in all but {} blocks: expose the reference flat to read mid-grey",
                 cam.name,
                 pts.len()
             )));
