@@ -430,7 +430,8 @@ fn render_world(
                 cam.name.clone()
             };
             let png = format!("{stem}.png");
-            hemicam_io::images::write_png_rgb8(&out.path(&png)?, &encode_camera(cam, &img.image))?;
+            let recorded = encode_camera(cam, &img.image);
+            hemicam_io::images::write_png_rgb8(&out.path(&png)?, &recorded)?;
             files.push(png);
             if a.exr {
                 let exr = format!("{stem}.exr");
@@ -449,7 +450,9 @@ fn render_world(
                 });
                 hemicam_io::images::write_png_rgb8(&out.path(&preview)?, &grey)?;
                 files.push(preview);
-                first_frame.push(img.image);
+                // The sheet shows what the cameras recorded (their responses included).
+                let lin = hemicam_core::image::linear_from_srgb8_table();
+                first_frame.push(recorded.map(|c| c.map(|v| lin[v as usize])));
             }
         }
         if let (World::Scene(s), false) = (&world_t, a.no_truth) {
