@@ -317,11 +317,8 @@ pub fn calibrate_camera(
     // Per block: r², and per channel the hat-weighted mean of f⁻¹(Z) / t over the flats.
     let mut rows: Vec<(f64, [Option<f64>; 3])> = Vec::new();
     for (bi, &(x, y)) in b.centres.iter().enumerate() {
-        let n = k
-            .normalized_from_pixel(nalgebra::Point2::new(x, y))
-            .unwrap_or_else(|| nalgebra::Vector2::new((x - k.cx) / k.fx, (y - k.cy) / k.fy));
-        let r2 = n.norm_squared();
-        let cos4 = 1.0 / ((1.0 + r2) * (1.0 + r2));
+        let r2 = k.r2_at(x, y);
+        let cos4 = Vignetting::COS4.factor(r2);
         let y: [Option<f64>; 3] = std::array::from_fn(|c| {
             let (mut sw, mut sy) = (0.0, 0.0);
             for (f, z) in flats.iter().zip(&b.codes[bi]) {

@@ -214,8 +214,8 @@ fn without_a_series_the_response_is_kept_and_the_rest_still_fitted() {
         let x = k.width - 1;
         let y = k.height / 2;
         let (va, vc) = (
-            hemicam_stitch::photometric::vignetting_at(a, x, y),
-            hemicam_stitch::photometric::vignetting_at(c, x, y),
+            hemicam_core::photometric::vignetting_at(a, x as f64, y as f64),
+            hemicam_core::photometric::vignetting_at(c, x as f64, y as f64),
         );
         assert!(
             (vc / va - 1.0).abs() < 0.02,

@@ -147,19 +147,21 @@ impl Intrinsics {
         self.dist.undistort(d)
     }
 
-    /// The largest r² (undistorted normalised coordinates) of the image's four corners.
+    /// r² = x² + y² of pixel position (x, y) in undistorted normalised coordinates (the
+    /// radius of vignetting models); where the distortion model has no inverse, of the
+    /// distorted position.
+    pub fn r2_at(&self, x: f64, y: f64) -> f64 {
+        self.normalized_from_pixel(Point2::new(x, y))
+            .unwrap_or_else(|| Vector2::new((x - self.cx) / self.fx, (y - self.cy) / self.fy))
+            .norm_squared()
+    }
+
+    /// The largest r² ([`Intrinsics::r2_at`]) of the image's four corners.
     pub fn corner_r2(&self) -> f64 {
         let (w, h) = (self.width as f64 - 0.5, self.height as f64 - 0.5);
         [(-0.5, -0.5), (w, -0.5), (-0.5, h), (w, h)]
             .iter()
-            .map(|&(x, y)| {
-                let n = self
-                    .normalized_from_pixel(Point2::new(x, y))
-                    .unwrap_or_else(|| {
-                        Vector2::new((x - self.cx) / self.fx, (y - self.cy) / self.fy)
-                    });
-                n.norm_squared()
-            })
+            .map(|&(x, y)| self.r2_at(x, y))
             .fold(0.0, f64::max)
     }
 

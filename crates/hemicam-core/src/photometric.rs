@@ -195,6 +195,12 @@ impl Vignetting {
         poly: [0.0; 3],
     };
 
+    /// The natural cos⁴ fall-off alone.
+    pub const COS4: Vignetting = Vignetting {
+        cos4: true,
+        poly: [0.0; 3],
+    };
+
     /// The factor at r² (undistorted normalised image coordinates).
     #[inline]
     pub fn factor(&self, r2: f64) -> f64 {
@@ -216,11 +222,9 @@ impl Vignetting {
 /// A camera's modelled fall-off at pixel (x, y), at the pixel's undistorted normalised
 /// position.
 pub fn vignetting_at(cam: &Camera, x: f64, y: f64) -> f64 {
-    let k = &cam.intrinsics;
-    let n = k
-        .normalized_from_pixel(nalgebra::Point2::new(x, y))
-        .unwrap_or_else(|| nalgebra::Vector2::new((x - k.cx) / k.fx, (y - k.cy) / k.fy));
-    cam.photometric.vignetting.factor(n.norm_squared())
+    cam.photometric
+        .vignetting
+        .factor(cam.intrinsics.r2_at(x, y))
 }
 
 /// A camera's photometric model (module docs).
@@ -347,10 +351,7 @@ mod tests {
 
     #[test]
     fn cos4_is_the_natural_fall_off() {
-        let v = Vignetting {
-            cos4: true,
-            poly: [0.0; 3],
-        };
+        let v = Vignetting::COS4;
         // 30° off axis: r = tan 30°, cos⁴ 30° = 0.5625.
         let r2 = (30f64.to_radians().tan()).powi(2);
         assert!((v.factor(r2) - 0.5625).abs() < 1e-12);

@@ -15,7 +15,7 @@
 //!
 //! Exposure tracking from the seams lives in [`ExposureTracker`].
 
-use hemicam_core::photometric::Photometric;
+use hemicam_core::photometric::{vignetting_at, Photometric};
 use hemicam_core::rig::{Camera, Rig};
 
 use crate::remap::Kernel;
@@ -163,7 +163,7 @@ impl CameraCorrection {
             m.reserve((k.width * k.height) as usize);
             for y in 0..k.height {
                 for x in 0..k.width {
-                    let v = vignetting_at(cam, x, y);
+                    let v = vignetting_at(cam, x as f64, y as f64);
                     inv_v.push((1.0 / v) as f32);
                     m.push(
                         (v.powf(-1.0 / 2.4) * M_ONE as f64)
@@ -340,11 +340,6 @@ impl CameraCorrection {
             })
             .collect()
     }
-}
-
-/// The model's fall-off at pixel (x, y) of a camera.
-pub fn vignetting_at(cam: &Camera, x: u32, y: u32) -> f64 {
-    hemicam_core::photometric::vignetting_at(cam, x as f64, y as f64)
 }
 
 /// The corrections of a rig's cameras (`None` for ideal ones).

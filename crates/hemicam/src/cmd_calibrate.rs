@@ -131,9 +131,7 @@ fn calibrate_photometric(
         let fit =
             hemicam_calib::photometric::calibrate_camera(&placed, i, &flats, &inputs.settings)?;
         let m = &fit.model;
-        let mut modelled = cam.clone();
-        modelled.photometric = m.clone();
-        let corner = hemicam_stitch::photometric::vignetting_at(&modelled, 0, 0);
+        let corner = m.vignetting.factor(cam.intrinsics.r2_at(0.0, 0.0));
         reports.push(json!({
             "camera": cam.name,
             "response": m.response.describe(),
@@ -427,7 +425,7 @@ fn frame_with_model(
     let mut out = hemicam_core::image::Image::filled(k.width, k.height, [0.0f32; 3]);
     for y in 0..k.height {
         for x in 0..k.width {
-            let v = hemicam_stitch::photometric::vignetting_at(cam, x, y);
+            let v = hemicam_core::photometric::vignetting_at(cam, x as f64, y as f64);
             let c = img.get(x, y);
             out.set(
                 x,
