@@ -267,13 +267,19 @@ impl Photometric {
         self.exposure * self.white_balance[c]
     }
 
-    /// Checks the numbers, naming the field (`exposure`, `white_balance[1]`, …) of the
-    /// first that is wrong; the fall-off must stay positive out to r² = `r2_max` (the
-    /// image's corners).
+    /// Checks the numbers, naming the field as the rig file does (`gamma`, `curve`,
+    /// `inverse`, `exposure`, `white_balance[1]`, …) of the first that is wrong; the
+    /// fall-off must stay positive out to r² = `r2_max` (the image's corners).
     pub fn check(&self, r2_max: f64) -> Result<(), (String, String)> {
-        self.response
-            .check()
-            .map_err(|e| ("response".to_string(), e))?;
+        self.response.check().map_err(|e| {
+            let field = match self.response {
+                Response::Gamma(_) => "gamma",
+                Response::Curve(_) => "curve",
+                Response::Table(_) => "inverse",
+                Response::Linear | Response::Srgb => "response",
+            };
+            (field.to_string(), e)
+        })?;
         if !(self.exposure.is_finite() && self.exposure > 0.0 && self.exposure < 1e6) {
             return Err((
                 "exposure".into(),

@@ -137,7 +137,9 @@ impl PhotometricFile {
         })
     }
 
-    fn model(self, field: &dyn Fn(&str) -> String, r2_max: f64) -> Result<Photometric, RigError> {
+    /// The model as written; its numbers are checked with the rest of the camera by
+    /// [`validate`].
+    fn model(self, field: &dyn Fn(&str) -> String) -> Result<Photometric, RigError> {
         let extra = |name: &str, present: bool| -> Result<(), RigError> {
             if present {
                 Err(invalid(
@@ -174,7 +176,7 @@ impl PhotometricFile {
                 ))
             }
         };
-        let p = Photometric {
+        Ok(Photometric {
             response,
             exposure: self.exposure,
             white_balance: self.white_balance,
@@ -182,20 +184,7 @@ impl PhotometricFile {
                 cos4: self.vignetting_cos4,
                 poly: self.vignetting_poly,
             },
-        };
-        p.check(r2_max).map_err(|(f, why)| {
-            let name = match f.as_str() {
-                "response" => match &p.response {
-                    Response::Gamma(_) => "gamma",
-                    Response::Curve(_) => "curve",
-                    Response::Table(_) => "inverse",
-                    _ => "response",
-                },
-                other => other,
-            };
-            invalid(field(&format!("photometric.{name}")), why)
-        })?;
-        Ok(p)
+        })
     }
 }
 
@@ -294,25 +283,7 @@ pub fn rig_from_toml(text: &str) -> Result<Rig, RigError> {
                     format!("needs format = {FORMAT:?} ({FORMAT_V1:?} has no photometric models)"),
                 ))
             }
-            Some(p) => {
-                let k = Intrinsics {
-                    width: c.width,
-                    height: c.height,
-                    fx: c.fx,
-                    fy: c.fy,
-                    cx: c.cx,
-                    cy: c.cy,
-                    dist: Distortion::from_array(c.dist),
-                };
-                // The fall-off is checked out to the corners (once the intrinsics are
-                // known to be sane: validation refuses them otherwise).
-                let r2 = if k.fx > 0.0 && k.fy > 0.0 && k.fx.is_finite() && k.fy.is_finite() {
-                    k.corner_r2()
-                } else {
-                    1.0
-                };
-                p.model(&field, r2)?
-            }
+            Some(p) => p.model(&field)?,
         };
         cameras.push(Camera {
             name: c.name,
