@@ -62,10 +62,7 @@ const SERIES: [f64; 12] = [
 /// The ideal geometry with every camera's photometric model calibrated from flats of
 /// `actual`.
 fn calibrated(ideal: &Rig, actual: &Rig, series: &[f64]) -> Rig {
-    let uniform = Scene {
-        background: [0.5; 3],
-        ..Scene::default()
-    };
+    let uniform = Scene::uniform(0.5);
     let shots: Vec<(f64, Vec<Image<[u8; 3]>>)> = series
         .iter()
         .map(|&t| (t, frames(actual, &uniform, 1, t as f32)))

@@ -104,11 +104,7 @@ impl LiveScene {
         let background: Vec<Vec<u8>> = (0..rig.cameras.len())
             .map(|k| {
                 let image = crate::render_camera(rig, k, &world, &settings).image;
-                crate::render::encode_camera(&rig.cameras[k], &image)
-                    .data
-                    .into_iter()
-                    .flatten()
-                    .collect()
+                crate::render::encode_camera_rgb8(&rig.cameras[k], &image)
             })
             .collect();
         // Ray origins lie on the mirrors or at the camera centres: the farthest of those

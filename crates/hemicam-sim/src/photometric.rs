@@ -113,11 +113,7 @@ impl AutoExposure {
             .map(|(k, img)| {
                 let f = self.factor(k, frame) as f32;
                 let scaled = img.map(|c| [c[0] * f, c[1] * f, c[2] * f]);
-                crate::render::encode_camera(&rig.cameras[k], &scaled)
-                    .data
-                    .into_iter()
-                    .flatten()
-                    .collect()
+                crate::render::encode_camera_rgb8(&rig.cameras[k], &scaled)
             })
             .collect()
     }

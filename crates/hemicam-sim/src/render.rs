@@ -414,17 +414,24 @@ pub fn encode_camera(cam: &Camera, image: &Image<Rgb>) -> Image<[u8; 3]> {
     })
 }
 
+/// [`encode_camera`] as interleaved RGB8, the layout a stitcher takes.
+pub fn encode_camera_rgb8(cam: &Camera, image: &Image<Rgb>) -> Vec<u8> {
+    encode_camera(cam, image)
+        .data
+        .into_iter()
+        .flatten()
+        .collect()
+}
+
 /// What every camera of `rig` records of `world`: rendered and encoded with its
 /// response, interleaved RGB8 per camera (the frames a stitcher takes).
 pub fn record_frames(rig: &Rig, world: &World, settings: &RenderSettings) -> Vec<Vec<u8>> {
     (0..rig.cameras.len())
         .map(|k| {
-            let image = render_camera(rig, k, world, settings).image;
-            encode_camera(&rig.cameras[k], &image)
-                .data
-                .into_iter()
-                .flatten()
-                .collect()
+            encode_camera_rgb8(
+                &rig.cameras[k],
+                &render_camera(rig, k, world, settings).image,
+            )
         })
         .collect()
 }

@@ -292,6 +292,15 @@ pub struct Scene {
 }
 
 impl Scene {
+    /// The same radiance from every direction: a flat field (a light box, an overcast
+    /// sky), as photometric calibration takes it.
+    pub fn uniform(radiance: f32) -> Scene {
+        Scene {
+            background: [radiance; 3],
+            ..Scene::default()
+        }
+    }
+
     /// A scene that is only an environment map (linear RGB, row 0 the zenith).
     pub fn from_environment(image: Image<Rgb>) -> Scene {
         Scene {

@@ -173,10 +173,7 @@ pub fn load_scene(spec: &str) -> Result<SceneSpec> {
         "builtin:mirror-light" => SceneSpec::World(World::Calibration(Illumination::MirrorLight { level: 0.9 })),
         "builtin:alpha-mirror" => SceneSpec::World(World::Calibration(Illumination::AlphaMirror { level })),
         "builtin:alpha-direct" => SceneSpec::World(World::Calibration(Illumination::AlphaDirect { level })),
-        "builtin:uniform" => SceneSpec::World(World::Scene(Scene {
-            background: [UNIFORM_RADIANCE as f32; 3],
-            ..Scene::default()
-        })),
+        "builtin:uniform" => SceneSpec::World(World::Scene(Scene::uniform(UNIFORM_RADIANCE as f32))),
         "builtin:checkerboard" => SceneSpec::Checkerboard,
         s if s.starts_with("builtin:") => bail!(
             "--scene {s}: unknown built-in scene (builtin:lobby, builtin:mirror-light, builtin:alpha-mirror, builtin:alpha-direct, builtin:uniform, builtin:checkerboard)"
@@ -278,10 +275,10 @@ pub fn run(a: SimulateArgs) -> Result<()> {
         ideal.clone()
     };
     let mut rig = if a.photometric_jitter {
+        // (--response, if given, replaces every response below.)
         jitter(
             &rig,
             &Jitter {
-                response: response.clone(),
                 seed: a.seed,
                 ..Jitter::default()
             },

@@ -92,10 +92,7 @@ pub fn run(
         },
     );
     // Flat fields: builtin:uniform at an exposure series, the reference at 1.
-    let uniform = Scene {
-        background: [crate::cmd_simulate::UNIFORM_RADIANCE as f32; 3],
-        ..Scene::default()
-    };
+    let uniform = Scene::uniform(crate::cmd_simulate::UNIFORM_RADIANCE as f32);
     let series: Vec<f64> = if quick {
         vec![
             1.0 / 1024.0,
