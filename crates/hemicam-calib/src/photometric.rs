@@ -304,7 +304,12 @@ pub fn calibrate_camera(
                 })
             })
             .collect();
-        Response::Table(fit_response(&samples, s.smoothness)?)
+        Response::Table(fit_response(&samples, s.smoothness).map_err(|e| match e {
+            CalibError::IllConditioned(m) => {
+                CalibError::IllConditioned(format!("{}: {m}", cam.name))
+            }
+            other => other,
+        })?)
     } else {
         cam.photometric.response.clone()
     };
@@ -398,6 +403,34 @@ pub fn calibrate_camera(
         response_measured: series,
         margin_px: margin,
     })
+}
+
+/// Every camera of `rig` from flats that all its cameras took together: `shots` holds,
+/// per exposure (one of them the reference, 1), one frame per camera in camera order.
+pub fn calibrate_cameras(
+    rig: &Rig,
+    shots: &[(f64, Vec<Image<[u8; 3]>>)],
+    s: &PhotometricSettings,
+) -> Result<Vec<CameraPhotometric>, CalibError> {
+    let n = rig.cameras.len();
+    if let Some((t, f)) = shots.iter().find(|(_, f)| f.len() != n) {
+        return Err(CalibError::Board(format!(
+            "the flats at exposure {t} have {} frames, the rig {n} cameras",
+            f.len()
+        )));
+    }
+    (0..n)
+        .map(|k| {
+            let flats: Vec<Flat> = shots
+                .iter()
+                .map(|(t, f)| Flat {
+                    exposure: *t,
+                    frame: &f[k],
+                })
+                .collect();
+            calibrate_camera(rig, k, &flats, s)
+        })
+        .collect()
 }
 
 #[cfg(test)]

@@ -5,7 +5,7 @@
 
 use std::path::PathBuf;
 
-use hemicam_calib::photometric::{calibrate_camera, Flat, PhotometricSettings};
+use hemicam_calib::photometric::{calibrate_cameras, PhotometricSettings};
 use hemicam_core::image::Image;
 use hemicam_core::photometric::Response;
 use hemicam_core::rig::Rig;
@@ -68,16 +68,9 @@ fn calibrated(ideal: &Rig, actual: &Rig, series: &[f64]) -> Rig {
         .map(|&t| (t, frames(actual, &uniform, 1, t as f32)))
         .collect();
     let mut rig = ideal.clone();
-    for k in 0..rig.cameras.len() {
-        let flats: Vec<Flat> = shots
-            .iter()
-            .map(|(t, f)| Flat {
-                exposure: *t,
-                frame: &f[k],
-            })
-            .collect();
-        let fit = calibrate_camera(ideal, k, &flats, &PhotometricSettings::default()).unwrap();
-        rig.cameras[k].photometric = fit.model;
+    let fits = calibrate_cameras(ideal, &shots, &PhotometricSettings::default()).unwrap();
+    for (cam, fit) in rig.cameras.iter_mut().zip(fits) {
+        cam.photometric = fit.model;
     }
     rig
 }

@@ -113,23 +113,20 @@ fn calibrate_photometric(
         .map(exposure_series)
         .transpose()?
         .unwrap_or_default();
-    let placed = rig.clone();
-    let mut reports = Vec::new();
-    for (i, cam) in placed.cameras.iter().enumerate() {
-        let load = |dir: &Path| codes_of(&dir.join(format!("{}.png", cam.name)), cam);
-        let mut frames = vec![(1.0, load(inputs.flat)?)];
-        for (t, dir) in &series {
-            frames.push((*t, load(dir)?));
-        }
-        let flats: Vec<hemicam_calib::photometric::Flat> = frames
+    // The reference flat at exposure 1, then the series: every camera's frame of each.
+    let load = |dir: &Path| -> Result<Vec<_>> {
+        rig.cameras
             .iter()
-            .map(|(t, f)| hemicam_calib::photometric::Flat {
-                exposure: *t,
-                frame: f,
-            })
-            .collect();
-        let fit =
-            hemicam_calib::photometric::calibrate_camera(&placed, i, &flats, &inputs.settings)?;
+            .map(|cam| codes_of(&dir.join(format!("{}.png", cam.name)), cam))
+            .collect()
+    };
+    let mut shots = vec![(1.0, load(inputs.flat)?)];
+    for (t, dir) in &series {
+        shots.push((*t, load(dir)?));
+    }
+    let fits = hemicam_calib::photometric::calibrate_cameras(rig, &shots, &inputs.settings)?;
+    let mut reports = Vec::new();
+    for (cam, fit) in rig.cameras.iter_mut().zip(fits) {
         let m = &fit.model;
         let corner = m.vignetting.factor(cam.intrinsics.r2_at(0.0, 0.0));
         reports.push(json!({
@@ -144,7 +141,7 @@ fn calibrate_photometric(
             "margin_px": fit.margin_px,
             "rms_percent": fit.rms_percent,
         }));
-        rig.cameras[i].photometric = fit.model;
+        cam.photometric = fit.model;
     }
     Ok(reports)
 }

@@ -216,7 +216,7 @@ pub fn run(a: DemoArgs) -> Result<()> {
 
     // 7. Photometry: cameras that disagree, calibrated from flat fields; auto-exposure
     // followed from the seams.
-    let (photometric, _) = t.time("photometry", || {
+    let photometric = t.time("photometry", || {
         crate::demo_photometric::run(&scene, &actual, &calibrated, a.quick, a.seed, &out)
     })?;
 

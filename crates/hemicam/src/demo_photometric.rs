@@ -4,7 +4,7 @@
 //! ideal cameras; then auto-exposure followed from the seams (docs/photometric.md).
 
 use anyhow::Result;
-use hemicam_calib::photometric::{calibrate_camera, Flat, PhotometricSettings};
+use hemicam_calib::photometric::{calibrate_cameras, PhotometricSettings};
 use hemicam_core::image::Image;
 use hemicam_core::Rig;
 use hemicam_sim::photometric::{auto_exposure, jitter, AutoExposure, Jitter};
@@ -65,15 +65,6 @@ fn frames(rig: &Rig, scene: &Scene, samples: u32, exposure: f32, seed: u64) -> V
     record_frames(rig, &World::Scene(scene.clone()), &settings)
 }
 
-fn image(rig: &Rig, k: usize, bytes: &[u8]) -> Image<[u8; 3]> {
-    let c = &rig.cameras[k].intrinsics;
-    Image {
-        width: c.width,
-        height: c.height,
-        data: bytes.chunks_exact(3).map(|p| [p[0], p[1], p[2]]).collect(),
-    }
-}
-
 /// Runs the section: `actual` is the rig as it stands (ideal cameras), `calibrated` its
 /// calibrated geometry.
 pub fn run(
@@ -83,7 +74,7 @@ pub fn run(
     quick: bool,
     seed: u64,
     out: &OutputDir,
-) -> Result<(PhotometricDemo, Rig)> {
+) -> Result<PhotometricDemo> {
     let mismatched = jitter(
         actual,
         &Jitter {
@@ -107,37 +98,29 @@ pub fn run(
         (-10..=1).map(|e| 2f64.powi(e)).collect()
     };
     let progress = crate::progress::Progress::new(series.len() as u64, "rendering flat fields");
-    let shots: Vec<(f64, Vec<Vec<u8>>)> = series
+    let shots: Vec<(f64, Vec<Image<[u8; 3]>>)> = series
         .iter()
         .map(|&t| {
-            let f = frames(&mismatched, &uniform, 1, t as f32, seed);
+            let f = frames(&mismatched, &uniform, 1, t as f32, seed)
+                .iter()
+                .zip(&mismatched.cameras)
+                .map(|(f, c)| crate::cmd_demo::rgb8(c.intrinsics.width, c.intrinsics.height, f))
+                .collect();
             progress.inc(1);
             (t, f)
         })
         .collect();
     progress.finish();
+    let fits = calibrate_cameras(calibrated, &shots, &PhotometricSettings::default())?;
     let mut fitted = calibrated.clone();
     let mut cameras = Vec::new();
-    for k in 0..fitted.cameras.len() {
-        let images: Vec<(f64, Image<[u8; 3]>)> = shots
-            .iter()
-            .map(|(t, f)| (*t, image(&mismatched, k, &f[k])))
-            .collect();
-        let flats: Vec<Flat> = images
-            .iter()
-            .map(|(t, f)| Flat {
-                exposure: *t,
-                frame: f,
-            })
-            .collect();
-        let fit = calibrate_camera(calibrated, k, &flats, &PhotometricSettings::default())
-            .map_err(|e| anyhow::anyhow!("{}: {e}", fitted.cameras[k].name))?;
+    for ((cam, truth), fit) in fitted.cameras.iter_mut().zip(&mismatched.cameras).zip(fits) {
         cameras.push((
-            fitted.cameras[k].name.clone(),
-            describe(&mismatched.cameras[k].photometric),
+            cam.name.clone(),
+            describe(&truth.photometric),
             describe(&fit.model),
         ));
-        fitted.cameras[k].photometric = fit.model;
+        cam.photometric = fit.model;
     }
     fitted.validate()?;
 
@@ -245,7 +228,7 @@ pub fn run(
         tracking_seam_tracked: seam_t / counted.max(1) as f64,
         tracking_seam_untracked: seam_u / counted.max(1) as f64,
     };
-    Ok((demo, fitted))
+    Ok(demo)
 }
 
 impl PhotometricDemo {
