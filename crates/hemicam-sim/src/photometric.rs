@@ -118,6 +118,20 @@ impl AutoExposure {
             .collect()
     }
 
+    /// How far tracked gains (per camera and channel) are from the truth at frame
+    /// `frame`: the largest relative error against each camera's factor divided by the
+    /// cameras' geometric mean (seams fix the ratios only, so that is what they can
+    /// recover).
+    pub fn tracking_error(&self, gains: &[[f64; 3]], frame: u64) -> f64 {
+        let factors: Vec<f64> = (0..gains.len()).map(|k| self.factor(k, frame)).collect();
+        let mean = (factors.iter().map(|f| f.ln()).sum::<f64>() / factors.len() as f64).exp();
+        gains
+            .iter()
+            .zip(&factors)
+            .flat_map(|(g, f)| g.iter().map(move |gc| (gc / (f / mean) - 1.0).abs()))
+            .fold(0.0, f64::max)
+    }
+
     /// The rig as it records frame `frame`: every camera's exposure times its factor.
     pub fn at_frame(&self, rig: &Rig, frame: u64) -> Rig {
         let mut out = rig.clone();

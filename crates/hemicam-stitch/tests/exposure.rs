@@ -65,20 +65,10 @@ fn auto_exposure_is_tracked_within_two_percent_after_ten_frames() {
         let mut worst: f64 = 0.0;
         let (mut de_tracked, mut de_untracked) = (0.0, 0.0);
         for frame in 0..60u64 {
-            let factors: Vec<f64> = (0..rig.cameras.len())
-                .map(|k| ae.factor(k, frame))
-                .collect();
             let frames = ae.record(&rig, &linear, frame);
             let mut a = frames.clone();
             stitcher.stitch(&mut a, &mut out);
-            let gains = stitcher.tracked_gains().unwrap();
-            // The seams fix ratios only: compare with the truth's geometric mean taken out.
-            let mean = (factors.iter().map(|f| f.ln()).sum::<f64>() / factors.len() as f64).exp();
-            let err = gains
-                .iter()
-                .zip(&factors)
-                .flat_map(|(g, f)| g.iter().map(move |gc| (gc / (f / mean) - 1.0).abs()))
-                .fold(0.0, f64::max);
+            let err = ae.tracking_error(&stitcher.tracked_gains().unwrap(), frame);
             if frame >= 10 {
                 worst = worst.max(err);
                 let mut b = frames.clone();

@@ -197,17 +197,11 @@ pub fn run(
     let frames_n: u64 = if quick { 20 } else { 60 };
     let (mut worst, mut seam_t, mut seam_u, mut counted) = (0.0f64, 0.0, 0.0, 0u32);
     for frame in 0..frames_n {
-        let factors: Vec<f64> = (0..linear.len()).map(|k| ae.factor(k, frame)).collect();
         let fr = ae.record(&mismatched, &linear, frame);
         let o = stitch(&mut tracked, &fr);
         if frame >= 10 {
             let gains = tracked.tracked_gains().unwrap_or_default();
-            let mean = (factors.iter().map(|f| f.ln()).sum::<f64>() / factors.len() as f64).exp();
-            for (g, f) in gains.iter().zip(&factors) {
-                for gc in g {
-                    worst = worst.max((gc / (f / mean) - 1.0).abs());
-                }
-            }
+            worst = worst.max(ae.tracking_error(&gains, frame));
             let u = stitch(&mut corrected, &fr);
             seam_t += seam_delta_e(&table, &o, true).sides;
             seam_u += seam_delta_e(&table, &u, true).sides;
