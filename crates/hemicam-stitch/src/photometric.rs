@@ -5,8 +5,9 @@
 //!
 //! Code Z of channel c at pixel p becomes the sRGB code of f⁻¹(Z) / (g_c · V(p)), g_c
 //! = exposure · white balance_c · (a tracked per-frame gain, [`CameraCorrection::set_gains`]).
-//! Per frame this costs two table look-ups and a multiply per value, no powers: with
-//! x = f⁻¹(Z) / g_c, the sRGB curve's two segments give
+//! Per frame this costs a table look-up and a multiply per value, no powers (a second
+//! look-up for the darkest values only): with x = f⁻¹(Z) / g_c, the sRGB curve's two
+//! segments give
 //! enc(x / V) = L(x) / V where that is below 10.31 (the linear segment, L(x) = 255 ·
 //! 12.92 · x), else P(x) · V^(−1/2.4) − K (the power segment, P(x) = 255 · 1.055 ·
 //! x^(1/2.4), K = 0.055 · 255). L and P are tables per channel over the codes Z, 1 / V and
@@ -416,8 +417,9 @@ type Seam = (u8, u8, Vec<[u32; 4]>);
 /// steps of the darker side). Each seam gives a brightness ratio (the channels summed)
 /// and per channel a colour ratio relative to it; the cameras' log exposures and log
 /// white balances are the least-squares solutions of "y_a − y_b = ratio" over all seams
-/// with their mean over cameras fixed at 0 (the seams fix ratios only, and
-/// auto-exposure loops swing about their set point). Exposure goes through an α–β
+/// with a faint pull toward no change, their mean over cameras then re-centred at 0 (the
+/// seams fix ratios only, and auto-exposure loops swing about their set point); a
+/// camera no seam measures in a frame keeps its estimate. Exposure goes through an α–β
 /// filter per camera (it follows a ramping auto-exposure without lag and predicts the
 /// next frame's), white balance through a slow running mean (auto white balance moves
 /// slowly, and the per-channel ratios are the noisier). It measures on the output the
@@ -662,8 +664,8 @@ struct ExposureState {
     v: f64,
 }
 
-/// Least squares of "y_a − y_b = value(seam)" over the measured seams with Σ y = 0;
-/// `None` when no seam was measured.
+/// Least squares of "y_a − y_b = value(seam)" over the measured seams, with a faint
+/// pull of every y toward 0; `None` when no seam was measured.
 fn solve_ratios(
     n: usize,
     measured: &[Measured],
