@@ -38,6 +38,11 @@ pub struct MixingMap {
     pub mirror_level: f64,
     /// L: the direct-lit level where α = 0, if the direct-lit frame has light.
     pub direct_level: Option<f64>,
+    /// β per pixel, 0…1: the part of the aperture that sees past the mirror to the
+    /// scene (B / L), if the direct-lit frame has light. The rest, 1 − α − β, sees the
+    /// matte body. The unmixing of stitcher's `unmix` method predicts that
+    /// light from the cells that record its direction.
+    pub direct: Option<Image<f32>>,
 }
 
 /// Estimates α from a mirror-lit frame, an optional direct-lit frame and an optional
@@ -101,6 +106,17 @@ pub fn estimate_alpha(
             value.clamp(0.0, 1.0) as f32
         })
         .collect();
+    let direct = match (&b, direct_level) {
+        (Some(b), Some(level)) => Some(Image {
+            width: w,
+            height: h,
+            data: b
+                .iter()
+                .map(|&v| (v / level).clamp(0.0, 1.0) as f32)
+                .collect(),
+        }),
+        _ => None,
+    };
     Ok(MixingMap {
         alpha: Image {
             width: w,
@@ -109,5 +125,6 @@ pub fn estimate_alpha(
         },
         mirror_level,
         direct_level,
+        direct,
     })
 }

@@ -353,6 +353,10 @@ pub struct Camera {
     pub rig_from_cam: Pose,
     /// Per-pixel mixing-ratio map (§5), relative to the rig file, once calibrated.
     pub alpha_map: Option<String>,
+    /// Per-pixel share β of the aperture that sees past the mirror to the scene
+    /// (the direct-lit calibration frame), relative to the rig file, once calibrated:
+    /// what `--mixing unmix` needs beside α.
+    pub direct_map: Option<String>,
     /// What the sensor records of the light that reaches it: response, exposure, white
     /// balance, vignetting ([`crate::photometric`]); the ideal camera until calibrated.
     pub photometric: Photometric,
@@ -776,6 +780,7 @@ impl RigSpec {
                 },
                 rig_from_cam: Pose::identity(),
                 alpha_map: None,
+                direct_map: None,
                 photometric: Photometric::IDEAL,
             });
         }

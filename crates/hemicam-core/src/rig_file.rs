@@ -1,4 +1,4 @@
-//! The rig file, `format = "hemicam-rig/2"` (documented in `docs/rig-format.md`).
+//! The rig file, `format = "hemicam-rig/3"` (documented in `docs/rig-format.md`).
 //!
 //! TOML with one `[design]` table, one `[prism]` table and one `[[cameras]]` table per
 //! camera (`cam0` the centre camera, then the side cameras of faces 0…N−1), each with its
@@ -17,8 +17,11 @@ use crate::photometric::{Photometric, Response, Vignetting};
 use crate::rig::{Camera, CameraRole, Lens, Prism, Rig, RigDesign};
 use crate::RigError;
 
-/// The format tag of the current rig file version.
-pub const FORMAT: &str = "hemicam-rig/2";
+/// The format tag of the current rig file version (3 added `direct_map`).
+pub const FORMAT: &str = "hemicam-rig/3";
+
+/// The format tag of version 2, which had no `direct_map`; still read.
+pub const FORMAT_V2: &str = "hemicam-rig/2";
 
 /// The format tag of version 1, which had no photometric models; still read.
 pub const FORMAT_V1: &str = "hemicam-rig/1";
@@ -74,6 +77,8 @@ struct CameraFile {
     focus_mm: f64,
     #[serde(default, skip_serializing_if = "Option::is_none")]
     alpha_map: Option<String>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    direct_map: Option<String>,
     rig_from_cam: PoseFile,
     #[serde(default, skip_serializing_if = "Option::is_none")]
     photometric: Option<PhotometricFile>,
@@ -213,16 +218,17 @@ pub fn rig_from_toml(text: &str) -> Result<Rig, RigError> {
             message: e.message().trim().to_string(),
         }
     })?;
-    if file.format != FORMAT && file.format != FORMAT_V1 {
+    if ![FORMAT, FORMAT_V2, FORMAT_V1].contains(&file.format.as_str()) {
         return Err(invalid(
             "format",
             format!(
-                "is {:?}, this hemicam reads {FORMAT:?} and {FORMAT_V1:?}",
+                "is {:?}, this hemicam reads {FORMAT:?}, {FORMAT_V2:?} and {FORMAT_V1:?}",
                 file.format
             ),
         ));
     }
     let v1 = file.format == FORMAT_V1;
+    let before_v3 = file.format != FORMAT;
     let design = RigDesign {
         faces: file.design.faces,
         tilt_deg: file.design.tilt_deg,
@@ -285,6 +291,12 @@ pub fn rig_from_toml(text: &str) -> Result<Rig, RigError> {
             }
             Some(p) => p.model(&field)?,
         };
+        if c.direct_map.is_some() && before_v3 {
+            return Err(invalid(
+                field("direct_map"),
+                format!("needs format = {FORMAT:?} (older versions have no direct maps)"),
+            ));
+        }
         cameras.push(Camera {
             name: c.name,
             role,
@@ -307,6 +319,7 @@ pub fn rig_from_toml(text: &str) -> Result<Rig, RigError> {
                 translation: Vector3::new(t[0], t[1], t[2]),
             },
             alpha_map: c.alpha_map,
+            direct_map: c.direct_map,
             photometric,
         });
     }
@@ -368,6 +381,7 @@ pub fn rig_to_toml(rig: &Rig) -> String {
                     aperture_mm: c.lens.aperture_mm,
                     focus_mm: c.lens.focus_mm,
                     alpha_map: c.alpha_map.clone(),
+                    direct_map: c.direct_map.clone(),
                     rig_from_cam: PoseFile {
                         rotation: [
                             [m[(0, 0)], m[(0, 1)], m[(0, 2)]],
@@ -599,10 +613,13 @@ pub(crate) fn validate(rig: &Rig) -> Result<(), RigError> {
                 *v,
             )?;
         }
-        if let Some(path) = &c.alpha_map {
-            if path.is_empty() {
-                return Err(invalid(f("alpha_map"), "is empty"));
+        for (name, path) in [("alpha_map", &c.alpha_map), ("direct_map", &c.direct_map)] {
+            if path.as_ref().is_some_and(|p| p.is_empty()) {
+                return Err(invalid(f(name), "is empty"));
             }
+        }
+        if c.direct_map.is_some() && c.alpha_map.is_none() {
+            return Err(invalid(f("direct_map"), "needs an alpha_map beside it"));
         }
         if let Err((name, why)) = c.photometric.check(c.intrinsics.corner_r2()) {
             return Err(invalid(f(&format!("photometric.{name}")), why));
@@ -657,7 +674,7 @@ mod tests {
             "prism.apothem_mm",
         );
         expect_err(
-            &good.replacen("hemicam-rig/2", "hemicam-rig/9", 1),
+            &good.replacen("hemicam-rig/3", "hemicam-rig/9", 1),
             "format",
         );
         expect_err(&good.replacen("fy = ", "fy = -", 1), "cameras[0].fy");
@@ -710,9 +727,29 @@ mod tests {
     }
 
     #[test]
+    fn direct_maps_need_version_3_and_an_alpha_map() {
+        let mut rig = RigSpec::prototype().build().unwrap();
+        rig.cameras[1].alpha_map = Some("alpha/cam1.exr".into());
+        rig.cameras[1].direct_map = Some("alpha/cam1-direct.exr".into());
+        let text = rig_to_toml(&rig);
+        assert_eq!(rig_from_toml(&text).unwrap(), rig);
+        expect_err(
+            &text.replacen("hemicam-rig/3", "hemicam-rig/2", 1),
+            "cameras[1].direct_map",
+        );
+        expect_err(
+            &text.replacen("alpha_map = \"alpha/cam1.exr\"\n", "", 1),
+            "cameras[1].direct_map",
+        );
+        // Version 2 files without direct maps are still read.
+        let v2 = prototype_text().replacen("hemicam-rig/3", "hemicam-rig/2", 1);
+        assert!(rig_from_toml(&v2).is_ok());
+    }
+
+    #[test]
     fn reads_version_1_and_refuses_bad_photometric_models() {
         let ideal = prototype_text();
-        let v1 = ideal.replacen("hemicam-rig/2", "hemicam-rig/1", 1);
+        let v1 = ideal.replacen("hemicam-rig/3", "hemicam-rig/1", 1);
         assert_eq!(
             rig_from_toml(&v1).unwrap(),
             RigSpec::prototype().build().unwrap()
@@ -723,7 +760,7 @@ mod tests {
         });
         assert!(good.contains("[cameras.photometric]"));
         expect_err(
-            &good.replacen("hemicam-rig/2", "hemicam-rig/1", 1),
+            &good.replacen("hemicam-rig/3", "hemicam-rig/1", 1),
             "cameras[2].photometric",
         );
         expect_err(

@@ -524,6 +524,7 @@ pub fn render_bare(
         },
         rig_from_cam: world_from_cam,
         alpha_map: None,
+        direct_map: None,
         photometric: hemicam_core::photometric::Photometric::IDEAL,
     };
     let s = RenderSettings {

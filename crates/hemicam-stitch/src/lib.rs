@@ -17,6 +17,7 @@ pub mod projection;
 pub mod quality;
 pub mod remap;
 pub mod stitcher;
+pub mod unmix;
 
 pub use projection::{Projection, ViewAngles};
 pub use remap::RemapTable;

@@ -57,7 +57,7 @@ struct BandPixel {
 const BORDER: u32 = u32::MAX;
 
 /// Entries of the linear → 8-bit sRGB table (over [0, 1]).
-const ENCODE_STEPS: usize = 1 << 16;
+pub(crate) const ENCODE_STEPS: usize = 1 << 16;
 
 /// A run of consecutive pixels in one row of a frame that the 3 × 3 windows cover.
 #[derive(Clone, Copy, Debug)]
@@ -526,7 +526,7 @@ fn window_value(win: &Window3, sum: &[f32], alpha_sum: &[f32]) -> [f32; 3] {
 
 /// Index into the linear → sRGB8 table of a linear value (negative ones are 0).
 #[inline(always)]
-fn encode_index(v: f32) -> usize {
+pub(crate) fn encode_index(v: f32) -> usize {
     ((v.max(0.0) * (ENCODE_STEPS - 1) as f32 + 0.5) as usize).min(ENCODE_STEPS - 1)
 }
 

@@ -363,9 +363,15 @@ impl Correction {
     /// Restricts every camera's correction to the pixels a table (and the mixing
     /// compensation's windows, `radius` px around them) reads.
     pub fn restrict_to(&mut self, table: &crate::RemapTable, radius: u32) {
-        for (c, used) in self.cameras.iter_mut().zip(table.source_usage()) {
+        self.restrict_to_pixels(&table.source_usage(), radius);
+    }
+
+    /// Restricts every camera's correction to the pixels `needed[camera]` flags and
+    /// `radius` px around them.
+    pub fn restrict_to_pixels(&mut self, needed: &[Vec<bool>], radius: u32) {
+        for (c, used) in self.cameras.iter_mut().zip(needed) {
             if let Some(c) = c {
-                c.restrict_to(&used, radius);
+                c.restrict_to(used, radius);
             }
         }
     }

@@ -59,6 +59,9 @@ pub struct RemapTable {
     /// interpolated from their corners where that reproduces the exact taps (within
     /// 1/32 px: the sub-pixel precision of OpenCV's own fixed-point remap).
     blocks: Blocks,
+    /// Output pixels inside the field that no camera's pixels showing its cell reach
+    /// (filled from the nearest one that does).
+    blind: u32,
 }
 
 /// Bilinear blend of the 2 × 2 RGB8 pixels at byte offset `b` (rows `stride` bytes
@@ -1243,6 +1246,7 @@ impl RemapTable {
             .collect();
         let masks = cell_masks(rig, &views);
         let (width, height) = projection.size();
+        let blind = std::sync::atomic::AtomicU32::new(0);
         let resolved: Vec<(Tap, Option<Exact>)> = (0..width * height)
             .into_par_iter()
             .map(|p| {
@@ -1315,6 +1319,7 @@ impl RemapTable {
                 }
                 let sum: f64 = wts.iter().sum();
                 if sum <= 1e-9 {
+                    blind.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
                     // Every tap is outside the cell: a direction no camera sees, such as
                     // the 0.2° behind the flat transitions between the side and centre
                     // cells. Take the nearest source pixel that does show the cell.
@@ -1394,6 +1399,7 @@ impl RemapTable {
             identity: Vec::new(),
             taps,
             blocks,
+            blind: blind.into_inner(),
         };
         table.set_gains(gains);
         table
@@ -1425,6 +1431,14 @@ impl RemapTable {
             .map(|l| l.iter().enumerate().all(|(i, &v)| v as usize == i))
             .collect();
         self.gains = gains;
+    }
+
+    /// The share of the covered output pixels that no camera's pixels showing its cell
+    /// reach (the directions behind the flat transitions; slivers of a rig whose
+    /// cameras are off the single viewpoint), filled from the nearest pixel that does.
+    pub fn blind_fraction(&self) -> f64 {
+        let covered = self.taps.iter().filter(|t| t.camera != NO_CAMERA).count();
+        self.blind as f64 / covered.max(1) as f64
     }
 
     /// Whether output pixel i shows anything.

@@ -5,6 +5,7 @@ use rayon::prelude::*;
 
 use crate::mixing::{Compensator, Scratch};
 use crate::photometric::{Correction, ExposureTracker};
+use crate::unmix::{UnmixScratch, Unmixer};
 use crate::RemapTable;
 
 /// The stitching stage of a pipeline: built once, applied to every set of frames.
@@ -17,7 +18,11 @@ pub struct Stitcher {
     pub photometric: Option<Correction>,
     /// Per-frame exposure tracking from the seams, if on.
     pub tracker: Option<ExposureTracker>,
+    /// The unmixing of the bands from the rig's geometry (`--mixing unmix`), instead
+    /// of `compensators`.
+    pub unmixer: Option<Unmixer>,
     scratch: Vec<Scratch>,
+    unmix_scratch: UnmixScratch,
 }
 
 impl Stitcher {
@@ -28,7 +33,35 @@ impl Stitcher {
             compensators,
             photometric: None,
             tracker: None,
+            unmixer: None,
             scratch: Vec::new(),
+            unmix_scratch: UnmixScratch::default(),
+        }
+    }
+
+    /// A stitcher that unmixes the bands with `unmixer` (no eq. 15 compensation).
+    /// Call before [`Self::with_photometric`] or [`Self::with_tracker`], so that the
+    /// photometric correction covers every pixel the unmixing reads.
+    pub fn with_unmixer(mut self, unmixer: Unmixer) -> Self {
+        self.compensators.clear();
+        self.unmixer = Some(unmixer);
+        self
+    }
+
+    /// Restricts a correction to the pixels the table, the compensation's windows and
+    /// the unmixing read.
+    fn restrict(&self, c: &mut Correction) {
+        match &self.unmixer {
+            None => c.restrict_to(&self.table, self.window_radius()),
+            Some(u) => {
+                let mut needed = self.table.source_usage();
+                for (n, r) in needed.iter_mut().zip(u.reads()) {
+                    for (n, r) in n.iter_mut().zip(r) {
+                        *n |= r;
+                    }
+                }
+                c.restrict_to_pixels(&needed, 0);
+            }
         }
     }
 
@@ -36,7 +69,7 @@ impl Stitcher {
     /// pixels the table and the compensation read.
     pub fn with_photometric(mut self, correction: Option<Correction>) -> Self {
         self.photometric = correction.map(|mut c| {
-            c.restrict_to(&self.table, self.window_radius());
+            self.restrict(&mut c);
             c
         });
         self
@@ -55,7 +88,7 @@ impl Stitcher {
     /// frame and corrects the next frames by it (needs a photometric correction of
     /// every camera, [`Correction::every_camera`]).
     pub fn with_tracker(mut self, tracker: ExposureTracker, mut correction: Correction) -> Self {
-        correction.restrict_to(&self.table, self.window_radius());
+        self.restrict(&mut correction);
         self.tracker = Some(tracker);
         self.photometric = Some(correction);
         self
@@ -72,6 +105,9 @@ impl Stitcher {
                         c.apply_rgb8(frame);
                     }
                 });
+        }
+        if let Some(u) = &self.unmixer {
+            u.apply_rgb8(frames, &mut self.unmix_scratch);
         }
         self.scratch
             .resize_with(self.compensators.len(), Default::default);

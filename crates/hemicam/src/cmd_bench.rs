@@ -35,8 +35,9 @@ enum BenchWhat {
     /// equirectangular panorama out, mixing compensation on or off. Also writes the
     /// inputs for `bench/opencv_remap.py` with --export DIR.
     Stitch {
-        /// Mixing compensation in the per-frame work.
-        #[arg(long, value_parser = ["on", "off"], default_value = "on")]
+        /// Mixing compensation in the per-frame work: eq. 15 (`on`, `paper`), the
+        /// unmixing from the rig's geometry (`unmix`), or none.
+        #[arg(long, value_parser = ["on", "paper", "unmix", "off"], default_value = "on")]
         mixing: String,
         /// Photometric correction in the per-frame work: every camera with a vignetted,
         /// mismatched model (`simulate --photometric-jitter`, seed 0), as after
@@ -149,7 +150,11 @@ pub fn run(a: BenchArgs) -> Result<()> {
                 .build()?;
             pool.install(|| {
                 bench_stitch(
-                    mixing == "on",
+                    match mixing.as_str() {
+                        "on" | "paper" => MixingBench::Paper,
+                        "unmix" => MixingBench::Unmix,
+                        _ => MixingBench::Off,
+                    },
                     photometric == "on",
                     frames.max(1),
                     kernel,
@@ -207,8 +212,26 @@ pub fn run(a: BenchArgs) -> Result<()> {
     }
 }
 
+/// The mixing compensation `bench stitch` times.
+#[derive(Clone, Copy, PartialEq, Eq)]
+enum MixingBench {
+    Off,
+    Paper,
+    Unmix,
+}
+
+impl MixingBench {
+    fn name(self) -> &'static str {
+        match self {
+            MixingBench::Off => "off",
+            MixingBench::Paper => "paper",
+            MixingBench::Unmix => "unmix",
+        }
+    }
+}
+
 fn bench_stitch(
-    mixing: bool,
+    mode: MixingBench,
     photometric: bool,
     frames: u32,
     kernel: hemicam_stitch::remap::Kernel,
@@ -234,11 +257,42 @@ fn bench_stitch(
     let projection = Projection::rig_equirect(&rig, Projection::native_equirect_width(&rig));
     let table = RemapTable::build(&rig, &projection);
     let used = table.source_usage();
-    let comps: Vec<Compensator> = renders
-        .iter()
-        .zip(&used)
-        .map(|(r, u)| Compensator::for_pixels(&r.alpha, &MixingSettings::default(), u))
-        .collect();
+    let mixing = mode == MixingBench::Paper;
+    let comps: Vec<Compensator> = if mixing {
+        renders
+            .iter()
+            .zip(&used)
+            .map(|(r, u)| Compensator::for_pixels(&r.alpha, &MixingSettings::default(), u))
+            .collect()
+    } else {
+        Vec::new()
+    };
+    // The unmixing needs each camera's direct share β too: from a direct-lit frame.
+    let unmixer = (mode == MixingBench::Unmix).then(|| {
+        let directs: Vec<Option<hemicam_core::image::Image<f32>>> = (0..rig.cameras.len())
+            .map(|k| {
+                let lit = |ill| render_camera(&rig, k, &World::Calibration(ill), &settings).image;
+                let m = hemicam_calib::mixing::estimate_alpha(
+                    &lit(hemicam_sim::scene::Illumination::AlphaMirror { level: 1.0 }),
+                    Some(&lit(hemicam_sim::scene::Illumination::AlphaDirect {
+                        level: 1.0,
+                    })),
+                    None,
+                );
+                m.ok().and_then(|m| m.direct)
+            })
+            .collect();
+        let maps: Vec<hemicam_stitch::unmix::CameraMaps> = renders
+            .iter()
+            .zip(&directs)
+            .map(|(r, d)| hemicam_stitch::unmix::CameraMaps {
+                alpha: &r.alpha,
+                direct: d.as_ref(),
+            })
+            .collect();
+        hemicam_stitch::unmix::Unmixer::new(&rig, &maps, Some(&used), &Default::default())
+    });
+    let mut unmix_scratch = hemicam_stitch::unmix::UnmixScratch::default();
     let (w, h) = projection.size();
     let mut out = vec![0u8; (w * h * 3) as usize];
     let mut work: Vec<Vec<u8>> = inputs.clone();
@@ -285,6 +339,9 @@ fn bench_stitch(
             work.par_iter_mut()
                 .zip(comps.par_iter().zip(scratch.par_iter_mut()))
                 .for_each(|(wk, (c, s))| c.apply_rgb8_kernel(kernel, wk, s));
+        }
+        if let Some(u) = &unmixer {
+            u.apply_rgb8(&mut work, &mut unmix_scratch);
         }
         let compensated = t.elapsed().as_secs_f64();
         let refs: Vec<&[u8]> = work.iter().map(|f| f.as_slice()).collect();
@@ -342,7 +399,7 @@ fn bench_stitch(
     let threads = rayon::current_num_threads();
     if json {
         return print_json(
-            &json!({"projection": "equirect", "width": w, "height": h, "frames_per_s": fps, "mixing": mixing, "threads": threads,
+            &json!({"projection": "equirect", "width": w, "height": h, "frames_per_s": fps, "mixing": mode.name(), "threads": threads,
                 "photometric": photometric, "photometric_ms": per_frame_ms(photometric_s), "best_photometric_ms": if photometric { 1e3 * best_photometric } else { 0.0 },
                 "compensation_ms": per_frame_ms(compensation_s), "remap_ms": per_frame_ms(stitch_s - compensation_s - photometric_s),
                 "kernel": kernel.name(), "best_compensation_ms": 1e3 * best_compensation, "best_remap_ms": 1e3 * best_remap,
@@ -351,7 +408,7 @@ fn bench_stitch(
     }
     println!(
         "stitch: 7 × 640 × 480 RGB8 → {w}×{h} equirect, mixing {}, photometric {}: {fps:.1} frames/s on {threads} thread(s) ({:.1} % of pixels interpolated; per frame: photometric {:.2} ms, compensation {:.2} ms, remap {:.2} ms with the {} kernel; fastest frame's: {:.2} and {:.2} ms)",
-        if mixing { "on" } else { "off" },
+        mode.name(),
         if photometric { "on" } else { "off" },
         100.0 * table.interpolated_fraction(),
         per_frame_ms(photometric_s),

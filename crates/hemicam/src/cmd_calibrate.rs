@@ -282,6 +282,10 @@ struct MixingArgs {
     /// Output α map (float EXR).
     #[arg(long)]
     out: PathBuf,
+    /// Also write the share β of the aperture that sees past the mirror to the scene
+    /// (float EXR; needs --direct-lit): what `--mixing unmix` needs beside α.
+    #[arg(long)]
+    direct_out: Option<PathBuf>,
     /// Print JSON.
     #[arg(long)]
     json: bool,
@@ -614,6 +618,11 @@ fn rig_calibration(a: RigCalArgs) -> Result<()> {
                 .with_context(|| cam.name.clone())?;
             alpha_maps.push((cam.name.clone(), map.alpha));
             calibrated.cameras[i].alpha_map = Some(format!("{alpha_dir_name}/{}.exr", cam.name));
+            if let Some(direct) = map.direct {
+                let name = format!("{}-direct", cam.name);
+                calibrated.cameras[i].direct_map = Some(format!("{alpha_dir_name}/{name}.exr"));
+                alpha_maps.push((name, direct));
+            }
         }
     }
     calibrated.name = format!("{} (calibrated)", ideal.name);
@@ -676,7 +685,19 @@ fn mixing(a: MixingArgs) -> Result<()> {
     let dark = a.dark.as_deref().map(load).transpose()?;
     let map = hemicam_calib::mixing::estimate_alpha(&lit, direct.as_ref(), dark.as_ref())
         .with_context(|| cam.name.clone())?;
+    if a.direct_out.is_some() && a.direct_lit.is_none() {
+        bail!("--direct-out needs --direct-lit (β comes from the direct-lit frame)");
+    }
     hemicam_io::images::write_exr_gray(&a.out, &map.alpha)?;
+    if let Some(path) = &a.direct_out {
+        match &map.direct {
+            Some(d) => hemicam_io::images::write_exr_gray(path, d)?,
+            None => bail!(
+                "{}: the direct-lit frame has no light (a camera that sees only the body past its mirror, such as the centre camera, has no β map)",
+                a.direct_lit.as_deref().unwrap_or(Path::new("")).display()
+            ),
+        }
+    }
     let band = map
         .alpha
         .data

@@ -20,6 +20,7 @@ use hemicam_sim::{render_camera, truth_panorama_rows, Noise, RenderSettings, Wor
 use hemicam_stitch::mixing::{Compensator, MixingSettings};
 use hemicam_stitch::quality::{band_mask, psnr, seam_mask, ws_psnr};
 use hemicam_stitch::remap::NO_CAMERA;
+use hemicam_stitch::unmix::{CameraMaps, UnmixSettings, Unmixer};
 use hemicam_stitch::{Projection, RemapTable, ViewAngles};
 use serde_json::json;
 
@@ -188,10 +189,20 @@ pub fn run(a: DemoArgs) -> Result<()> {
     })?;
     let alpha_dir = out.path("alpha")?;
     std::fs::create_dir_all(&alpha_dir)?;
-    for (cam, (est, _)) in calibrated.cameras.iter_mut().zip(&alpha.maps) {
+    for ((cam, (est, _)), direct) in calibrated
+        .cameras
+        .iter_mut()
+        .zip(&alpha.maps)
+        .zip(&alpha.directs)
+    {
         let rel = format!("alpha/{}.exr", cam.name);
         hemicam_io::images::write_exr_gray(&out.path(&rel)?, est)?;
         cam.alpha_map = Some(rel);
+        if let Some(d) = direct {
+            let rel = format!("alpha/{}-direct.exr", cam.name);
+            hemicam_io::images::write_exr_gray(&out.path(&rel)?, d)?;
+            cam.direct_map = Some(rel);
+        }
     }
     calibrated.name = format!("{} (calibrated)", ideal.name);
     calibrated.validate()?;
@@ -247,6 +258,17 @@ pub fn run(a: DemoArgs) -> Result<()> {
             "band_psnr_db_true_alpha": stitched.band_on_true_alpha,
             "ws_psnr_db_pinhole": stitched.ws_geometry,
             "seam_psnr_db_pinhole": stitched.seam_geometry,
+            "ws_psnr_db_unmix": stitched.ws_unmix,
+            "bands": {
+                "pinhole": stitched.band_pinhole, "off": stitched.band_off,
+                "paper": stitched.band_on, "unmix": stitched.band_unmix,
+                "paper_true_alpha": stitched.band_on_true_alpha,
+                "unmix_true_alpha": stitched.band_unmix_true_alpha,
+            },
+            "recovered": {"paper": stitched.recovered(stitched.band_on), "unmix": stitched.recovered(stitched.band_unmix)},
+            "unmix_depth_mm": if stitched.unmix_depth_mm.is_finite() { json!(stitched.unmix_depth_mm) } else { json!(null) },
+            "unmix_ms": stitched.unmix_ms,
+            "blind_fraction": stitched.blind_fraction,
         },
         "uniformity": uniformity.rows.iter().map(|r| json!({
             "imager": r.name, "min_ppd": r.s.min_ppd, "max_ppd": r.s.max_ppd, "uniformity": r.s.uniformity,
@@ -313,12 +335,17 @@ pub fn run(a: DemoArgs) -> Result<()> {
         stitched.width, stitched.height, stitched.ws_geometry, stitched.seam_geometry
     );
     println!(
-        "  mixing      f/2 renders: WS-PSNR {:.2} dB off → {:.2} dB on; in the bands {:.2} → {:.2} dB ({:.2} dB with the true α)",
+        "  mixing      f/2 renders: WS-PSNR {:.2} dB off, {:.2} dB eq. 15, {:.2} dB unmix; in the bands {:.2} dB off, {:.2} dB eq. 15 (R {:.2}), {:.2} dB unmix (R {:.2}), pinhole {:.2} dB; blind {:.3} %",
         stitched.ws_off,
         stitched.ws_on,
+        stitched.ws_unmix,
         stitched.band_off,
         stitched.band_on,
-        stitched.band_on_true_alpha
+        stitched.recovered(stitched.band_on),
+        stitched.band_unmix,
+        stitched.recovered(stitched.band_unmix),
+        stitched.band_pinhole,
+        100.0 * stitched.blind_fraction
     );
     for r in &uniformity.rows {
         println!(
@@ -554,12 +581,15 @@ fn place_cameras(
 struct AlphaResult {
     /// Per camera: the estimated map and its mean |error| inside the true bands.
     maps: Vec<(Image<f32>, f64)>,
+    /// Per camera: the estimated direct share β, where the camera sees past its mirror.
+    directs: Vec<Option<Image<f32>>>,
 }
 
 fn estimate_alphas(rig: &Rig, budget: &Budget, seed: u64) -> Result<AlphaResult> {
     let n = rig.cameras.len();
     let progress = Progress::new(n as u64, "α calibration");
     let mut maps = Vec::new();
+    let mut directs = Vec::new();
     for i in 0..n {
         let s = RenderSettings {
             samples: 4 * budget.calib_samples,
@@ -589,10 +619,11 @@ fn estimate_alphas(rig: &Rig, budget: &Budget, seed: u64) -> Result<AlphaResult>
             }
         }
         maps.push((est.alpha, sum / count.max(1) as f64));
+        directs.push(est.direct);
         progress.inc(1);
     }
     progress.finish();
-    Ok(AlphaResult { maps })
+    Ok(AlphaResult { maps, directs })
 }
 
 struct Stitched {
@@ -611,6 +642,25 @@ struct Stitched {
     /// WS-PSNR of pinhole renders: geometry alone.
     ws_geometry: f64,
     seam_geometry: f64,
+    /// Band PSNR of the pinhole renders (nothing mixes), of `unmix` with the
+    /// calibrated and the true α, and WS-PSNR with `unmix`.
+    band_pinhole: f64,
+    band_unmix: f64,
+    band_unmix_true_alpha: f64,
+    ws_unmix: f64,
+    /// The scene distance `unmix` assumed (mm; infinite: far).
+    unmix_depth_mm: f64,
+    unmix_ms: f64,
+    /// Share of the covered panorama that no camera's cell pixels reach.
+    blind_fraction: f64,
+}
+
+impl Stitched {
+    /// R = (PSNR_method − PSNR_off) / (PSNR_pinhole − PSNR_off) in the bands: the share
+    /// of the loss to mixing a method wins back.
+    fn recovered(&self, method: f64) -> f64 {
+        (method - self.band_off) / (self.band_pinhole - self.band_off)
+    }
 }
 
 /// Renders the scene through `actual`, stitches it with `calibrated` into the
@@ -688,6 +738,32 @@ fn stitch_scene(
             .collect()
     };
     let compensate = |table: &RemapTable| compensate_with(table, &estimated);
+    // The unmixing assumes the scene at the lenses' focus distance when it has objects
+    // (a room), far when it is only an environment.
+    let depth_mm = if scene.objects.is_empty() {
+        f64::INFINITY
+    } else {
+        calibrated.cameras[1].lens.focus_mm
+    };
+    let unmix_with = |table: &RemapTable, alphas: &[&Image<f32>]| -> (Vec<Vec<u8>>, f64) {
+        let maps: Vec<CameraMaps> = alphas
+            .iter()
+            .zip(&alpha.directs)
+            .map(|(a, d)| CameraMaps {
+                alpha: a,
+                direct: d.as_ref(),
+            })
+            .collect();
+        let settings = UnmixSettings {
+            depth_mm,
+            ..Default::default()
+        };
+        let u = Unmixer::new(calibrated, &maps, Some(&table.source_usage()), &settings);
+        let mut f = frames8.clone();
+        let t = Instant::now();
+        u.apply_rgb8(&mut f, &mut Default::default());
+        (f, t.elapsed().as_secs_f64() * 1e3)
+    };
     let apply = |table: &RemapTable, frames: &[Vec<u8>]| -> Vec<u8> {
         let mut o = vec![0u8; (table.width * table.height * 3) as usize];
         let refs: Vec<&[u8]> = frames.iter().map(|f| f.as_slice()).collect();
@@ -705,6 +781,9 @@ fn stitch_scene(
     let on = apply(&table, &comp);
     let stitch_ms = t.elapsed().as_secs_f64() * 1e3;
     let on_true = apply(&table, &compensate_with(&table, &true_alpha));
+    let (unmixed, unmix_ms) = unmix_with(&table, &estimated);
+    let unmix = apply(&table, &unmixed);
+    let unmix_true = apply(&table, &unmix_with(&table, &true_alpha).0);
     let geometry = apply(&table, &pinhole8);
     let truth = truth_panorama_rows(scene, w, h, 2).srgb8_interleaved();
     let Projection::Equirect { min_elevation, .. } = proj else {
@@ -739,6 +818,13 @@ fn stitch_scene(
         band_pixels: band.iter().filter(|&&b| b).count(),
         stitch_ms,
         samples: budget.scene_samples,
+        band_pinhole: psnr(&geometry, &truth, &|i| band[i]),
+        band_unmix: psnr(&unmix, &truth, &|i| band[i]),
+        band_unmix_true_alpha: psnr(&unmix_true, &truth, &|i| band[i]),
+        ws_unmix: ws(&unmix),
+        unmix_depth_mm: depth_mm,
+        unmix_ms,
+        blind_fraction: table.blind_fraction(),
     };
     let pano = out.path("panorama")?;
     std::fs::create_dir_all(&pano)?;
@@ -752,6 +838,7 @@ fn stitch_scene(
     save("equirect-mixing-off.png", w, h, &off)?;
     save("equirect-pinhole.png", w, h, &geometry)?;
     save("equirect-mixing-on.png", w, h, &on)?;
+    save("equirect-unmix.png", w, h, &unmix)?;
     save("equirect-truth.png", w, h, &truth)?;
     let gpano = hemicam_io::images::GPano {
         full_width: w,
@@ -762,7 +849,11 @@ fn stitch_scene(
         .map_err(anyhow::Error::msg)?;
     hemicam_io::atomic::write_atomic(&out.path("panorama/equirect.jpg")?, &jpg)?;
     // Error maps, ×4.
-    for (name, img) in [("error-mixing-off.png", &off), ("error-mixing-on.png", &on)] {
+    for (name, img) in [
+        ("error-mixing-off.png", &off),
+        ("error-mixing-on.png", &on),
+        ("error-unmix.png", &unmix),
+    ] {
         let e: Vec<u8> = img
             .iter()
             .zip(&truth)
@@ -786,6 +877,7 @@ fn stitch_scene(
     for (name, img) in [
         ("crop-mixing-off.png", &off),
         ("crop-mixing-on.png", &on),
+        ("crop-unmix.png", &unmix),
         ("crop-truth.png", &truth),
     ] {
         let mut c = Vec::with_capacity((4 * cw * ch * 3) as usize);
@@ -817,6 +909,12 @@ fn stitch_scene(
         size,
         size,
         &apply(&ft, &compensate(&ft)),
+    )?;
+    save(
+        "fisheye-unmix.png",
+        size,
+        size,
+        &apply(&ft, &unmix_with(&ft, &estimated).0),
     )?;
     let pyr = Projection::pyramid(calibrated);
     let pt = RemapTable::build(calibrated, &pyr);
@@ -1143,6 +1241,15 @@ impl Report {
             "<p>Pinhole renders of the same scene through the same placed rig isolate the geometry (calibration and stitching): <b>WS-PSNR {:.2} dB</b>, <b>{:.2} dB</b> within ±4 px of the seams.</p>",
             st.ws_geometry, st.seam_geometry
         ));
+        h.push_str(&format!(
+            "<h3>Unmixing from the rig's geometry (<code>--mixing unmix</code>)</h3><p>Every band pixel records α·I + β·D + m·M: its own light via the mirror, the scene seen straight past the mirror's edge, and the matte body. α and β come from the mirror-lit and direct-lit calibration frames; D is predicted from the cells that record its direction (scene assumed at {}), M measured in each frame; the cameras are solved jointly by robust least squares (docs/unmixing.md). The share of the loss to mixing won back in the bands, R = (PSNR − PSNR<sub>off</sub>) / (PSNR<sub>pinhole</sub> − PSNR<sub>off</sub>):</p><table><tr><th></th><th>off</th><th>eq. 15</th><th>unmix</th><th>pinhole</th></tr><tr><td>band PSNR, calibrated α</td><td>{:.2} dB</td><td>{:.2} dB</td><td>{:.2} dB</td><td>{:.2} dB</td></tr><tr><td>band PSNR, the simulator's true α</td><td></td><td>{:.2} dB</td><td>{:.2} dB</td><td></td></tr><tr><td>R (calibrated α)</td><td>0</td><td><b>{:.2}</b></td><td><b>{:.2}</b></td><td>1</td></tr><tr><td>WS-PSNR, whole panorama</td><td>{:.2} dB</td><td>{:.2} dB</td><td>{:.2} dB</td><td>{:.2} dB</td></tr></table><p class=note>The unmixing took {:.0} ms for this frame (two threads): far from video rate yet. {:.3} % of the panorama is reached by no camera's cell pixels (filled from the nearest).</p>",
+            if st.unmix_depth_mm.is_finite() { format!("{:.0} mm, the lenses' focus distance", st.unmix_depth_mm) } else { "far".to_string() },
+            st.band_off, st.band_on, st.band_unmix, st.band_pinhole,
+            st.band_on_true_alpha, st.band_unmix_true_alpha,
+            st.recovered(st.band_on), st.recovered(st.band_unmix),
+            st.ws_off, st.ws_on, st.ws_unmix, st.ws_geometry,
+            st.unmix_ms, 100.0 * st.blind_fraction
+        ));
         if st.band_on <= st.band_off {
             h.push_str(&format!(
                 "<p class=note>On this scene compensation does not raise the band PSNR ({:.2} → {:.2} dB; {:.2} dB with the simulator's true α): eq. (15) assumes I and I<sub>n</sub> constant over the window, and sharp edges crossing a band break that assumption — the limit the paper names. Scenes that are smooth across the bands (an environment map: <code>--scene data/hdri/city.exr</code>) show the gain.</p>",
@@ -1163,32 +1270,32 @@ impl Report {
             "Ground truth: the scene from the single viewpoint O",
         ));
         h.push_str(
-            "<h3>Mixing bands before and after (as the paper's Fig. 13d)</h3><div class=grid3>",
+            "<h3>Mixing bands before and after (as the paper's Fig. 13d)</h3><div class=grid4>",
         );
         h.push_str(&img("panorama/crop-mixing-off.png", "compensation off"));
         h.push_str(&img(
             "panorama/crop-mixing-on.png",
-            "compensation on (eq. 15, 3 × 3 window)",
+            &format!("eq. 15, 3 × 3 window (R {:.2})", st.recovered(st.band_on)),
+        ));
+        h.push_str(&img(
+            "panorama/crop-unmix.png",
+            &format!("unmix (R {:.2})", st.recovered(st.band_unmix)),
         ));
         h.push_str(&img("panorama/crop-truth.png", "truth"));
-        h.push_str("</div><h3>Error against the truth (|difference| × 4)</h3><div class=grid2>");
+        h.push_str("</div><h3>Error against the truth (|difference| × 4)</h3><div class=grid3>");
         h.push_str(&img(
             "panorama/error-mixing-off.png",
             "mixing compensation off",
         ));
-        h.push_str(&img(
-            "panorama/error-mixing-on.png",
-            "mixing compensation on",
-        ));
-        h.push_str("</div><h3>Frontal fisheye view (as the paper's Fig. 14) and the virtual pyramid</h3><div class=grid3>");
+        h.push_str(&img("panorama/error-mixing-on.png", "eq. 15"));
+        h.push_str(&img("panorama/error-unmix.png", "unmix"));
+        h.push_str("</div><h3>Frontal fisheye view (as the paper's Fig. 14) and the virtual pyramid</h3><div class=grid4>");
         h.push_str(&img(
             "panorama/fisheye-mixing-off.png",
             "fisheye, 140° top to bottom, compensation off",
         ));
-        h.push_str(&img(
-            "panorama/fisheye-mixing-on.png",
-            "fisheye, compensation on",
-        ));
+        h.push_str(&img("panorama/fisheye-mixing-on.png", "fisheye, eq. 15"));
+        h.push_str(&img("panorama/fisheye-unmix.png", "fisheye, unmix"));
         h.push_str(&img("panorama/pyramid-atlas.png", "the truncated pyramid's faces as one atlas (panorama/pyramid.glb: the textured pyramid for any glTF viewer)"));
         h.push_str("</div>");
         // 4. Uniformity.
@@ -1256,5 +1363,5 @@ h1{font-size:28px;margin:8px 0 4px}h2{margin-top:40px;border-bottom:2px solid #e
 table{border-collapse:collapse;margin:10px 0;font-size:13.5px}th,td{border:1px solid #ddd;padding:4px 8px;text-align:right;vertical-align:top}\
 th{background:#f3f3ef}td:first-child,th:first-child{text-align:left}.t{color:#777}.note{color:#666;font-size:13px}\
 figure{margin:8px 0}figure img{width:100%;height:auto;border:1px solid #ddd;image-rendering:auto}figcaption{font-size:13px;color:#555}\
-.grid2{display:grid;grid-template-columns:1fr 1fr;gap:14px}.grid3{display:grid;grid-template-columns:1fr 1fr 1fr;gap:14px}\
+.grid2{display:grid;grid-template-columns:1fr 1fr;gap:14px}.grid3{display:grid;grid-template-columns:1fr 1fr 1fr;gap:14px}.grid4{display:grid;grid-template-columns:1fr 1fr 1fr 1fr;gap:10px}\
 footer{margin-top:40px;color:#888;font-size:12px}";

@@ -32,9 +32,14 @@ pub struct ServeArgs {
     /// JPEG quality of the stream.
     #[arg(long, default_value_t = 80)]
     quality: u8,
-    /// Mixing compensation (needs a rig with α maps).
+    /// Mixing compensation near the mirror edges: `paper` (eq. 15) or `unmix` (the
+    /// rig's geometry; needs α and direct maps), as for `stitch`.
     #[arg(long, value_enum, default_value = "off")]
     mixing: Mixing,
+    /// `--mixing unmix`: the scene's distance (mm) for the parallax of the light a
+    /// camera sees past its mirror (default: far).
+    #[arg(long)]
+    unmix_depth_mm: Option<f64>,
     /// Track each camera's exposure and white balance from the seams, frame by frame
     /// (cameras with auto-exposure); the gains show in /api/stats.
     #[arg(long)]
@@ -70,8 +75,9 @@ pub fn run(a: ServeArgs) -> Result<()> {
     crate::video::install_ctrl_c();
     let table = RemapTable::build(&rig, &projection);
     let pano = (table.width, table.height);
+    let choice = crate::cmd_stitch::MixingChoice::new(a.mixing, 3, a.unmix_depth_mm)?;
     let mut stitcher =
-        crate::cmd_stitch::stitcher(&rig_path, &rig, a.mixing, 3, table, a.track_exposure, true)?;
+        crate::cmd_stitch::stitcher(&rig_path, &rig, choice, table, a.track_exposure, true)?;
     let (bound, sink) = crate::server::start_live(
         &a.addr,
         &rig,

@@ -81,12 +81,18 @@ pub struct StitchArgs {
     /// camera sees transparent in a PNG (black in a JPEG).
     #[arg(long)]
     full_sphere: bool,
-    /// Mixing compensation (paper §5, eq. 15): needs a rig with α maps (`calibrate rig`).
+    /// Mixing compensation near the mirror edges (paper §5): `paper` is eq. 15 (a
+    /// window, α maps); `unmix` unmixes every band pixel from the rig's geometry (α and
+    /// direct maps, `calibrate rig --alpha-mirror --alpha-direct`; docs/unmixing.md).
     #[arg(long, value_enum, default_value = "off")]
     mixing: Mixing,
-    /// Window side for the compensation (odd).
+    /// Window side for `--mixing paper` (odd).
     #[arg(long, default_value_t = 3)]
     window: u32,
+    /// `--mixing unmix`: the scene's distance (mm) for the parallax of the light a
+    /// camera sees past its mirror (default: far, as an environment).
+    #[arg(long)]
+    unmix_depth_mm: Option<f64>,
     /// Video: track each camera's exposure and white balance from frame to frame by
     /// the seams (cameras with auto-exposure), on top of the rig's photometric model.
     #[arg(long)]
@@ -105,10 +111,48 @@ enum FrameFormat {
     Jpg,
 }
 
-#[derive(Clone, Copy, PartialEq, Eq, ValueEnum)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
 pub enum Mixing {
+    /// None: the bands stay mixed.
     Off,
-    On,
+    /// Eq. (15) of the paper over a window (`on` is its old name).
+    #[value(alias = "on")]
+    Paper,
+    /// Per-pixel unmixing from the rig's geometry, α and direct maps.
+    Unmix,
+}
+
+/// A mixing compensation as the command line chose it.
+#[derive(Clone, Copy, Debug)]
+pub struct MixingChoice {
+    pub mode: Mixing,
+    /// Window side of `paper`.
+    pub window: u32,
+    /// Scene distance of `unmix` (mm; infinite: far).
+    pub depth_mm: f64,
+}
+
+impl MixingChoice {
+    /// From the flags, checked.
+    pub fn new(mode: Mixing, window: u32, depth_mm: Option<f64>) -> Result<Self> {
+        let depth_mm = depth_mm.unwrap_or(f64::INFINITY);
+        if depth_mm.is_nan() || depth_mm <= 0.0 {
+            bail!("--unmix-depth-mm {depth_mm}: must be a positive distance");
+        }
+        if mode == Mixing::Paper
+            && (window.is_multiple_of(2) || window > hemicam_stitch::mixing::MAX_WINDOW)
+        {
+            bail!(
+                "--window {window}: must be odd and at most {}",
+                hemicam_stitch::mixing::MAX_WINDOW
+            );
+        }
+        Ok(MixingChoice {
+            mode,
+            window,
+            depth_mm,
+        })
+    }
 }
 
 /// Refuse outputs whose buffers would not fit in a sane amount of memory.
@@ -162,7 +206,8 @@ pub fn run(a: StitchArgs) -> Result<()> {
     }
     let table = RemapTable::build(&rig, &projection);
     let (w, h) = (table.width, table.height);
-    let mut stitcher = stitcher(&a.rig, &rig, a.mixing, a.window, table, false, false)?;
+    let choice = MixingChoice::new(a.mixing, a.window, a.unmix_depth_mm)?;
+    let mut stitcher = stitcher(&a.rig, &rig, choice, table, false, false)?;
     let mut out = vec![0u8; (w * h * 3) as usize];
     stitcher.stitch(&mut frames, &mut out);
     let table = &stitcher.table;
@@ -300,29 +345,61 @@ fn projection_of(a: &StitchArgs, rig: &hemicam_core::Rig) -> Result<Projection> 
 }
 
 /// The per-frame stitcher of a rig: its photometric correction (where a camera's model
-/// is not the ideal camera's), the mixing compensation if on, exposure tracking from the
-/// seams if asked for.
+/// is not the ideal camera's), the mixing compensation chosen, exposure tracking from
+/// the seams if asked for.
 pub fn stitcher(
     rig_path: &std::path::Path,
     rig: &hemicam_core::Rig,
-    mixing: Mixing,
-    window: u32,
+    mixing: MixingChoice,
     table: RemapTable,
     track_exposure: bool,
     wrap: bool,
 ) -> Result<hemicam_stitch::Stitcher> {
     use hemicam_stitch::photometric::{Correction, ExposureTracker};
-    let comps = compensators(rig_path, rig, mixing, window, &table)?;
-    Ok(if track_exposure {
-        let tracker = ExposureTracker::new(&table, rig.cameras.len(), TRACKER_GAP_PX, wrap);
+    let maps = mixing_maps(rig_path, rig, mixing.mode)?;
+    let used = table.source_usage();
+    let mut st = match mixing.mode {
+        Mixing::Off => hemicam_stitch::Stitcher::new(table, Vec::new()),
+        Mixing::Paper => {
+            let settings = hemicam_stitch::mixing::MixingSettings {
+                window: mixing.window,
+                ..Default::default()
+            };
+            let comps = maps
+                .iter()
+                .zip(&used)
+                .map(|((alpha, _), used)| {
+                    hemicam_stitch::mixing::Compensator::for_pixels(alpha, &settings, used)
+                })
+                .collect();
+            hemicam_stitch::Stitcher::new(table, comps)
+        }
+        Mixing::Unmix => {
+            let settings = hemicam_stitch::unmix::UnmixSettings {
+                depth_mm: mixing.depth_mm,
+                ..Default::default()
+            };
+            let cm: Vec<hemicam_stitch::unmix::CameraMaps> = maps
+                .iter()
+                .map(|(alpha, direct)| hemicam_stitch::unmix::CameraMaps {
+                    alpha,
+                    direct: direct.as_ref(),
+                })
+                .collect();
+            let u = hemicam_stitch::unmix::Unmixer::new(rig, &cm, Some(&used), &settings);
+            hemicam_stitch::Stitcher::new(table, Vec::new()).with_unmixer(u)
+        }
+    };
+    st = if track_exposure {
+        let tracker = ExposureTracker::new(&st.table, rig.cameras.len(), TRACKER_GAP_PX, wrap);
         if tracker.seams() == 0 {
             bail!("--track-exposure: the output shows no seam between two cameras to track from");
         }
-        hemicam_stitch::Stitcher::new(table, comps)
-            .with_tracker(tracker, Correction::every_camera(rig))
+        st.with_tracker(tracker, Correction::every_camera(rig))
     } else {
-        hemicam_stitch::Stitcher::new(table, comps).with_photometric(Correction::new(rig))
-    })
+        st.with_photometric(Correction::new(rig))
+    };
+    Ok(st)
 }
 
 /// How far from a cell boundary exposure tracking compares the two sides (output px):
@@ -330,57 +407,67 @@ pub fn stitcher(
 /// more across the seam; within f/2 mixing bands the bias is static).
 pub const TRACKER_GAP_PX: u32 = 1;
 
-/// The mixing compensation of every camera (empty when off), from the rig's α maps,
-/// prepared for the pixels `table` reads.
-pub fn compensators(
+/// The calibrated maps the mixing compensation needs (none when off): every camera's
+/// α map and, for `unmix`, its direct map where it has one (a camera without one sees
+/// only the body past its mirror, as the centre camera does).
+#[allow(clippy::type_complexity)]
+pub fn mixing_maps(
     rig_path: &std::path::Path,
     rig: &hemicam_core::Rig,
-    mixing: Mixing,
-    window: u32,
-    table: &RemapTable,
-) -> Result<Vec<hemicam_stitch::mixing::Compensator>> {
-    if mixing == Mixing::Off {
+    mode: Mixing,
+) -> Result<
+    Vec<(
+        hemicam_core::image::Image<f32>,
+        Option<hemicam_core::image::Image<f32>>,
+    )>,
+> {
+    if mode == Mixing::Off {
         return Ok(Vec::new());
     }
-    if window.is_multiple_of(2) || window > hemicam_stitch::mixing::MAX_WINDOW {
-        bail!(
-            "--window {window}: must be odd and at most {}",
-            hemicam_stitch::mixing::MAX_WINDOW
-        );
-    }
-    let settings = hemicam_stitch::mixing::MixingSettings {
-        window,
-        ..Default::default()
+    let flag = if mode == Mixing::Paper {
+        "paper"
+    } else {
+        "unmix"
     };
     let base = rig_path.parent().unwrap_or(std::path::Path::new("."));
-    let mut alphas = Vec::new();
-    for cam in &rig.cameras {
-        let rel = cam.alpha_map.as_ref().with_context(|| {
-            format!("--mixing on: {} has no α map in {} (make one with `hemicam calibrate rig … --alpha-mirror DIR`)", cam.name, rig_path.display())
-        })?;
-        let alpha = hemicam_io::images::read_exr_gray(&base.join(rel))?;
+    let read = |cam: &hemicam_core::rig::Camera,
+                rel: &str,
+                what: &str|
+     -> Result<hemicam_core::image::Image<f32>> {
+        let map = hemicam_io::images::read_exr_gray(&base.join(rel))?;
         let k = cam.intrinsics;
-        if (alpha.width, alpha.height) != (k.width, k.height) {
+        if (map.width, map.height) != (k.width, k.height) {
             bail!(
-                "{}: the α map of {} is {}×{}, the camera {}×{}",
+                "{}: the {what} map of {} is {}×{}, the camera {}×{}",
                 rel,
                 cam.name,
-                alpha.width,
-                alpha.height,
+                map.width,
+                map.height,
                 k.width,
                 k.height
             );
         }
-        alphas.push(alpha);
+        Ok(map)
+    };
+    let mut maps = Vec::new();
+    for cam in &rig.cameras {
+        let rel = cam.alpha_map.as_ref().with_context(|| {
+            format!("--mixing {flag}: {} has no α map in {} (make one with `hemicam calibrate rig … --alpha-mirror DIR`)", cam.name, rig_path.display())
+        })?;
+        let alpha = read(cam, rel, "α")?;
+        let direct = match (&cam.direct_map, mode) {
+            (Some(rel), Mixing::Unmix) => Some(read(cam, rel, "direct")?),
+            _ => None,
+        };
+        maps.push((alpha, direct));
     }
-    let used = table.source_usage();
-    Ok(alphas
-        .iter()
-        .zip(&used)
-        .map(|(alpha, used)| {
-            hemicam_stitch::mixing::Compensator::for_pixels(alpha, &settings, used)
-        })
-        .collect())
+    if mode == Mixing::Unmix && rig.cameras.iter().all(|c| c.direct_map.is_none()) {
+        bail!(
+            "--mixing unmix: no camera in {} has a direct map (make them with `hemicam calibrate rig … --alpha-mirror DIR --alpha-direct DIR`)",
+            rig_path.display()
+        );
+    }
+    Ok(maps)
 }
 
 /// The kind of sink an --out names in video mode.
@@ -430,15 +517,8 @@ fn run_video(
     let table = RemapTable::build(rig, &projection);
     let (w, h) = (table.width, table.height);
     let wrap = matches!(projection, Projection::Equirect { .. });
-    let mut stitcher = stitcher(
-        &a.rig,
-        rig,
-        a.mixing,
-        a.window,
-        table,
-        a.track_exposure,
-        wrap,
-    )?;
+    let choice = MixingChoice::new(a.mixing, a.window, a.unmix_depth_mm)?;
+    let mut stitcher = stitcher(&a.rig, rig, choice, table, a.track_exposure, wrap)?;
     let gpano = gpano_of(&projection);
     let live = matches!(kind, SinkKind::Server(_));
     let sink: Box<dyn crate::video::Sink> = match &kind {

@@ -213,6 +213,74 @@ fn calibrate_rig_recovers_a_perturbed_rig_with_alpha_maps() {
         );
     }
     assert_eq!(v["photometric"].as_array().unwrap().len(), 7);
+    // The side cameras see the scene past their mirrors, the centre camera only the
+    // body: direct maps for cam1…cam6.
+    for c in &cal.cameras {
+        match (c.name.as_str(), &c.direct_map) {
+            ("cam0", None) => {}
+            ("cam0", Some(m)) => panic!("cam0 has a direct map {m}"),
+            (_, Some(m)) => assert!(d.join(m).exists(), "{m}"),
+            (name, None) => panic!("{name} has no direct map"),
+        }
+    }
+    // Both compensations stitch a scene through the rig; without α maps, a clear error.
+    run(&[
+        "simulate",
+        "--rig",
+        "ideal.toml",
+        "--scene",
+        "builtin:lobby",
+        "--samples",
+        "4",
+        "--perturb-rot-deg",
+        "0.8",
+        "--perturb-mm",
+        "1.5",
+        "--seed",
+        "31",
+        "--no-truth",
+        "--out",
+        "scene",
+    ]);
+    for mode in ["paper", "unmix"] {
+        run(&[
+            "stitch",
+            "--rig",
+            "calibrated.toml",
+            "--frames",
+            "scene",
+            "--width",
+            "800",
+            "--mixing",
+            mode,
+            "--out",
+            &format!("{mode}.png"),
+        ]);
+        assert!(d.join(format!("{mode}.png")).exists());
+    }
+    let out = hemicam(
+        &[
+            "stitch",
+            "--rig",
+            "ideal.toml",
+            "--frames",
+            "scene",
+            "--width",
+            "800",
+            "--mixing",
+            "unmix",
+            "--out",
+            "no.png",
+        ],
+        d,
+    );
+    assert!(!out.status.success());
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        err.contains("--mixing unmix") && err.contains("α map"),
+        "{err}"
+    );
+    assert!(!d.join("no.png").exists());
     // A missing image names the camera's file.
     std::fs::remove_file(d.join("ml/cam3.png")).unwrap();
     let out = hemicam(

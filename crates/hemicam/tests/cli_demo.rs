@@ -66,6 +66,27 @@ fn quick_demo_writes_a_complete_report_whose_figures_follow_the_inputs() {
     assert!((tilt - 40.897).abs() < 0.01, "{tilt}");
     let uni = &a["uniformity"];
     assert!(uni[0]["blind_fraction"].as_f64().unwrap() < 0.01);
+    // The bands: every method's PSNR, and the unmixing winning more of the loss back
+    // than eq. 15 on the lobby's sharp stripes.
+    let bands = &a["panorama"]["bands"];
+    for key in [
+        "pinhole",
+        "off",
+        "paper",
+        "unmix",
+        "paper_true_alpha",
+        "unmix_true_alpha",
+    ] {
+        let v = bands[key].as_f64().unwrap_or_else(|| panic!("bands.{key}"));
+        assert!(v > 5.0 && v < 80.0, "bands.{key} = {v}");
+    }
+    let r = &a["panorama"]["recovered"];
+    assert!(
+        r["unmix"].as_f64().unwrap() > r["paper"].as_f64().unwrap() + 0.1,
+        "{r}"
+    );
+    let blind = a["panorama"]["blind_fraction"].as_f64().unwrap();
+    assert!(blind > 0.0 && blind < 0.02, "{blind}");
     // The live video: every frame written, the lobby's sphere moving between them.
     let v = &a["video"];
     assert_eq!(v["frames"], 30);
