@@ -165,15 +165,24 @@ struct Row {
     rhs: Rhs,
 }
 
-/// Σ a·b per channel, in order (the same sum on any number of threads).
-fn dot(a: &[[f32; 3]], b: &[[f32; 3]]) -> [f64; 3] {
+/// Σ a·b per channel over the pixels `over`, in order (the same sum on any number of
+/// threads).
+fn dot(over: &[u32], a: &[[f32; 3]], b: &[[f32; 3]]) -> [f64; 3] {
     let mut s = [0.0f64; 3];
-    for (x, y) in a.iter().zip(b) {
+    for &i in over {
+        let (x, y) = (a[i as usize], b[i as usize]);
         for ch in 0..3 {
             s[ch] += x[ch] as f64 * y[ch] as f64;
         }
     }
     s
+}
+
+/// Which vector [`Unmixer::normal_mul`] multiplies.
+#[derive(Clone, Copy)]
+enum Vector {
+    X,
+    P,
 }
 
 /// The residual (linear) beyond which a row counts less in the robust rounds.
@@ -193,6 +202,11 @@ pub struct UnmixScratch {
     p: Vec<[f32; 3]>,
     q: Vec<[f32; 3]>,
     weight: Vec<[f32; 3]>,
+    /// Pixels coupled through a counting row (solved iteratively), their list, and the
+    /// counting rows that touch them ([start, end, row]).
+    involved: Vec<bool>,
+    ilist: Vec<u32>,
+    active: Vec<[u32; 3]>,
     /// Band pixels whose reading does not count this frame (saturated).
     dropped: Vec<bool>,
     /// The row weights before the robust rounds.
@@ -554,20 +568,20 @@ impl Unmixer {
         sum.map(|v| (v / px.len() as f64) as f32)
     }
 
-    /// y = (AᵀWA + Λ)·x, per channel, row by row (Λ: each pixel's prior weight).
-    fn normal_mul(
-        &self,
-        weight: &[[f32; 3]],
-        prior: &[[f32; 3]],
-        x: &[[f32; 3]],
-        y: &mut [[f32; 3]],
-    ) {
-        for ((y, x), l) in y.iter_mut().zip(x).zip(prior) {
-            *y = std::array::from_fn(|ch| l[ch] * x[ch]);
+    /// q = (AᵀWA + Λ)·v over the coupled pixels, per channel, row by row (Λ: each
+    /// pixel's prior weight; v: the current solution or the search direction).
+    fn normal_mul(&self, sc: &mut UnmixScratch, v: Vector) {
+        let x = match v {
+            Vector::X => &sc.x,
+            Vector::P => &sc.p,
+        };
+        for &i in &sc.ilist {
+            let i = i as usize;
+            sc.q[i] = std::array::from_fn(|ch| sc.prior[i][ch] * x[i][ch]);
         }
-        let mut start = 0usize;
-        for (r, w) in self.rows.iter().zip(weight) {
-            let end = r.end as usize;
+        for &[start, end, ri] in &sc.active {
+            let (start, end) = (start as usize, end as usize);
+            let w = sc.weight[ri as usize];
             let mut t = [0.0f32; 3];
             for i in start..end {
                 let (c, a) = (self.row_cols[i] as usize, self.row_vals[i]);
@@ -578,10 +592,9 @@ impl Unmixer {
             for i in start..end {
                 let (c, a) = (self.row_cols[i] as usize, self.row_vals[i]);
                 for ch in 0..3 {
-                    y[c][ch] += w[ch] * a * t[ch];
+                    sc.q[c][ch] += w[ch] * a * t[ch];
                 }
             }
-            start = end;
         }
     }
 
@@ -899,22 +912,57 @@ impl Unmixer {
             }
             start = end;
         }
+        // Pixels that share no counting row with another are solved in closed form;
+        // the rest (the coupled seams, the fills) by conjugate gradients over the rows
+        // that touch them.
+        sc.involved.clear();
+        sc.involved.resize(m, false);
+        sc.active.clear();
+        let mut start = 0usize;
+        for (ri, r) in self.rows.iter().enumerate() {
+            let end = r.end as usize;
+            if end - start >= 2 && sc.weight[ri].iter().any(|&w| w > 0.0) {
+                for i in start..end {
+                    sc.involved[self.row_cols[i] as usize] = true;
+                }
+            }
+            start = end;
+        }
+        let mut start = 0usize;
+        for (ri, r) in self.rows.iter().enumerate() {
+            let end = r.end as usize;
+            if sc.weight[ri].iter().any(|&w| w > 0.0) && sc.involved[self.row_cols[start] as usize]
+            {
+                sc.active.push([start as u32, end as u32, ri as u32]);
+            }
+            start = end;
+        }
+        sc.ilist.clear();
+        sc.ilist.extend((0..m as u32).filter(|&i| sc.involved[i as usize]));
+        for i in 0..m {
+            if !sc.involved[i] {
+                for ch in 0..3 {
+                    sc.x[i][ch] = g[i][ch] / sc.diagonal[i][ch];
+                }
+            }
+        }
         for v in [&mut sc.r, &mut sc.z, &mut sc.p, &mut sc.q] {
             v.clear();
             v.resize(m, [0.0; 3]);
         }
-        self.normal_mul(&sc.weight, &sc.prior, &sc.x, &mut sc.q);
-        for i in 0..m {
+        self.normal_mul(sc, Vector::X);
+        for &i in &sc.ilist {
+            let i = i as usize;
             for ch in 0..3 {
                 sc.r[i][ch] = g[i][ch] - sc.q[i][ch];
                 sc.z[i][ch] = sc.r[i][ch] / sc.diagonal[i][ch];
             }
+            sc.p[i] = sc.z[i];
         }
-        sc.p.copy_from_slice(&sc.z);
-        let mut rz = dot(&sc.r, &sc.z);
+        let mut rz = dot(&sc.ilist, &sc.r, &sc.z);
         for _ in 0..self.iterations {
-            self.normal_mul(&sc.weight, &sc.prior, &sc.p, &mut sc.q);
-            let pq = dot(&sc.p, &sc.q);
+            self.normal_mul(sc, Vector::P);
+            let pq = dot(&sc.ilist, &sc.p, &sc.q);
             let step: [f32; 3] = std::array::from_fn(|ch| {
                 if pq[ch] > 0.0 {
                     (rz[ch] / pq[ch]) as f32
@@ -922,14 +970,15 @@ impl Unmixer {
                     0.0
                 }
             });
-            for i in 0..m {
+            for &i in &sc.ilist {
+                let i = i as usize;
                 for ch in 0..3 {
                     sc.x[i][ch] += step[ch] * sc.p[i][ch];
                     sc.r[i][ch] -= step[ch] * sc.q[i][ch];
                     sc.z[i][ch] = sc.r[i][ch] / sc.diagonal[i][ch];
                 }
             }
-            let rz_next = dot(&sc.r, &sc.z);
+            let rz_next = dot(&sc.ilist, &sc.r, &sc.z);
             let beta: [f32; 3] = std::array::from_fn(|ch| {
                 if rz[ch] > 0.0 {
                     (rz_next[ch] / rz[ch]) as f32
@@ -937,7 +986,8 @@ impl Unmixer {
                     0.0
                 }
             });
-            for i in 0..m {
+            for &i in &sc.ilist {
+                let i = i as usize;
                 for ch in 0..3 {
                     sc.p[i][ch] = sc.z[i][ch] + beta[ch] * sc.p[i][ch];
                 }
