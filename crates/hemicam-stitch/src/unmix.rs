@@ -938,7 +938,8 @@ impl Unmixer {
             start = end;
         }
         sc.ilist.clear();
-        sc.ilist.extend((0..m as u32).filter(|&i| sc.involved[i as usize]));
+        sc.ilist
+            .extend((0..m as u32).filter(|&i| sc.involved[i as usize]));
         for i in 0..m {
             if !sc.involved[i] {
                 for ch in 0..3 {
