@@ -809,9 +809,12 @@ impl Unmixer {
                 Rhs::Cross(ci) => {
                     let (taps, w) = &self.cross_rows[ci as usize];
                     let mut b = [0.0f32; 3];
-                    let mut sat = false;
+                    // A tie to a reading that does not count would carry a fill.
+                    let mut sat = sc.dropped[self.row_cols[start] as usize];
                     for (&t, &wt) in taps.iter().zip(w) {
-                        if t & RAW != 0 {
+                        if t & RAW == 0 {
+                            sat |= sc.dropped[t as usize];
+                        } else {
                             let g = (t & !RAW) as usize;
                             sat |= saturated(g).iter().any(|&s| s);
                             let v = raw_at(g);
