@@ -377,7 +377,16 @@ fn rig_summary(rig: &Rig) -> Value {
 }
 
 fn show(rig: &Rig, as_json: bool) -> Result<()> {
-    let s = rig_summary(rig);
+    let mut s = rig_summary(rig);
+    // The share of the field that no camera's cell pixels reach where the cameras
+    // stand (the directions behind the flat transitions; slivers when a camera is off
+    // its ideal pose), from the equirect table at half the native width.
+    let proj = hemicam_stitch::Projection::rig_equirect(
+        rig,
+        (hemicam_stitch::Projection::native_equirect_width(rig) / 2).max(64),
+    );
+    let blind = hemicam_stitch::RemapTable::build(rig, &proj).blind_fraction();
+    s["blind_fraction"] = json!(blind);
     if as_json {
         return print_json(&s);
     }
@@ -454,6 +463,10 @@ fn show(rig: &Rig, as_json: bool) -> Result<()> {
         );
     }
     println!("virtual cameras (the side cameras reflected in their faces): at O, axes at elevation {:.2}°, azimuths k·{:.1}°", rig.design.tilt_deg, 360.0 / rig.faces() as f64);
+    println!(
+        "blind: {:.3} % of the field is seen by no camera's cell pixels where the cameras stand (filled from the nearest when stitching)",
+        100.0 * blind
+    );
     for c in &rig.cameras {
         let m = &c.photometric;
         if m.is_identity() {

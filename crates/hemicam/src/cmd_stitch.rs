@@ -246,7 +246,11 @@ pub fn run(a: StitchArgs) -> Result<()> {
     } else {
         hemicam_io::images::write_rgb8_by_extension(&a.out, &img, gpano)?;
     }
-    eprintln!("wrote {} ({w}×{h})", a.out.display());
+    eprintln!(
+        "wrote {} ({w}×{h}; {:.3} % of it reached by no camera's cell pixels, filled from the nearest)",
+        a.out.display(),
+        100.0 * table.blind_fraction()
+    );
     Ok(())
 }
 

@@ -116,6 +116,23 @@ fn prototype_rig_round_trip_show_and_export() {
     }
     let human = ok(&hemicam(&["rig", "show", "rig.toml"], dir.path()));
     assert!(human.contains("360° × 140.0°"));
+    // The blind share: the thin lines behind the flat transitions on the ideal rig,
+    // more once a camera leaves its pose.
+    let blind = v["blind_fraction"].as_f64().unwrap();
+    assert!(blind > 0.0 && blind < 0.01, "{blind}");
+    let mut moved = hemicam_core::rig_file::rig_from_toml(&text).unwrap();
+    moved.cameras[2].rig_from_cam.translation.z += 1.0;
+    std::fs::write(
+        dir.path().join("moved.toml"),
+        hemicam_core::rig_file::rig_to_toml(&moved),
+    )
+    .unwrap();
+    let w: serde_json::Value = serde_json::from_str(&ok(&hemicam(
+        &["rig", "show", "moved.toml", "--json"],
+        dir.path(),
+    )))
+    .unwrap();
+    assert!(w["blind_fraction"].as_f64().unwrap() > blind, "{w}");
     ok(&hemicam(
         &[
             "rig",
