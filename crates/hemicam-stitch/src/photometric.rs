@@ -463,6 +463,13 @@ impl ExposureTracker {
             }
             table.taps[(y * w + x.rem_euclid(w)) as usize].camera
         };
+        // Whether a pixel is a fill across a gap no camera sees (not a reading).
+        let filled = |x: i64, y: i64| {
+            y >= 0
+                && y < h
+                && table.seen_camera((y * w + x.rem_euclid(w)) as usize) == NO_CAMERA
+                && cam(x, y) != NO_CAMERA
+        };
         let idx = |x: i64, y: i64| (y * w + x.rem_euclid(w)) as u32;
         let d = SLOPE_SPAN as i64;
         let mut map: std::collections::BTreeMap<(u8, u8), Vec<[u32; 4]>> = Default::default();
@@ -478,11 +485,28 @@ impl ExposureTracker {
                     if o == NO_CAMERA || o == c {
                         continue;
                     }
-                    // `gap` (and `gap + d`) px back into c's cell and on into o's.
+                    // `gap` (and `gap + d`) px back into c's cell and on into o's,
+                    // past any fill of a gap no camera sees.
                     let at = |t: i64| (x + dx * t, y + dy * t);
-                    let (cn, cf, on, of) = (at(-g), at(-g - d), at(1 + g), at(1 + g + d));
-                    if [cn, cf].iter().any(|p| cam(p.0, p.1) != c)
-                        || [on, of].iter().any(|p| cam(p.0, p.1) != o)
+                    let skip = |t: i64, step: i64| {
+                        let mut t = t;
+                        for _ in 0..4 {
+                            let p = at(t);
+                            if !filled(p.0, p.1) {
+                                break;
+                            }
+                            t += step;
+                        }
+                        t
+                    };
+                    let (tn, to) = (skip(-g, -1), skip(1 + g, 1));
+                    let (cn, cf, on, of) = (at(tn), at(tn - d), at(to), at(to + d));
+                    if [cn, cf]
+                        .iter()
+                        .any(|p| cam(p.0, p.1) != c || filled(p.0, p.1))
+                        || [on, of]
+                            .iter()
+                            .any(|p| cam(p.0, p.1) != o || filled(p.0, p.1))
                     {
                         continue;
                     }

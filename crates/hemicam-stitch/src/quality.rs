@@ -130,7 +130,7 @@ pub fn seam_delta_e(table: &crate::RemapTable, rgb: &[u8], wrap: bool) -> SeamCo
     for y in 0..h {
         for x in 0..w {
             let i = (y * w + x) as usize;
-            let c = table.taps[i].camera;
+            let c = table.seen_camera(i);
             if c == NO_CAMERA {
                 continue;
             }
@@ -140,7 +140,7 @@ pub fn seam_delta_e(table: &crate::RemapTable, rgb: &[u8], wrap: bool) -> SeamCo
                     continue;
                 }
                 let j = (ny * w + nx.rem_euclid(w)) as usize;
-                let o = table.taps[j].camera;
+                let o = table.seen_camera(j);
                 if o == NO_CAMERA || o == c {
                     continue;
                 }

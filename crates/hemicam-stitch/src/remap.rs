@@ -59,9 +59,15 @@ pub struct RemapTable {
     /// interpolated from their corners where that reproduces the exact taps (within
     /// 1/32 px: the sub-pixel precision of OpenCV's own fixed-point remap).
     blocks: Blocks,
-    /// Output pixels inside the field that no camera's pixels showing its cell reach
-    /// (filled from the nearest one that does).
-    blind: u32,
+    /// Output pixels inside the field that no camera's pixels showing its cell reach,
+    /// and the output pixels (with weights summing to 1) they are filled from per frame:
+    /// the nearest seen pixel in each of the four directions, by inverse distance, so a
+    /// thin gap between two cells (the directions behind the flat transitions, a sliver
+    /// of a misplaced rig) is filled from both sides. Empty: the nearest source pixel
+    /// the tap already holds.
+    blind: Vec<(u32, Vec<(u32, f32)>)>,
+    /// Whether an output pixel is such a fill (one flag per pixel; empty: none).
+    filled: Vec<bool>,
 }
 
 /// Bilinear blend of the 2 × 2 RGB8 pixels at byte offset `b` (rows `stride` bytes
@@ -1246,7 +1252,7 @@ impl RemapTable {
             .collect();
         let masks = cell_masks(rig, &views);
         let (width, height) = projection.size();
-        let blind = std::sync::atomic::AtomicU32::new(0);
+        let blind = std::sync::Mutex::new(Vec::<u32>::new());
         let resolved: Vec<(Tap, Option<Exact>)> = (0..width * height)
             .into_par_iter()
             .map(|p| {
@@ -1319,7 +1325,7 @@ impl RemapTable {
                 }
                 let sum: f64 = wts.iter().sum();
                 if sum <= 1e-9 {
-                    blind.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+                    blind.lock().expect("blind list").push(p);
                     // Every tap is outside the cell: a direction no camera sees, such as
                     // the 0.2° behind the flat transitions between the side and centre
                     // cells. Take the nearest source pixel that does show the cell.
@@ -1399,8 +1405,25 @@ impl RemapTable {
             identity: Vec::new(),
             taps,
             blocks,
-            blind: blind.into_inner(),
+            blind: Vec::new(),
+            filled: Vec::new(),
         };
+        let mut blind = blind.into_inner().expect("blind list");
+        blind.sort_unstable();
+        // Atlases (pyramid, cube map) are not continuous across their tiles: their blind
+        // pixels keep the nearest pixel.
+        if !matches!(
+            projection,
+            Projection::Pyramid { .. } | Projection::Cubemap { .. }
+        ) {
+            table.blind = table.fill_across(&blind);
+            table.filled = vec![false; table.taps.len()];
+            for (p, from) in &table.blind {
+                table.filled[*p as usize] = !from.is_empty();
+            }
+        } else {
+            table.blind = blind.iter().map(|&p| (p, Vec::new())).collect();
+        }
         table.set_gains(gains);
         table
     }
@@ -1438,7 +1461,75 @@ impl RemapTable {
     /// cameras are off the single viewpoint), filled from the nearest pixel that does.
     pub fn blind_fraction(&self) -> f64 {
         let covered = self.taps.iter().filter(|t| t.camera != NO_CAMERA).count();
-        self.blind as f64 / covered.max(1) as f64
+        self.blind.len() as f64 / covered.max(1) as f64
+    }
+
+    /// For each blind output pixel, the seen output pixels it is filled from.
+    fn fill_across(&self, blind: &[u32]) -> Vec<(u32, Vec<(u32, f32)>)> {
+        const REACH: i64 = 24;
+        let (w, h) = (self.width as i64, self.height as i64);
+        let mut is_blind = vec![false; self.taps.len()];
+        for &p in blind {
+            is_blind[p as usize] = true;
+        }
+        blind
+            .iter()
+            .map(|&p| {
+                let (x, y) = (p as i64 % w, p as i64 / w);
+                let mut from: Vec<(u32, f32)> = Vec::new();
+                for (dx, dy) in [(1, 0), (-1, 0), (0, 1), (0, -1)] {
+                    for d in 1..=REACH {
+                        let (qx, qy) = (x + dx * d, y + dy * d);
+                        if qx < 0 || qy < 0 || qx >= w || qy >= h {
+                            break;
+                        }
+                        let q = (qy * w + qx) as usize;
+                        if self.taps[q].camera == NO_CAMERA {
+                            break;
+                        }
+                        if !is_blind[q] {
+                            from.push((q as u32, 1.0 / d as f32));
+                            break;
+                        }
+                    }
+                }
+                let total: f32 = from.iter().map(|f| f.1).sum();
+                for f in &mut from {
+                    f.1 /= total;
+                }
+                (p, from)
+            })
+            .collect()
+    }
+
+    /// Fills the blind output pixels of an 8-bit output from their seen neighbours.
+    fn fill_blind(&self, out: &mut [u8]) {
+        for (p, from) in &self.blind {
+            if from.is_empty() {
+                continue;
+            }
+            let mut acc = [0.0f32; 3];
+            for &(q, wt) in from {
+                let o = 3 * q as usize;
+                for (c, a) in acc.iter_mut().enumerate() {
+                    *a += wt * out[o + c] as f32;
+                }
+            }
+            let o = 3 * *p as usize;
+            for (c, a) in acc.iter().enumerate() {
+                out[o + c] = a.round().clamp(0.0, 255.0) as u8;
+            }
+        }
+    }
+
+    /// The camera whose reading output pixel i is: [`NO_CAMERA`] where it shows
+    /// nothing or is a fill from both sides of a gap no camera sees.
+    pub fn seen_camera(&self, i: usize) -> u8 {
+        if self.filled.get(i).copied().unwrap_or(false) {
+            NO_CAMERA
+        } else {
+            self.taps[i].camera
+        }
     }
 
     /// Whether output pixel i shows anything.
@@ -1467,6 +1558,15 @@ impl RemapTable {
                 *oc = acc * gain;
             }
         }
+        for (p, from) in &self.blind {
+            if !from.is_empty() {
+                let v = from.iter().fold([0.0f32; 3], |a, &(q, wt)| {
+                    let s = out.data[q as usize];
+                    [a[0] + wt * s[0], a[1] + wt * s[1], a[2] + wt * s[2]]
+                });
+                out.data[*p as usize] = v;
+            }
+        }
         out
     }
 
@@ -1490,6 +1590,12 @@ impl RemapTable {
         self.apply_blocked(frames, background, out, Kernel::best());
     }
 
+    /// The blocked remap, then the fill of the blind pixels.
+    fn apply_blocked(&self, frames: &[&[u8]], background: [u8; 3], out: &mut [u8], kernel: Kernel) {
+        self.apply_blocks(frames, background, out, kernel);
+        self.fill_blind(out);
+    }
+
     /// [`RemapTable::apply_into`] with a given inner loop (panics if the CPU lacks
     /// it): what other CPUs run, for the tests to compare.
     #[doc(hidden)]
@@ -1508,7 +1614,7 @@ impl RemapTable {
         self.apply_blocked(frames, background, out, kernel);
     }
 
-    fn apply_blocked(&self, frames: &[&[u8]], background: [u8; 3], out: &mut [u8], kernel: Kernel) {
+    fn apply_blocks(&self, frames: &[&[u8]], background: [u8; 3], out: &mut [u8], kernel: Kernel) {
         self.check_frames(frames, out);
         let width = self.width as usize;
         let (luts, identity) = (&self.luts[..], &self.identity[..]);
@@ -1677,6 +1783,7 @@ impl RemapTable {
         for (o, t) in out.chunks_exact_mut(3).zip(&self.taps) {
             self.tap_pixel(frames, &self.luts, t, background, o);
         }
+        self.fill_blind(out);
     }
 
     /// The taps as the blocked table applies them, one per output pixel: the exact taps

@@ -321,3 +321,66 @@ fn mixing_compensation_recovers_the_bands() {
         "compensation on {p_on} dB vs off {p_off} dB"
     );
 }
+
+/// The directions no camera sees (behind the flat transitions) are filled from both
+/// sides of the gap: on a scene that changes steadily across it, much closer to the
+/// truth than the nearest seen pixel of one side, which the tap alone would give.
+#[test]
+fn gaps_no_camera_sees_are_filled_from_both_sides() {
+    let rig = RigSpec::prototype().build().unwrap();
+    // Brightness rising steadily with elevation, and with azimuth a little.
+    let (ew, eh) = (2048u32, 1024u32);
+    let env = Image {
+        width: ew,
+        height: eh,
+        data: (0..ew * eh)
+            .map(|i| {
+                let (x, y) = ((i % ew) as f32 / ew as f32, (i / ew) as f32 / eh as f32);
+                let v = 0.05 + 0.9 * (1.0 - y) * (1.0 - y) + 0.05 * x;
+                [v, 0.8 * v, 0.6 * v]
+            })
+            .collect(),
+    };
+    let scene = Scene::from_environment(env);
+    let world = World::Scene(scene.clone());
+    let frames: Vec<Image<Rgb>> = (0..rig.cameras.len())
+        .map(|k| {
+            let s = RenderSettings {
+                samples: 4,
+                thin_lens: false,
+                ..Default::default()
+            };
+            render_camera(&rig, k, &world, &s).image
+        })
+        .collect();
+    let proj = Projection::rig_equirect(&rig, Projection::native_equirect_width(&rig));
+    let table = RemapTable::build(&rig, &proj);
+    let (w, h) = proj.size();
+    let refs: Vec<&Image<Rgb>> = frames.iter().collect();
+    let out = table.apply_f32(&refs);
+    let truth = truth_panorama_rows(&scene, w, h, 2);
+    let (mut n, mut fill_err, mut tap_err) = (0usize, 0.0f64, 0.0f64);
+    let gain = |c: u8| table.gains()[c as usize] as f32 / 256.0;
+    for (i, t) in table.taps.iter().enumerate() {
+        if !table.covered(i) || table.seen_camera(i) != hemicam_stitch::remap::NO_CAMERA {
+            continue;
+        }
+        // The tap alone: the nearest seen source pixel.
+        let src = &frames[t.camera as usize];
+        let sw = src.width as usize;
+        let b = t.index as usize;
+        let tap: f32 = [b, b + 1, b + sw, b + sw + 1]
+            .iter()
+            .zip(&t.weights)
+            .map(|(&j, &wt)| wt as f32 / hemicam_stitch::remap::WEIGHT_ONE as f32 * src.data[j][1])
+            .sum::<f32>()
+            * gain(t.camera);
+        n += 1;
+        fill_err += (out.data[i][1] - truth.data[i][1]).abs() as f64;
+        tap_err += (tap - truth.data[i][1]).abs() as f64;
+    }
+    let (fill_err, tap_err) = (fill_err / n as f64, tap_err / n as f64);
+    println!("{n} filled pixels: mean |error| {fill_err:.5} filled, {tap_err:.5} nearest");
+    assert!(n > 1000, "{n} filled pixels");
+    assert!(fill_err < 0.6 * tap_err, "{fill_err} vs {tap_err}");
+}
