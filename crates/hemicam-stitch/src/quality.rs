@@ -118,7 +118,8 @@ pub struct SeamColour {
 
 /// The colour differences across every cell boundary of a stitched panorama: over each
 /// pair of horizontally or vertically adjacent covered output pixels whose cameras
-/// differ (the last pixels of each cell); equirect tables wrap around in x.
+/// differ (the last pixels of each cell; across a gap no camera sees, the readings on
+/// either side of its fill); equirect tables wrap around in x.
 pub fn seam_delta_e(table: &crate::RemapTable, rgb: &[u8], wrap: bool) -> SeamColour {
     use crate::remap::NO_CAMERA;
     let (w, h) = (table.width as i64, table.height as i64);
@@ -135,11 +136,22 @@ pub fn seam_delta_e(table: &crate::RemapTable, rgb: &[u8], wrap: bool) -> SeamCo
                 continue;
             }
             for (dx, dy) in [(1i64, 0i64), (0, 1)] {
-                let (nx, ny) = (x + dx, y + dy);
-                if ny >= h || (!wrap && nx >= w) {
-                    continue;
-                }
-                let j = (ny * w + nx.rem_euclid(w)) as usize;
+                // The next reading along (dx, dy), past up to 4 px of fill across a gap
+                // no camera sees.
+                let mut step = 1;
+                let j = loop {
+                    let (nx, ny) = (x + dx * step, y + dy * step);
+                    if ny >= h || (!wrap && nx >= w) {
+                        break None;
+                    }
+                    let j = (ny * w + nx.rem_euclid(w)) as usize;
+                    let filled = table.covered(j) && table.seen_camera(j) == NO_CAMERA;
+                    if !filled || step == 5 {
+                        break Some(j);
+                    }
+                    step += 1;
+                };
+                let Some(j) = j else { continue };
                 let o = table.seen_camera(j);
                 if o == NO_CAMERA || o == c {
                     continue;
