@@ -84,10 +84,9 @@ fn auto_exposure_is_tracked_within_two_percent_after_ten_frames() {
             100.0 * worst
         );
         // The 2 % goal holds where the seams see enough well-exposed, continuous
-        // scene; forest's foliage and studio's dark room fall short of it (bounded
-        // here so that they cannot get worse unnoticed).
+        // scene; studio's dark room falls short of it (bounded here so that it cannot
+        // get worse unnoticed).
         let bound = match name {
-            "forest" => 0.03,
             "studio" => 0.10,
             _ => 0.02,
         };
