@@ -384,3 +384,41 @@ fn gaps_no_camera_sees_are_filled_from_both_sides() {
     assert!(n > 1000, "{n} filled pixels");
     assert!(fill_err < 0.6 * tap_err, "{fill_err} vs {tap_err}");
 }
+
+/// A rig whose cameras are 1° and 1 mm off the single viewpoint, stitched with its own
+/// (calibrated) geometry: the neighbour takes what the assigned camera does not see, the
+/// slivers no camera sees are filled from both sides.
+#[test]
+fn a_rig_off_the_viewpoint_stitched_with_its_geometry() {
+    let rig = RigSpec::prototype().build().unwrap();
+    let width = Projection::native_equirect_width(&rig) / 2;
+    // Every camera exactly 1° and 1 mm off, in directions spread over the cameras.
+    let mut actual = rig.clone();
+    for (k, cam) in actual.cameras.iter_mut().enumerate() {
+        let a = 2.399 * k as f64; // the golden angle: directions that do not repeat
+        let axis = nalgebra::Unit::new_normalize(nalgebra::Vector3::new(
+            a.cos(),
+            a.sin(),
+            0.5 - (k % 2) as f64,
+        ));
+        let dir =
+            nalgebra::Vector3::new((a + 1.0).sin(), (a + 1.0).cos(), (a * 0.7).sin()).normalize();
+        let pose = &mut cam.rig_from_cam;
+        pose.rotation =
+            nalgebra::Rotation3::from_axis_angle(&axis, 1f64.to_radians()) * pose.rotation;
+        pose.translation += dir;
+    }
+    let proj = Projection::rig_equirect(&actual, width);
+    let blind = RemapTable::build(&actual, &proj).blind_fraction();
+    assert!(blind > 0.01 && blind < 0.03, "{blind}");
+    for name in ["city", "forest", "interior", "studio"] {
+        let scene = env_scene(name);
+        let placed = equirect_psnr(&rig, &rig, &scene, width);
+        let off = equirect_psnr(&actual, &actual, &scene, width);
+        println!(
+            "{name}: WS-PSNR {off:.2} dB off the viewpoint ({:.2} % blind), {placed:.2} dB placed",
+            100.0 * blind
+        );
+        assert!(off >= 35.0, "{name}: {off} dB");
+    }
+}
