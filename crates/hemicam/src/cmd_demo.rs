@@ -1242,7 +1242,7 @@ impl Report {
             st.ws_geometry, st.seam_geometry
         ));
         h.push_str(&format!(
-            "<h3>Unmixing from the rig's geometry (<code>--mixing unmix</code>)</h3><p>Every band pixel records α·I + β·D + m·M: its own light via the mirror, the scene seen straight past the mirror's edge, and the matte body. α and β come from the mirror-lit and direct-lit calibration frames; D is predicted from the cells that record its direction (scene assumed at {}), M measured in each frame; the cameras are solved jointly by robust least squares (docs/unmixing.md). The share of the loss to mixing won back in the bands, R = (PSNR − PSNR<sub>off</sub>) / (PSNR<sub>pinhole</sub> − PSNR<sub>off</sub>):</p><table><tr><th></th><th>off</th><th>eq. 15</th><th>unmix</th><th>pinhole</th></tr><tr><td>band PSNR, calibrated α</td><td>{:.2} dB</td><td>{:.2} dB</td><td>{:.2} dB</td><td>{:.2} dB</td></tr><tr><td>band PSNR, the simulator's true α</td><td></td><td>{:.2} dB</td><td>{:.2} dB</td><td></td></tr><tr><td>R (calibrated α)</td><td>0</td><td><b>{:.2}</b></td><td><b>{:.2}</b></td><td>1</td></tr><tr><td>WS-PSNR, whole panorama</td><td>{:.2} dB</td><td>{:.2} dB</td><td>{:.2} dB</td><td>{:.2} dB</td></tr></table><p class=note>The unmixing took {:.0} ms for this frame (two threads): far from video rate yet. {:.3} % of the panorama is reached by no camera's cell pixels (filled from the nearest).</p>",
+            "<h3>Unmixing from the rig's geometry (<code>--mixing unmix</code>)</h3><p>Every band pixel records α·I + β·D + m·M: its own light via the mirror, the scene seen straight past the mirror's edge, and the matte body. α and β come from the mirror-lit and direct-lit calibration frames; D is predicted from the cells that record its direction (scene assumed at {}), M measured in each frame; the cameras are solved jointly by robust least squares (docs/unmixing.md). The share of the loss to mixing won back in the bands, R = (PSNR − PSNR<sub>off</sub>) / (PSNR<sub>pinhole</sub> − PSNR<sub>off</sub>):</p><table><tr><th></th><th>off</th><th>eq. 15</th><th>unmix</th><th>pinhole</th></tr><tr><td>band PSNR, calibrated α</td><td>{:.2} dB</td><td>{:.2} dB</td><td>{:.2} dB</td><td>{:.2} dB</td></tr><tr><td>band PSNR, the simulator's true α</td><td></td><td>{:.2} dB</td><td>{:.2} dB</td><td></td></tr><tr><td>R (calibrated α)</td><td>0</td><td><b>{:.2}</b></td><td><b>{:.2}</b></td><td>1</td></tr><tr><td>WS-PSNR, whole panorama</td><td>{:.2} dB</td><td>{:.2} dB</td><td>{:.2} dB</td><td>{:.2} dB</td></tr></table><p class=note>The unmixing took {:.0} ms for this frame (two threads): far from video rate yet. {:.3} % of the panorama is reached by no camera's cell pixels (filled from both sides of each gap).</p>",
             if st.unmix_depth_mm.is_finite() { format!("{:.0} mm, the lenses' focus distance", st.unmix_depth_mm) } else { "far".to_string() },
             st.band_off, st.band_on, st.band_unmix, st.band_pinhole,
             st.band_on_true_alpha, st.band_unmix_true_alpha,
@@ -1260,7 +1260,11 @@ impl Report {
             "panorama/equirect-pinhole.png",
             "Equirectangular panorama of pinhole renders (geometry only)",
         ));
-        h.push_str(&img("panorama/equirect-mixing-on.png", "Equirectangular panorama, mixing compensation on (360° × the rig's field; panorama/equirect.jpg carries GPano metadata for 360° viewers)"));
+        h.push_str(&img(
+            "panorama/equirect-unmix.png",
+            "Equirectangular panorama, unmixed from the rig's geometry (360° × the rig's field)",
+        ));
+        h.push_str(&img("panorama/equirect-mixing-on.png", "The same with eq. 15 instead (panorama/equirect.jpg, which carries GPano metadata for 360° viewers, is this one)"));
         h.push_str(&img(
             "panorama/equirect-mixing-off.png",
             "The same without compensation: the mixing bands draw the cell outlines",
