@@ -294,88 +294,52 @@ impl Unmixer {
             let a = maps[k].alpha.data[i];
             a >= s.alpha_min && a < s.alpha_max
         };
+        // Where camera `j` records direction `d` through its virtual camera: its four
+        // bilinear taps (all inside the image), their weights times its 1/ρ, and the
+        // least α among them.
+        let taps_of = |j: usize, d: &Vector3<f64>| -> Option<(Prediction, f32)> {
+            let p = virtual_pixel(rig, j, d)?;
+            let kj = rig.cameras[j].intrinsics;
+            let (x0, y0) = (p.x.floor(), p.y.floor());
+            if x0 < 0.0 || y0 < 0.0 || x0 > (kj.width - 2) as f64 || y0 > (kj.height - 2) as f64 {
+                return None;
+            }
+            let w = kj.width;
+            let base = y0 as u32 * w + x0 as u32;
+            let least = [base, base + 1, base + w, base + w + 1]
+                .iter()
+                .map(|&t| maps[j].alpha.data[t as usize])
+                .fold(f32::INFINITY, f32::min);
+            let (ax, ay) = ((p.x - x0) as f32, (p.y - y0) as f32);
+            let g = gain(j);
+            let weights = [
+                (1.0 - ax) * (1.0 - ay) * g,
+                ax * (1.0 - ay) * g,
+                (1.0 - ax) * ay * g,
+                ax * ay * g,
+            ];
+            Some(((j, base, weights), least))
+        };
         // The best prediction of a direction's light: the camera that records it with
         // the largest α at its taps (not `k` itself), all four taps inside its cell.
         let predict = |k: usize, d: &Vector3<f64>| -> Option<Prediction> {
             (0..n)
                 .filter(|&j| j != k)
-                .filter_map(|j| {
-                    let p = virtual_pixel(rig, j, d)?;
-                    let kj = rig.cameras[j].intrinsics;
-                    let (x0, y0) = (p.x.floor(), p.y.floor());
-                    if x0 < 0.0
-                        || y0 < 0.0
-                        || x0 > (kj.width - 2) as f64
-                        || y0 > (kj.height - 2) as f64
-                    {
-                        return None;
-                    }
-                    let base = y0 as u32 * kj.width + x0 as u32;
-                    let w = kj.width;
-                    let a = maps[j].alpha;
-                    let least = [base, base + 1, base + w, base + w + 1]
-                        .iter()
-                        .map(|&t| a.data[t as usize])
-                        .fold(f32::INFINITY, f32::min);
-                    if least < s.alpha_min.max(0.3) {
-                        return None;
-                    }
-                    let (ax, ay) = ((p.x - x0) as f32, (p.y - y0) as f32);
-                    let g = gain(j);
-                    let weights = [
-                        (1.0 - ax) * (1.0 - ay) * g,
-                        ax * (1.0 - ay) * g,
-                        (1.0 - ax) * ay * g,
-                        ax * ay * g,
-                    ];
-                    Some((least, (j, base, weights)))
-                })
-                .max_by(|a, b| a.0.total_cmp(&b.0))
-                .map(|(_, p)| p)
+                .filter_map(|j| taps_of(j, d))
+                .filter(|(_, least)| *least >= s.alpha_min.max(0.3))
+                .max_by(|a, b| a.1.total_cmp(&b.1))
+                .map(|(p, _)| p)
         };
-        // Every band pixel's model and prediction.
         // The other cameras that record a band pixel's own direction (the neighbour
         // across a seam sees it with the rest of its aperture): all four taps inside
-        // the band or the interior.
+        // the band or the interior. The tie is as sure as the other camera's reading:
+        // its weights carry α².
         let others = |k: usize, d: &Vector3<f64>| -> Vec<Prediction> {
             (0..n)
                 .filter(|&j| j != k)
-                .filter_map(|j| {
-                    let p = virtual_pixel(rig, j, d)?;
-                    let kj = rig.cameras[j].intrinsics;
-                    let (x0, y0) = (p.x.floor(), p.y.floor());
-                    if x0 < 0.0
-                        || y0 < 0.0
-                        || x0 > (kj.width - 2) as f64
-                        || y0 > (kj.height - 2) as f64
-                    {
-                        return None;
-                    }
-                    let w = kj.width;
-                    let base = y0 as u32 * w + x0 as u32;
-                    let a = maps[j].alpha;
-                    let taps = [base, base + 1, base + w, base + w + 1];
-                    if taps.iter().any(|&t| a.data[t as usize] < s.alpha_min) {
-                        return None;
-                    }
-                    let (ax, ay) = ((p.x - x0) as f32, (p.y - y0) as f32);
-                    // The tie is as sure as the other camera's reading: α².
-                    let least = taps
-                        .iter()
-                        .map(|&t| a.data[t as usize])
-                        .fold(f32::INFINITY, f32::min);
-                    let g = gain(j) * least * least;
-                    Some((
-                        j,
-                        base,
-                        [
-                            (1.0 - ax) * (1.0 - ay) * g,
-                            ax * (1.0 - ay) * g,
-                            (1.0 - ax) * ay * g,
-                            ax * ay * g,
-                        ],
-                    ))
-                })
+                .filter_map(|j| taps_of(j, d))
+                .filter(|(_, least)| *least >= s.alpha_min)
+                .map(|((j, base, w), least)| (j, base, w.map(|v| v * least * least)))
                 .collect()
         };
         #[allow(clippy::type_complexity)]
@@ -552,6 +516,12 @@ impl Unmixer {
         count
     }
 
+    /// The camera and the pixel index of pixel offset `g` in the concatenated frames.
+    fn locate(&self, g: usize) -> (usize, usize) {
+        let k = self.frame_offsets.partition_point(|&o| o <= g) - 1;
+        (k, g - self.frame_offsets[k])
+    }
+
     /// The body's radiance M of camera `k` in a frame (linear, per channel).
     fn matte_level(&self, k: usize, frame: &[u8]) -> [f32; 3] {
         let px = &self.matte_pixels[k];
@@ -705,10 +675,8 @@ impl Unmixer {
         let matte: Vec<[f32; 3]> = (0..n).map(|k| self.matte_level(k, &frames[k])).collect();
         let lut = &self.lut;
         let raw_at = |g: usize| -> [f32; 3] {
-            // g: pixel offset in the concatenated frames.
-            let k = self.frame_offsets.partition_point(|&o| o <= g) - 1;
-            let o = 3 * (g - self.frame_offsets[k]);
-            let f = &frames[k];
+            let (k, i) = self.locate(g);
+            let (o, f) = (3 * i, &frames[k]);
             [
                 lut[f[o] as usize],
                 lut[f[o + 1] as usize],
@@ -749,9 +717,8 @@ impl Unmixer {
         // taps are saturated says only "at least": it is left out, and the pixel
         // follows its neighbours (a fill from both sides where a whole band saturates).
         let saturated = |g: usize| {
-            let k = self.frame_offsets.partition_point(|&o| o <= g) - 1;
-            let o = 3 * (g - self.frame_offsets[k]);
-            let f = &frames[k];
+            let (k, i) = self.locate(g);
+            let (o, f) = (3 * i, &frames[k]);
             [f[o] == 255, f[o + 1] == 255, f[o + 2] == 255]
         };
         // Which band pixels' readings do not count this frame: all channels or none,
@@ -1016,8 +983,8 @@ impl Unmixer {
             .collect();
         let mut read: Vec<Vec<bool>> = sizes.iter().map(|&s| vec![false; s]).collect();
         let mut mark = |g: usize| {
-            let k = self.frame_offsets.partition_point(|&o| o <= g) - 1;
-            read[k][g - self.frame_offsets[k]] = true;
+            let (k, i) = self.locate(g);
+            read[k][i] = true;
         };
         for p in &self.pixels {
             mark(self.frame_offsets[p.camera as usize] + p.index as usize);
