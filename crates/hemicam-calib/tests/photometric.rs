@@ -15,7 +15,7 @@ use hemicam_sim::render::record_frames;
 use hemicam_sim::scene::{lobby, Scene};
 use hemicam_sim::{RenderSettings, World};
 use hemicam_stitch::photometric::Correction;
-use hemicam_stitch::quality::{seam_delta_e, ws_psnr};
+use hemicam_stitch::quality::{equirect_ws_psnr, seam_delta_e};
 use hemicam_stitch::{Projection, RemapTable, Stitcher};
 
 fn env_scene(name: &str) -> Scene {
@@ -95,11 +95,7 @@ struct Figures {
 
 fn measure(ideal: &Rig, actual: &Rig, cal: &Rig, scene: &Scene, exposure: f32) -> Figures {
     let proj = Projection::rig_equirect(ideal, Projection::native_equirect_width(ideal));
-    let Projection::Equirect { min_elevation, .. } = proj else {
-        unreachable!()
-    };
     let table = RemapTable::build(ideal, &proj);
-    let (w, h) = (table.width, table.height);
     let clean = frames(ideal, scene, 4, exposure);
     let recorded = frames(actual, scene, 4, exposure);
     let mut plain = Stitcher::new(table.clone(), Vec::new());
@@ -107,17 +103,7 @@ fn measure(ideal: &Rig, actual: &Rig, cal: &Rig, scene: &Scene, exposure: f32) -
     let uncorrected = stitch(&mut plain, &recorded);
     let mut fixed = Stitcher::new(table.clone(), Vec::new()).with_photometric(Correction::new(cal));
     let got = stitch(&mut fixed, &recorded);
-    let psnr = |a: &[u8]| {
-        ws_psnr(
-            a,
-            &want,
-            w,
-            h,
-            std::f64::consts::FRAC_PI_2,
-            min_elevation,
-            &|i| table.covered(i),
-        )
-    };
+    let psnr = |a: &[u8]| equirect_ws_psnr(&table, &proj, a, &want);
     Figures {
         corrected_db: psnr(&got),
         uncorrected_db: psnr(&uncorrected),

@@ -33,6 +33,36 @@ pub fn ws_psnr(
     psnr_from_mse(num / den.max(1e-300))
 }
 
+/// WS-PSNR (dB) of equirectangular panorama `a` against `b`, both the size of
+/// `table`'s output for `projection`, over the pixels the table covers.
+///
+/// # Panics
+/// If `projection` is not equirectangular.
+pub fn equirect_ws_psnr(
+    table: &crate::RemapTable,
+    projection: &crate::Projection,
+    a: &[u8],
+    b: &[u8],
+) -> f64 {
+    let crate::Projection::Equirect {
+        width,
+        height,
+        min_elevation,
+    } = *projection
+    else {
+        panic!("WS-PSNR needs an equirectangular projection, not {projection:?}");
+    };
+    ws_psnr(
+        a,
+        b,
+        width,
+        height,
+        std::f64::consts::FRAC_PI_2,
+        min_elevation,
+        &|i| table.covered(i),
+    )
+}
+
 /// PSNR (dB) over the pixels where `mask` is true.
 pub fn psnr(a: &[u8], b: &[u8], mask: &dyn Fn(usize) -> bool) -> f64 {
     let (mut num, mut n) = (0.0f64, 0usize);

@@ -8,7 +8,7 @@ use hemicam_core::RigSpec;
 use hemicam_sim::perturb::{perturb, Perturbation};
 use hemicam_sim::scene::{lobby, Scene};
 use hemicam_sim::{render_camera, truth_panorama_rows, RenderSettings, World};
-use hemicam_stitch::quality::ws_psnr;
+use hemicam_stitch::quality::equirect_ws_psnr;
 use hemicam_stitch::{Projection, RemapTable};
 
 fn env_scene(name: &str) -> Scene {
@@ -35,17 +35,11 @@ fn equirect_psnr(rendered_rig: &Rig, stitch_rig: &Rig, scene: &Scene, width: u32
     let out = table.apply_f32(&refs);
     let (w, h) = proj.size();
     let truth = truth_panorama_rows(scene, w, h, 2);
-    let Projection::Equirect { min_elevation, .. } = proj else {
-        unreachable!()
-    };
-    ws_psnr(
+    equirect_ws_psnr(
+        &table,
+        &proj,
         &out.srgb8_interleaved(),
         &truth.srgb8_interleaved(),
-        w,
-        h,
-        std::f64::consts::FRAC_PI_2,
-        min_elevation,
-        &|i| table.covered(i),
     )
 }
 

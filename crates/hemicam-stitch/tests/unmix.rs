@@ -12,7 +12,7 @@ use hemicam_core::{Rig, RigSpec};
 use hemicam_sim::scene::{Illumination, Scene};
 use hemicam_sim::{render_camera, truth_panorama_rows, Noise, RenderSettings, World};
 use hemicam_stitch::mixing::{Compensator, MixingSettings};
-use hemicam_stitch::quality::{band_mask, psnr, ws_psnr};
+use hemicam_stitch::quality::{band_mask, equirect_ws_psnr, psnr};
 use hemicam_stitch::unmix::{CameraMaps, UnmixSettings, Unmixer};
 use hemicam_stitch::{Projection, RemapTable};
 
@@ -148,21 +148,7 @@ fn score(rig: &Rig, scene: &Scene, maps: &Maps, settings: &UnmixSettings) -> Sco
     // Output pixels whose source pixel has a true α inside (0.02, 0.98).
     let band = band_mask(&table, &true_alpha);
     let in_band = |i: usize| band[i];
-    let Projection::Equirect { min_elevation, .. } = proj else {
-        unreachable!("built as equirect")
-    };
-    let covered = |i: usize| table.covered(i);
-    let ws = |img: &[u8]| {
-        ws_psnr(
-            img,
-            &truth,
-            w,
-            h,
-            std::f64::consts::FRAC_PI_2,
-            min_elevation,
-            &covered,
-        )
-    };
+    let ws = |img: &[u8]| equirect_ws_psnr(&table, &proj, img, &truth);
     let (off, paper, unmix, unmix_t, pin) = (
         stitch(&frames),
         stitch(&paper),

@@ -18,7 +18,7 @@ use hemicam_sim::render::render_bare;
 use hemicam_sim::scene::{Illumination, Scene};
 use hemicam_sim::{render_camera, truth_panorama_rows, Noise, RenderSettings, World};
 use hemicam_stitch::mixing::{Compensator, MixingSettings};
-use hemicam_stitch::quality::{band_mask, psnr, seam_mask, ws_psnr};
+use hemicam_stitch::quality::{band_mask, equirect_ws_psnr, psnr, seam_mask};
 use hemicam_stitch::remap::NO_CAMERA;
 use hemicam_stitch::unmix::{CameraMaps, UnmixSettings, Unmixer};
 use hemicam_stitch::{Projection, RemapTable, ViewAngles};
@@ -786,21 +786,7 @@ fn stitch_scene(
     let unmix_true = apply(&table, &unmix_with(&table, &true_alpha).0);
     let geometry = apply(&table, &pinhole8);
     let truth = truth_panorama_rows(scene, w, h, 2).srgb8_interleaved();
-    let Projection::Equirect { min_elevation, .. } = proj else {
-        unreachable!("built as equirect")
-    };
-    let covered = |i: usize| table.covered(i);
-    let ws = |img: &[u8]| {
-        ws_psnr(
-            img,
-            &truth,
-            w,
-            h,
-            std::f64::consts::FRAC_PI_2,
-            min_elevation,
-            &covered,
-        )
-    };
+    let ws = |img: &[u8]| equirect_ws_psnr(&table, &proj, img, &truth);
     // Mixing bands: output pixels whose source pixel has a true α inside (0.02, 0.98).
     let band = band_mask(&table, &true_alpha);
     let seams = seam_mask(&table, 4);

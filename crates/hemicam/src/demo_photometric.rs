@@ -12,7 +12,7 @@ use hemicam_sim::render::record_frames;
 use hemicam_sim::scene::Scene;
 use hemicam_sim::{render_camera, RenderSettings, World};
 use hemicam_stitch::photometric::{Correction, ExposureTracker};
-use hemicam_stitch::quality::{seam_delta_e, ws_psnr};
+use hemicam_stitch::quality::{equirect_ws_psnr, seam_delta_e};
 use hemicam_stitch::{Projection, RemapTable, Stitcher};
 use serde_json::json;
 
@@ -131,9 +131,6 @@ pub fn run(
     let ideal_frames = frames(actual, scene, samples, exposure, seed ^ 0x5a);
     let recorded = frames(&mismatched, scene, samples, exposure, seed ^ 0x5a);
     let proj = Projection::rig_equirect(calibrated, Projection::native_equirect_width(calibrated));
-    let Projection::Equirect { min_elevation, .. } = proj else {
-        unreachable!("rig_equirect is equirectangular")
-    };
     let table = RemapTable::build(calibrated, &proj);
     let (w, h) = (table.width, table.height);
     let stitch = |s: &mut Stitcher, f: &[Vec<u8>]| {
@@ -148,17 +145,7 @@ pub fn run(
     let mut corrected =
         Stitcher::new(table.clone(), Vec::new()).with_photometric(Correction::new(&fitted));
     let after = stitch(&mut corrected, &recorded);
-    let psnr = |a: &[u8]| {
-        ws_psnr(
-            a,
-            &want,
-            w,
-            h,
-            std::f64::consts::FRAC_PI_2,
-            min_elevation,
-            &|i| table.covered(i),
-        )
-    };
+    let psnr = |a: &[u8]| equirect_ws_psnr(&table, &proj, a, &want);
     std::fs::create_dir_all(out.path("photometric")?)?;
     for (name, px) in [("ideal", &want), ("before", &before), ("after", &after)] {
         hemicam_io::images::write_png_rgb8(
