@@ -115,20 +115,14 @@ fn calibrate_rig_recovers_a_perturbed_rig_with_alpha_maps() {
         out
     };
     run(&["rig", "--out", "ideal.toml"]);
-    for (scene, out) in [
-        ("builtin:mirror-light", "ml"),
-        ("builtin:alpha-mirror", "am"),
-        ("builtin:alpha-direct", "ad"),
-    ] {
-        run(&[
+    // Every render goes through the same misplaced rig.
+    let simulate = |scene: &str, extra: &[&str], out: &str| {
+        let mut args = vec![
             "simulate",
             "--rig",
             "ideal.toml",
             "--scene",
             scene,
-            "--samples",
-            "16",
-            "--noise",
             "--perturb-rot-deg",
             "0.8",
             "--perturb-mm",
@@ -137,29 +131,23 @@ fn calibrate_rig_recovers_a_perturbed_rig_with_alpha_maps() {
             "31",
             "--out",
             out,
-        ]);
+        ];
+        args.extend_from_slice(extra);
+        run(&args);
+    };
+    for (scene, out) in [
+        ("builtin:mirror-light", "ml"),
+        ("builtin:alpha-mirror", "am"),
+        ("builtin:alpha-direct", "ad"),
+    ] {
+        simulate(scene, &["--samples", "16", "--noise"], out);
     }
     // A flat field through the same misplaced rig, its lenses vignetting (cos⁴).
-    run(&[
-        "simulate",
-        "--rig",
-        "ideal.toml",
-        "--scene",
+    simulate(
         "builtin:uniform",
-        "--samples",
-        "16",
-        "--noise",
-        "--vignetting",
-        "--perturb-rot-deg",
-        "0.8",
-        "--perturb-mm",
-        "1.5",
-        "--seed",
-        "31",
-        "--no-truth",
-        "--out",
+        &["--samples", "16", "--noise", "--vignetting", "--no-truth"],
         "flat",
-    ]);
+    );
     let out = run(&[
         "calibrate",
         "rig",
@@ -224,24 +212,7 @@ fn calibrate_rig_recovers_a_perturbed_rig_with_alpha_maps() {
         }
     }
     // Both compensations stitch a scene through the rig; without α maps, a clear error.
-    run(&[
-        "simulate",
-        "--rig",
-        "ideal.toml",
-        "--scene",
-        "builtin:lobby",
-        "--samples",
-        "4",
-        "--perturb-rot-deg",
-        "0.8",
-        "--perturb-mm",
-        "1.5",
-        "--seed",
-        "31",
-        "--no-truth",
-        "--out",
-        "scene",
-    ]);
+    simulate("builtin:lobby", &["--samples", "4", "--no-truth"], "scene");
     for mode in ["paper", "unmix"] {
         run(&[
             "stitch",
