@@ -804,6 +804,7 @@ impl Unmixer {
         // Robust rounds (iteratively reweighted least squares): a row that disagrees
         // with the solution by much more than the noise (a near object's parallax in a
         // prediction, an α error at a strong edge) counts less in the next round.
+        self.couple(sc);
         for round in 0..self.rounds {
             if round > 0 {
                 self.reweight(sc);
@@ -856,6 +857,38 @@ impl Unmixer {
         }
     }
 
+    /// Which pixels share a counting row with another (solved iteratively; the rest in
+    /// closed form), and the counting rows that touch them. The robust rounds only
+    /// rescale non-zero weights, so this holds for every round of a frame.
+    fn couple(&self, sc: &mut UnmixScratch) {
+        let m = self.pixels.len();
+        sc.involved.clear();
+        sc.involved.resize(m, false);
+        sc.active.clear();
+        let mut start = 0usize;
+        for (ri, r) in self.rows.iter().enumerate() {
+            let end = r.end as usize;
+            if end - start >= 2 && sc.weight[ri].iter().any(|&w| w > 0.0) {
+                for i in start..end {
+                    sc.involved[self.row_cols[i] as usize] = true;
+                }
+            }
+            start = end;
+        }
+        let mut start = 0usize;
+        for (ri, r) in self.rows.iter().enumerate() {
+            let end = r.end as usize;
+            if sc.weight[ri].iter().any(|&w| w > 0.0) && sc.involved[self.row_cols[start] as usize]
+            {
+                sc.active.push([start as u32, end as u32, ri as u32]);
+            }
+            start = end;
+        }
+        sc.ilist.clear();
+        sc.ilist
+            .extend((0..m as u32).filter(|&i| sc.involved[i as usize]));
+    }
+
     /// Preconditioned conjugate gradients on (AᵀWA + Λ)·x = AᵀWb + Λ·x₀ from the
     /// current x.
     fn solve(&self, sc: &mut UnmixScratch) {
@@ -885,31 +918,6 @@ impl Unmixer {
         // Pixels that share no counting row with another are solved in closed form;
         // the rest (the coupled seams, the fills) by conjugate gradients over the rows
         // that touch them.
-        sc.involved.clear();
-        sc.involved.resize(m, false);
-        sc.active.clear();
-        let mut start = 0usize;
-        for (ri, r) in self.rows.iter().enumerate() {
-            let end = r.end as usize;
-            if end - start >= 2 && sc.weight[ri].iter().any(|&w| w > 0.0) {
-                for i in start..end {
-                    sc.involved[self.row_cols[i] as usize] = true;
-                }
-            }
-            start = end;
-        }
-        let mut start = 0usize;
-        for (ri, r) in self.rows.iter().enumerate() {
-            let end = r.end as usize;
-            if sc.weight[ri].iter().any(|&w| w > 0.0) && sc.involved[self.row_cols[start] as usize]
-            {
-                sc.active.push([start as u32, end as u32, ri as u32]);
-            }
-            start = end;
-        }
-        sc.ilist.clear();
-        sc.ilist
-            .extend((0..m as u32).filter(|&i| sc.involved[i as usize]));
         for i in 0..m {
             if !sc.involved[i] {
                 for ch in 0..3 {
