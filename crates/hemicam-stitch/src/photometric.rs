@@ -455,13 +455,13 @@ impl ExposureTracker {
     /// px to either side of each boundary.
     pub fn new(table: &crate::RemapTable, cameras: usize, gap: u32, wrap: bool) -> Self {
         use crate::remap::NO_CAMERA;
-        let (w, h) = (table.width as i64, table.height as i64);
+        let (w, h) = (table.width() as i64, table.height() as i64);
         let g = gap as i64;
         let cam = |x: i64, y: i64| -> u8 {
             if y < 0 || y >= h || (!wrap && (x < 0 || x >= w)) {
                 return NO_CAMERA;
             }
-            table.taps[(y * w + x.rem_euclid(w)) as usize].camera
+            table.taps()[(y * w + x.rem_euclid(w)) as usize].camera
         };
         // Whether a pixel is a fill across a gap no camera sees (not a reading).
         let filled = |x: i64, y: i64| {

@@ -91,8 +91,8 @@ fn psnr_from_mse(mse: f64) -> f64 {
 /// (equirectangular tables wrap around in x).
 pub fn seam_mask(table: &crate::RemapTable, r: i64) -> Vec<bool> {
     use crate::remap::NO_CAMERA;
-    let (w, h) = (table.width as i64, table.height as i64);
-    let cam = |x: i64, y: i64| table.taps[(y * w + x.rem_euclid(w)) as usize].camera;
+    let (w, h) = (table.width() as i64, table.height() as i64);
+    let cam = |x: i64, y: i64| table.taps()[(y * w + x.rem_euclid(w)) as usize].camera;
     (0..w * h)
         .map(|i| {
             let (x, y) = (i % w, i / w);
@@ -118,7 +118,7 @@ pub fn band_mask(
     alphas: &[&hemicam_core::image::Image<f32>],
 ) -> Vec<bool> {
     table
-        .taps
+        .taps()
         .iter()
         .map(|t| {
             t.camera != crate::remap::NO_CAMERA && {
@@ -152,7 +152,7 @@ pub struct SeamColour {
 /// either side of its fill); equirect tables wrap around in x.
 pub fn seam_delta_e(table: &crate::RemapTable, rgb: &[u8], wrap: bool) -> SeamColour {
     use crate::remap::NO_CAMERA;
-    let (w, h) = (table.width as i64, table.height as i64);
+    let (w, h) = (table.width() as i64, table.height() as i64);
     let (mut sum, mut n) = (0.0f64, 0usize);
     let lab = |i: usize| lab::Lab::from_rgb(&[rgb[3 * i], rgb[3 * i + 1], rgb[3 * i + 2]]);
     // Per seam (lower camera first): Lab sums of each side and the count.

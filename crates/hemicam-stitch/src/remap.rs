@@ -41,11 +41,11 @@ pub struct Tap {
 #[derive(Clone, Debug)]
 pub struct RemapTable {
     /// Output width.
-    pub width: u32,
+    width: u32,
     /// Output height.
-    pub height: u32,
+    height: u32,
     /// Source image size of each camera.
-    pub sources: Vec<(u32, u32)>,
+    sources: Vec<(u32, u32)>,
     /// Per-camera radiometric gain (1/ρ for side cameras: the mirror's loss undone), as
     /// 8.8 fixed point; see [`RemapTable::set_gains`].
     gains: Vec<u16>,
@@ -54,7 +54,7 @@ pub struct RemapTable {
     luts: Vec<[u8; 256]>,
     identity: Vec<bool>,
     /// One tap per output pixel, row by row: the exact table.
-    pub taps: Vec<Tap>,
+    taps: Vec<Tap>,
     /// The same table as applied per frame: blocks of [`BLOCK`] × [`BLOCK`] pixels,
     /// interpolated from their corners where that reproduces the exact taps (within
     /// 1/32 px: the sub-pixel precision of OpenCV's own fixed-point remap).
@@ -1428,6 +1428,26 @@ impl RemapTable {
         table
     }
 
+    /// Output width (pixels).
+    pub fn width(&self) -> u32 {
+        self.width
+    }
+
+    /// Output height (pixels).
+    pub fn height(&self) -> u32 {
+        self.height
+    }
+
+    /// Every source camera's image size, as the table reads it.
+    pub fn sources(&self) -> &[(u32, u32)] {
+        &self.sources
+    }
+
+    /// The exact table: one tap per output pixel, row by row.
+    pub fn taps(&self) -> &[Tap] {
+        &self.taps
+    }
+
     /// Per-camera radiometric gain, 8.8 fixed point.
     pub fn gains(&self) -> &[u16] {
         &self.gains
@@ -1781,6 +1801,39 @@ impl RemapTable {
     pub fn apply_taps_into(&self, frames: &[&[u8]], background: [u8; 3], out: &mut [u8]) {
         self.check_frames(frames, out);
         for (o, t) in out.chunks_exact_mut(3).zip(&self.taps) {
+            self.tap_pixel(frames, &self.luts, t, background, o);
+        }
+        self.fill_blind(out);
+    }
+
+    /// [`RemapTable::apply_taps_into`] with another list of taps in place of the exact
+    /// table (the blocked table's test applies [`RemapTable::blocked_taps`] this way).
+    ///
+    /// # Panics
+    /// If `taps` is not one per output pixel, or a tap names a camera the table does not
+    /// have or reads outside its image.
+    #[doc(hidden)]
+    pub fn apply_tap_list_into(
+        &self,
+        taps: &[Tap],
+        frames: &[&[u8]],
+        background: [u8; 3],
+        out: &mut [u8],
+    ) {
+        assert_eq!(taps.len(), self.taps.len(), "one tap per output pixel");
+        for t in taps.iter().filter(|t| t.camera != NO_CAMERA) {
+            let &(w, h) = self
+                .sources
+                .get(t.camera as usize)
+                .expect("a tap names a camera of the table");
+            let (x, y) = (t.index % w, t.index / w);
+            assert!(
+                x + 1 < w && y + 1 < h,
+                "a tap reads outside its camera's image"
+            );
+        }
+        self.check_frames(frames, out);
+        for (o, t) in out.chunks_exact_mut(3).zip(taps) {
             self.tap_pixel(frames, &self.luts, t, background, o);
         }
         self.fill_blind(out);

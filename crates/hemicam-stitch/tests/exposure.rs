@@ -61,7 +61,7 @@ fn auto_exposure_is_tracked_within_two_percent_after_ten_frames() {
             .with_tracker(tracker, Correction::every_camera(&rig));
         let mut untracked =
             Stitcher::new(table.clone(), Vec::new()).with_photometric(Correction::new(&rig));
-        let mut out = vec![0u8; (table.width * table.height * 3) as usize];
+        let mut out = vec![0u8; (table.width() * table.height() * 3) as usize];
         let mut worst: f64 = 0.0;
         let (mut de_tracked, mut de_untracked) = (0.0, 0.0);
         for frame in 0..60u64 {

@@ -120,7 +120,7 @@ fn fast_apply_matches_the_scalar_oracle() {
         .collect();
     let frames8: Vec<Vec<u8>> = frames.iter().map(|f| f.srgb8_interleaved()).collect();
     let table = RemapTable::build(&rig, &Projection::equirect(1024, 20f64.to_radians()));
-    let mut fast = vec![0u8; (table.width * table.height * 3) as usize];
+    let mut fast = vec![0u8; (table.width() * table.height() * 3) as usize];
     let refs8: Vec<&[u8]> = frames8.iter().map(|f| f.as_slice()).collect();
     table.apply_into(&refs8, [0, 0, 0], &mut fast);
     // The oracle on the same 8-bit values (as floats), gains applied the same way.
@@ -144,7 +144,7 @@ fn fast_apply_matches_the_scalar_oracle() {
     let luts = table.gain_tables();
     let mut worst = 0i32;
     for (i, o) in oracle.data.iter().enumerate() {
-        let cam = table.taps[i].camera;
+        let cam = table.taps()[i].camera;
         if cam == hemicam_stitch::remap::NO_CAMERA {
             continue;
         }
@@ -229,7 +229,7 @@ fn blocked_table_stays_within_its_bound_of_the_exact_table() {
                 (i + f[1] + f[3], j + f[2] + f[3])
             };
             let mut worst = 0.0f64;
-            for (e, b) in table.taps.iter().zip(&blocked) {
+            for (e, b) in table.taps().iter().zip(&blocked) {
                 assert_eq!(e.camera, b.camera, "{proj:?}: camera differs");
                 if e.camera == NO_CAMERA {
                     continue;
@@ -245,10 +245,8 @@ fn blocked_table_stays_within_its_bound_of_the_exact_table() {
             let (w, h) = proj.size();
             let mut fast = vec![0u8; (w * h * 3) as usize];
             table.apply_into(&refs, [7, 8, 9], &mut fast);
-            let mut expanded = table.clone();
-            expanded.taps = blocked;
             let mut slow = vec![0u8; fast.len()];
-            expanded.apply_taps_into(&refs, [7, 8, 9], &mut slow);
+            table.apply_tap_list_into(&blocked, &refs, [7, 8, 9], &mut slow);
             assert!(
                 fast == slow,
                 "{proj:?}: the blocked loop differs from its taps"
@@ -355,7 +353,7 @@ fn gaps_no_camera_sees_are_filled_from_both_sides() {
     let truth = truth_panorama_rows(&scene, w, h, 2);
     let (mut n, mut fill_err, mut tap_err) = (0usize, 0.0f64, 0.0f64);
     let gain = |c: u8| table.gains()[c as usize] as f32 / 256.0;
-    for (i, t) in table.taps.iter().enumerate() {
+    for (i, t) in table.taps().iter().enumerate() {
         if !table.covered(i) || table.seen_camera(i) != hemicam_stitch::remap::NO_CAMERA {
             continue;
         }

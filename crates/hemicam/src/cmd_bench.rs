@@ -106,6 +106,16 @@ enum BenchWhat {
     },
 }
 
+/// A benchmark's figures: JSON for scripts, else its line.
+fn print_measured(m: &hemicam_live::load::Measured, json: bool) -> Result<()> {
+    if json {
+        crate::files::print_json(&m.json)
+    } else {
+        println!("{}", m.line);
+        Ok(())
+    }
+}
+
 pub fn run(a: BenchArgs) -> Result<()> {
     match a.what {
         BenchWhat::Video {
@@ -115,13 +125,39 @@ pub fn run(a: BenchArgs) -> Result<()> {
             format,
             keep,
             json,
-        } => crate::bench_live::video(seconds, fps, !clean, format == "jpg", keep, json),
+        } => {
+            let progress = (!json).then(|| crate::progress::FrameProgress::new(None));
+            let tick = |_: u64| {
+                if let Some(p) = &progress {
+                    p.inc();
+                }
+            };
+            let m = hemicam_live::load::video(
+                seconds,
+                fps,
+                !clean,
+                format == "jpg",
+                keep,
+                Some(&tick),
+            )?;
+            if let Some(p) = &progress {
+                p.clear();
+            }
+            print_measured(&m, json)
+        }
         BenchWhat::Serve {
             clients,
             seconds,
             stream_width,
             json,
-        } => crate::bench_live::serve(clients, seconds, stream_width, json),
+        } => {
+            let m = hemicam_live::load::serve(clients, seconds, stream_width, &|line| {
+                if !json {
+                    eprintln!("{line}");
+                }
+            })?;
+            print_measured(&m, json)
+        }
         BenchWhat::Stitch {
             mixing,
             photometric,
@@ -378,7 +414,7 @@ fn bench_stitch(
         hemicam_io::images::write_png_rgb8(&dir.join("atlas.png"), &img)?;
         let mut mapx = Vec::with_capacity((w * h) as usize * 4);
         let mut mapy = Vec::with_capacity((w * h) as usize * 4);
-        for t in &table.taps {
+        for t in table.taps() {
             let (x, y) = if t.camera == hemicam_stitch::remap::NO_CAMERA {
                 (-10.0f32, -10.0f32)
             } else {

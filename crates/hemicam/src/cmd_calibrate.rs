@@ -49,7 +49,7 @@ struct PhotometricArgs {
     exposures: Option<PathBuf>,
     /// Radiance of the flat field at the reference exposure (builtin:uniform: 0.5),
     /// in units where 1 is a camera's full scale at exposure 1.
-    #[arg(long, default_value_t = crate::cmd_simulate::UNIFORM_RADIANCE)]
+    #[arg(long, default_value_t = hemicam_live::scenes::UNIFORM_RADIANCE)]
     flat_radiance: f64,
     /// Side of the pixel blocks averaged into one sample.
     #[arg(long, default_value_t = 8)]
@@ -252,7 +252,7 @@ struct RigCalArgs {
     #[arg(long, requires = "flat")]
     exposures: Option<PathBuf>,
     /// With --flat: the flat field's radiance.
-    #[arg(long, default_value_t = crate::cmd_simulate::UNIFORM_RADIANCE)]
+    #[arg(long, default_value_t = hemicam_live::scenes::UNIFORM_RADIANCE)]
     flat_radiance: f64,
     /// The calibrated rig to write; α maps go to `<stem>-alpha/camK.exr` beside it.
     #[arg(long)]

@@ -96,8 +96,8 @@ fn green(img: &Image<Rgb>) -> Image<f32> {
 
 pub fn run(a: DemoArgs) -> Result<()> {
     let t_all = Instant::now();
-    let scene = match crate::cmd_simulate::load_scene(&a.scene)? {
-        crate::cmd_simulate::SceneSpec::World(World::Scene(s)) => s,
+    let scene = match hemicam_live::scenes::load(&a.scene)? {
+        hemicam_live::scenes::SceneSpec::World(World::Scene(s)) => s,
         _ => bail!(
             "--scene {}: the demo needs a scene to look at (builtin:lobby, an environment map or a scene file), not a calibration target",
             a.scene
@@ -380,7 +380,7 @@ pub fn run(a: DemoArgs) -> Result<()> {
 
 /// What the live-video stage measured.
 struct LiveVideo {
-    report: crate::video::PipelineReport,
+    report: hemicam_live::PipelineReport,
     width: u32,
     height: u32,
     moving: bool,
@@ -402,29 +402,20 @@ fn live_video(
     let width = Projection::native_equirect_width(calibrated) / budget.shrink;
     let projection = Projection::rig_equirect(calibrated, width);
     let table = RemapTable::build(calibrated, &projection);
-    let (w, h) = (table.width, table.height);
-    let mut stitcher = crate::video::Stitcher::new(table, Vec::new());
-    let source = Box::new(crate::video::SimSource::from_scene(actual, scene, fps));
+    let (w, h) = (table.width(), table.height());
+    let mut stitcher = hemicam_live::Stitcher::new(table, Vec::new());
+    let source = Box::new(hemicam_live::SimSource::from_scene(actual, scene, fps));
     let dir = out.path("video")?;
-    let gpano = crate::cmd_stitch::gpano_of(&projection);
-    let sink = Box::new(crate::video::ImageSequenceSink::create(
+    let gpano = hemicam_live::stitcher::gpano_of(&projection);
+    let sink = Box::new(hemicam_live::ImageSequenceSink::create(
         &dir,
         true,
         (w, h),
         gpano,
     )?);
-    let report = crate::video::run_pipeline(
-        source,
-        &mut stitcher,
-        sink,
-        actual.cameras.len(),
-        &crate::video::PipelineOptions {
-            max_frames: Some(frames),
-            realtime: false,
-            looping: false,
-            progress: false,
-        },
-    )?;
+    let pipeline =
+        hemicam_live::Pipeline::new(source, &mut stitcher, sink).max_frames(Some(frames));
+    let report = crate::progress::run_pipeline(pipeline, false)?;
     let shown = [0, frames / 3, 2 * frames / 3]
         .iter()
         .map(|&k| {
@@ -765,7 +756,7 @@ fn stitch_scene(
         (f, t.elapsed().as_secs_f64() * 1e3)
     };
     let apply = |table: &RemapTable, frames: &[Vec<u8>]| -> Vec<u8> {
-        let mut o = vec![0u8; (table.width * table.height * 3) as usize];
+        let mut o = vec![0u8; (table.width() * table.height() * 3) as usize];
         let refs: Vec<&[u8]> = frames.iter().map(|f| f.as_slice()).collect();
         table.apply_into(&refs, [0, 0, 0], &mut o);
         o
@@ -851,7 +842,7 @@ fn stitch_scene(
     let xc = (w as f64 * 0.30) as u32;
     let yb = (0..h)
         .find(|&y| {
-            let c = table.taps[(y * w + xc) as usize].camera;
+            let c = table.taps()[(y * w + xc) as usize].camera;
             c != 0 && c != NO_CAMERA
         })
         .unwrap_or(h / 3);

@@ -72,13 +72,12 @@ pub fn run(a: ServeArgs) -> Result<()> {
     let Projection::Equirect { min_elevation, .. } = projection else {
         unreachable!("rig_equirect is equirectangular")
     };
-    crate::video::install_ctrl_c();
     let table = RemapTable::build(&rig, &projection);
-    let pano = (table.width, table.height);
-    let choice = crate::cmd_stitch::MixingChoice::new(a.mixing, 3, a.unmix_depth_mm)?;
+    let pano = (table.width(), table.height());
+    let choice = crate::cmd_stitch::mixing_choice(a.mixing, 3, a.unmix_depth_mm)?;
     let mut stitcher =
-        crate::cmd_stitch::stitcher(&rig_path, &rig, choice, table, a.track_exposure, true)?;
-    let (bound, sink) = crate::server::start_live(
+        hemicam_live::stitcher::build(&rig_path, &rig, choice, table, a.track_exposure, true)?;
+    let (bound, sink) = hemicam_live::server::start_live(
         &a.addr,
         &rig,
         pano,
@@ -87,7 +86,10 @@ pub fn run(a: ServeArgs) -> Result<()> {
         a.quality,
     )?;
     let stream = sink.stream_size();
-    let source = crate::video::open_source(&a.source, &rig, a.fps)?;
+    let source = hemicam_live::open_source(&a.source, &rig, a.fps)?;
+    if let Some(note) = source.note() {
+        eprintln!("{note}");
+    }
     if !bound.ip().is_loopback() {
         eprintln!("hemicam: note: listening on {bound}, reachable from other machines");
     }
@@ -100,18 +102,11 @@ pub fn run(a: ServeArgs) -> Result<()> {
         stream.1
     );
     let sink = Box::new(sink);
-    let report = crate::video::run_pipeline(
-        source,
-        &mut stitcher,
-        sink,
-        rig.cameras.len(),
-        &crate::video::PipelineOptions {
-            max_frames: a.max_frames,
-            realtime: true,
-            looping: true,
-            progress: true,
-        },
-    )?;
+    let pipeline = hemicam_live::Pipeline::new(source, &mut stitcher, sink)
+        .max_frames(a.max_frames)
+        .realtime(true)
+        .looping(true);
+    let report = crate::progress::run_pipeline(pipeline, true)?;
     eprintln!(
         "{}: {:.1} frames/s (per frame: {})",
         report.output,

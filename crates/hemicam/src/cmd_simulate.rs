@@ -14,9 +14,11 @@ use hemicam_sim::photometric::{jitter, AutoExposure, Jitter};
 use hemicam_sim::render::{
     encode_camera, render_bare, render_camera_with_progress, truth_panorama,
 };
-use hemicam_sim::scene::{self, Illumination, Scene};
+
 use hemicam_sim::{Noise, RenderSettings, World};
 use serde_json::json;
+
+use hemicam_live::scenes::{self as scenes, SceneSpec};
 
 use crate::files::{print_json, read_rig};
 use crate::outdir::OutputDir;
@@ -124,10 +126,6 @@ pub struct SimulateArgs {
     json: bool,
 }
 
-/// The radiance of `builtin:uniform` (the default flat-field level of `calibrate
-/// photometric`).
-pub const UNIFORM_RADIANCE: f64 = 0.5;
-
 /// Parses `--response`.
 pub fn parse_response(s: &str) -> Result<Response> {
     let r = match s.split_once(':') {
@@ -157,47 +155,6 @@ pub fn parse_response(s: &str) -> Result<Response> {
     r.check()
         .map_err(|e| anyhow::anyhow!("--response {s}: {e}"))?;
     Ok(r)
-}
-
-/// What `--scene` names.
-pub enum SceneSpec {
-    World(World),
-    Checkerboard,
-}
-
-/// Resolves `--scene`: a built-in, an environment map or a scene file.
-pub fn load_scene(spec: &str) -> Result<SceneSpec> {
-    let level = 1.0;
-    Ok(match spec {
-        "builtin:lobby" => SceneSpec::World(World::Scene(scene::lobby())),
-        "builtin:mirror-light" => SceneSpec::World(World::Calibration(Illumination::MirrorLight { level: 0.9 })),
-        "builtin:alpha-mirror" => SceneSpec::World(World::Calibration(Illumination::AlphaMirror { level })),
-        "builtin:alpha-direct" => SceneSpec::World(World::Calibration(Illumination::AlphaDirect { level })),
-        "builtin:uniform" => SceneSpec::World(World::Scene(Scene::uniform(UNIFORM_RADIANCE as f32))),
-        "builtin:checkerboard" => SceneSpec::Checkerboard,
-        s if s.starts_with("builtin:") => bail!(
-            "--scene {s}: unknown built-in scene (builtin:lobby, builtin:mirror-light, builtin:alpha-mirror, builtin:alpha-direct, builtin:uniform, builtin:checkerboard)"
-        ),
-        path => {
-            let p = Path::new(path);
-            if !p.exists() {
-                bail!("{path}: scene file not found");
-            }
-            let ext = p.extension().and_then(|e| e.to_str()).unwrap_or("").to_ascii_lowercase();
-            if ext == "toml" {
-                let text = std::fs::read_to_string(p).with_context(|| path.to_string())?;
-                let base = p.parent().unwrap_or(Path::new(".")).to_path_buf();
-                let scene = scene::scene_from_toml(&text, |rel| {
-                    hemicam_io::images::read_linear(&base.join(rel)).map_err(|e| e.to_string())
-                })
-                .with_context(|| path.to_string())?;
-                SceneSpec::World(World::Scene(scene))
-            } else {
-                let image = hemicam_io::images::read_linear(p)?;
-                SceneSpec::World(World::Scene(Scene::from_environment(image)))
-            }
-        }
-    })
 }
 
 pub fn run(a: SimulateArgs) -> Result<()> {
@@ -247,7 +204,7 @@ pub fn run(a: SimulateArgs) -> Result<()> {
         );
     }
     let ideal = read_rig(&a.rig)?;
-    let scene = load_scene(&a.scene)?;
+    let scene = scenes::load(&a.scene)?;
     let cameras: Vec<usize> = match &a.cameras {
         Some(list) => {
             for &k in list {

@@ -2,9 +2,12 @@
 
 use std::path::PathBuf;
 
-use anyhow::{bail, Context, Result};
+use anyhow::{bail, Result};
 use clap::{Args, ValueEnum};
 use hemicam_stitch::{Projection, RemapTable, ViewAngles};
+
+use hemicam_live::stitcher::{gpano_of, MixingChoice};
+use hemicam_live::{FfmpegSink, ImageSequenceSink, Pipeline, Sink};
 
 use crate::files::read_rig;
 
@@ -122,37 +125,19 @@ pub enum Mixing {
     Unmix,
 }
 
-/// A mixing compensation as the command line chose it.
-#[derive(Clone, Copy, Debug)]
-pub struct MixingChoice {
-    pub mode: Mixing,
-    /// Window side of `paper`.
-    pub window: u32,
-    /// Scene distance of `unmix` (mm; infinite: far).
-    pub depth_mm: f64,
+impl From<Mixing> for hemicam_live::stitcher::Mixing {
+    fn from(m: Mixing) -> Self {
+        match m {
+            Mixing::Off => Self::Off,
+            Mixing::Paper => Self::Paper,
+            Mixing::Unmix => Self::Unmix,
+        }
+    }
 }
 
-impl MixingChoice {
-    /// From the flags, checked.
-    pub fn new(mode: Mixing, window: u32, depth_mm: Option<f64>) -> Result<Self> {
-        let depth_mm = depth_mm.unwrap_or(f64::INFINITY);
-        if depth_mm.is_nan() || depth_mm <= 0.0 {
-            bail!("--unmix-depth-mm {depth_mm}: must be a positive distance");
-        }
-        if mode == Mixing::Paper
-            && (window.is_multiple_of(2) || window > hemicam_stitch::mixing::MAX_WINDOW)
-        {
-            bail!(
-                "--window {window}: must be odd and at most {}",
-                hemicam_stitch::mixing::MAX_WINDOW
-            );
-        }
-        Ok(MixingChoice {
-            mode,
-            window,
-            depth_mm,
-        })
-    }
+/// The mixing compensation the flags ask for, checked.
+pub fn mixing_choice(mode: Mixing, window: u32, depth_mm: Option<f64>) -> Result<MixingChoice> {
+    MixingChoice::new(mode.into(), window, depth_mm)
 }
 
 /// Refuse outputs whose buffers would not fit in a sane amount of memory.
@@ -193,7 +178,7 @@ pub fn run(a: StitchArgs) -> Result<()> {
         let path = frames_dir.join(format!("{}.png", cam.name));
         let k = cam.intrinsics;
         let mut frame = Vec::new();
-        crate::video::read_frame_into(
+        hemicam_live::read_frame_into(
             &path,
             &format!("frame of {}", cam.name),
             (k.width, k.height),
@@ -205,9 +190,9 @@ pub fn run(a: StitchArgs) -> Result<()> {
         bail!("--track-exposure follows a video (--video); one set of frames has nothing to track");
     }
     let table = RemapTable::build(&rig, &projection);
-    let (w, h) = (table.width, table.height);
-    let choice = MixingChoice::new(a.mixing, a.window, a.unmix_depth_mm)?;
-    let mut stitcher = stitcher(&a.rig, &rig, choice, table, false, false)?;
+    let (w, h) = (table.width(), table.height());
+    let choice = mixing_choice(a.mixing, a.window, a.unmix_depth_mm)?;
+    let mut stitcher = hemicam_live::stitcher::build(&a.rig, &rig, choice, table, false, false)?;
     let mut out = vec![0u8; (w * h * 3) as usize];
     stitcher.stitch(&mut frames, &mut out);
     let table = &stitcher.table;
@@ -348,132 +333,6 @@ fn projection_of(a: &StitchArgs, rig: &hemicam_core::Rig) -> Result<Projection> 
     Ok(projection)
 }
 
-/// The per-frame stitcher of a rig: its photometric correction (where a camera's model
-/// is not the ideal camera's), the mixing compensation chosen, exposure tracking from
-/// the seams if asked for.
-pub fn stitcher(
-    rig_path: &std::path::Path,
-    rig: &hemicam_core::Rig,
-    mixing: MixingChoice,
-    table: RemapTable,
-    track_exposure: bool,
-    wrap: bool,
-) -> Result<hemicam_stitch::Stitcher> {
-    use hemicam_stitch::photometric::{Correction, ExposureTracker};
-    let maps = mixing_maps(rig_path, rig, mixing.mode)?;
-    let used = table.source_usage();
-    let mut st = match mixing.mode {
-        Mixing::Off => hemicam_stitch::Stitcher::new(table, Vec::new()),
-        Mixing::Paper => {
-            let settings = hemicam_stitch::mixing::MixingSettings {
-                window: mixing.window,
-                ..Default::default()
-            };
-            let comps = maps
-                .iter()
-                .zip(&used)
-                .map(|((alpha, _), used)| {
-                    hemicam_stitch::mixing::Compensator::for_pixels(alpha, &settings, used)
-                })
-                .collect();
-            hemicam_stitch::Stitcher::new(table, comps)
-        }
-        Mixing::Unmix => {
-            let settings = hemicam_stitch::unmix::UnmixSettings {
-                depth_mm: mixing.depth_mm,
-                ..Default::default()
-            };
-            let cm: Vec<hemicam_stitch::unmix::CameraMaps> = maps
-                .iter()
-                .map(|(alpha, direct)| hemicam_stitch::unmix::CameraMaps {
-                    alpha,
-                    direct: direct.as_ref(),
-                })
-                .collect();
-            let u = hemicam_stitch::unmix::Unmixer::new(rig, &cm, Some(&used), &settings);
-            hemicam_stitch::Stitcher::new(table, Vec::new()).with_unmixer(u)
-        }
-    };
-    st = if track_exposure {
-        let tracker = ExposureTracker::new(&st.table, rig.cameras.len(), TRACKER_GAP_PX, wrap);
-        if tracker.seams() == 0 {
-            bail!("--track-exposure: the output shows no seam between two cameras to track from");
-        }
-        st.with_tracker(tracker, Correction::every_camera(rig))
-    } else {
-        st.with_photometric(Correction::new(rig))
-    };
-    Ok(st)
-}
-
-/// How far from a cell boundary exposure tracking compares the two sides (output px):
-/// as near as the remap's last exact pixels allow (farther, the scene itself differs
-/// more across the seam; within f/2 mixing bands the bias is static).
-pub const TRACKER_GAP_PX: u32 = 1;
-
-/// The calibrated maps the mixing compensation needs (none when off): every camera's
-/// α map and, for `unmix`, its direct map where it has one (a camera without one sees
-/// only the body past its mirror, as the centre camera does).
-#[allow(clippy::type_complexity)]
-pub fn mixing_maps(
-    rig_path: &std::path::Path,
-    rig: &hemicam_core::Rig,
-    mode: Mixing,
-) -> Result<
-    Vec<(
-        hemicam_core::image::Image<f32>,
-        Option<hemicam_core::image::Image<f32>>,
-    )>,
-> {
-    if mode == Mixing::Off {
-        return Ok(Vec::new());
-    }
-    let flag = if mode == Mixing::Paper {
-        "paper"
-    } else {
-        "unmix"
-    };
-    let base = rig_path.parent().unwrap_or(std::path::Path::new("."));
-    let read = |cam: &hemicam_core::rig::Camera,
-                rel: &str,
-                what: &str|
-     -> Result<hemicam_core::image::Image<f32>> {
-        let map = hemicam_io::images::read_exr_gray(&base.join(rel))?;
-        let k = cam.intrinsics;
-        if (map.width, map.height) != (k.width, k.height) {
-            bail!(
-                "{}: the {what} map of {} is {}×{}, the camera {}×{}",
-                rel,
-                cam.name,
-                map.width,
-                map.height,
-                k.width,
-                k.height
-            );
-        }
-        Ok(map)
-    };
-    let mut maps = Vec::new();
-    for cam in &rig.cameras {
-        let rel = cam.alpha_map.as_ref().with_context(|| {
-            format!("--mixing {flag}: {} has no α map in {} (make one with `hemicam calibrate rig … --alpha-mirror DIR`)", cam.name, rig_path.display())
-        })?;
-        let alpha = read(cam, rel, "α")?;
-        let direct = match (&cam.direct_map, mode) {
-            (Some(rel), Mixing::Unmix) => Some(read(cam, rel, "direct")?),
-            _ => None,
-        };
-        maps.push((alpha, direct));
-    }
-    if mode == Mixing::Unmix && rig.cameras.iter().all(|c| c.direct_map.is_none()) {
-        bail!(
-            "--mixing unmix: no camera in {} has a direct map (make them with `hemicam calibrate rig … --alpha-mirror DIR --alpha-direct DIR`)",
-            rig_path.display()
-        );
-    }
-    Ok(maps)
-}
-
 /// The kind of sink an --out names in video mode.
 pub enum SinkKind {
     Server(String),
@@ -491,7 +350,7 @@ pub fn sink_kind(out: &std::path::Path) -> Result<SinkKind> {
         .and_then(|e| e.to_str())
         .unwrap_or("")
         .to_ascii_lowercase();
-    if crate::video::VIDEO_EXTENSIONS.contains(&ext.as_str()) {
+    if hemicam_live::VIDEO_EXTENSIONS.contains(&ext.as_str()) {
         return Ok(SinkKind::Video(out.to_path_buf()));
     }
     if !ext.is_empty() && ["png", "jpg", "jpeg", "exr", "glb"].contains(&ext.as_str()) {
@@ -516,30 +375,33 @@ fn run_video(
         bail!("--max-frames must be at least 1");
     }
     let kind = sink_kind(&a.out)?;
-    crate::video::install_ctrl_c();
-    let src = crate::video::open_source(source, rig, a.fps)?;
+    let src = hemicam_live::open_source(source, rig, a.fps)?;
+    if let Some(note) = src.note() {
+        eprintln!("{note}");
+    }
     let table = RemapTable::build(rig, &projection);
-    let (w, h) = (table.width, table.height);
+    let (w, h) = (table.width(), table.height());
     let wrap = matches!(projection, Projection::Equirect { .. });
-    let choice = MixingChoice::new(a.mixing, a.window, a.unmix_depth_mm)?;
-    let mut stitcher = stitcher(&a.rig, rig, choice, table, a.track_exposure, wrap)?;
+    let choice = mixing_choice(a.mixing, a.window, a.unmix_depth_mm)?;
+    let mut stitcher =
+        hemicam_live::stitcher::build(&a.rig, rig, choice, table, a.track_exposure, wrap)?;
     let gpano = gpano_of(&projection);
     let live = matches!(kind, SinkKind::Server(_));
-    let sink: Box<dyn crate::video::Sink> = match &kind {
-        SinkKind::Frames(dir) => Box::new(crate::video::ImageSequenceSink::create(
+    let sink: Box<dyn Sink> = match &kind {
+        SinkKind::Frames(dir) => Box::new(ImageSequenceSink::create(
             dir,
             a.format == FrameFormat::Jpg,
             (w, h),
             gpano,
         )?),
-        SinkKind::Video(path) => Box::new(crate::video::FfmpegSink::create(path, (w, h), a.fps)?),
+        SinkKind::Video(path) => Box::new(FfmpegSink::create(path, (w, h), a.fps)?),
         SinkKind::Server(addr) => {
             let min_el = match projection {
                 Projection::Equirect { min_elevation, .. } => min_elevation,
                 _ => bail!("http:// output streams the equirectangular panorama: use --projection equirect"),
             };
             let (bound, sink) =
-                crate::server::start_live(addr, rig, (w, h), min_el, a.stream_width, 80)?;
+                hemicam_live::server::start_live(addr, rig, (w, h), min_el, a.stream_width, 80)?;
             eprintln!("serving the live panorama at http://{bound}/ (Ctrl-C stops)");
             Box::new(sink)
         }
@@ -549,18 +411,11 @@ fn run_video(
         src.describe(),
         a.out.display()
     );
-    let report = crate::video::run_pipeline(
-        src,
-        &mut stitcher,
-        sink,
-        rig.cameras.len(),
-        &crate::video::PipelineOptions {
-            max_frames: a.max_frames,
-            realtime: a.realtime || live,
-            looping: live,
-            progress: true,
-        },
-    )?;
+    let pipeline = Pipeline::new(src, &mut stitcher, sink)
+        .max_frames(a.max_frames)
+        .realtime(a.realtime || live)
+        .looping(live);
+    let report = crate::progress::run_pipeline(pipeline, true)?;
     eprintln!(
         "{}{}: {:.1} frames/s (per frame: {})",
         report.output,
@@ -581,17 +436,4 @@ fn run_video(
         }
     }
     Ok(())
-}
-
-/// Where an equirectangular output sits in the full sphere (it starts at the zenith),
-/// for GPano XMP; `None` for other projections.
-pub fn gpano_of(projection: &Projection) -> Option<hemicam_io::images::GPano> {
-    match *projection {
-        Projection::Equirect { width, .. } => Some(hemicam_io::images::GPano {
-            full_width: width,
-            full_height: width / 2,
-            top: 0,
-        }),
-        _ => None,
-    }
 }

@@ -83,7 +83,7 @@ pub fn run(
         },
     );
     // Flat fields: builtin:uniform at an exposure series, the reference at 1.
-    let uniform = Scene::uniform(crate::cmd_simulate::UNIFORM_RADIANCE as f32);
+    let uniform = Scene::uniform(hemicam_live::scenes::UNIFORM_RADIANCE as f32);
     let series: Vec<f64> = if quick {
         vec![
             1.0 / 1024.0,
@@ -132,7 +132,7 @@ pub fn run(
     let recorded = frames(&mismatched, scene, samples, exposure, seed ^ 0x5a);
     let proj = Projection::rig_equirect(calibrated, Projection::native_equirect_width(calibrated));
     let table = RemapTable::build(calibrated, &proj);
-    let (w, h) = (table.width, table.height);
+    let (w, h) = (table.width(), table.height());
     let stitch = |s: &mut Stitcher, f: &[Vec<u8>]| {
         let mut f = f.to_vec();
         let mut o = vec![0u8; (w * h * 3) as usize];
@@ -176,7 +176,7 @@ pub fn run(
     let tracker = ExposureTracker::new(
         &table,
         fitted.cameras.len(),
-        crate::cmd_stitch::TRACKER_GAP_PX,
+        hemicam_live::stitcher::TRACKER_GAP_PX,
         true,
     );
     let mut tracked = Stitcher::new(table.clone(), Vec::new())

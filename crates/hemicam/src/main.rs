@@ -1,6 +1,5 @@
 //! `hemicam`: the command-line tool of the HEM hemispherical camera.
 
-mod bench_live;
 mod cmd_bench;
 mod cmd_calibrate;
 mod cmd_demo;
@@ -13,8 +12,6 @@ mod demo_photometric;
 mod files;
 mod outdir;
 mod progress;
-mod server;
-mod video;
 
 use std::process::ExitCode;
 

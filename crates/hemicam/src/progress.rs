@@ -1,6 +1,44 @@
 //! Progress bars on a terminal (nothing when stderr is not one).
 
+use hemicam_live::{Cancel, Pipeline, PipelineReport};
 use indicatif::{ProgressBar, ProgressDrawTarget, ProgressStyle};
+
+/// The process's cancellation token, with the Ctrl-C handler installed (once): the
+/// first press stops the pipelines cleanly, a second one exits at once.
+pub fn ctrl_c() -> Cancel {
+    static TOKEN: std::sync::OnceLock<Cancel> = std::sync::OnceLock::new();
+    TOKEN
+        .get_or_init(|| {
+            let token = Cancel::new();
+            let handler = token.clone();
+            let _ = ctrlc::set_handler(move || {
+                if handler.cancel() {
+                    std::process::exit(130);
+                }
+                eprintln!(
+                    "\nhemicam: stopping after the frames in flight (Ctrl-C again to quit now)"
+                );
+            });
+            token
+        })
+        .clone()
+}
+
+/// Runs `pipeline` until Ctrl-C (or its end), with a frame counter on the terminal when
+/// `bar`.
+pub fn run_pipeline(pipeline: Pipeline<'_>, bar: bool) -> anyhow::Result<PipelineReport> {
+    let progress = bar.then(|| FrameProgress::new(pipeline.expected_frames()));
+    let tick = |_: u64| {
+        if let Some(p) = &progress {
+            p.inc();
+        }
+    };
+    let report = pipeline.cancel(&ctrl_c()).on_frame(&tick).run();
+    if let Some(p) = &progress {
+        p.clear();
+    }
+    report
+}
 
 pub struct Progress {
     bar: ProgressBar,

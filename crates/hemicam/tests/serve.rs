@@ -58,7 +58,8 @@ fn serve_api_streams_the_live_panorama() {
     let lum: Vec<u8> = ia.pixels().map(|p| p.0[1]).collect();
     assert!(lum.iter().any(|&v| v < 40) && lum.iter().any(|&v| v > 200));
 
-    // MJPEG: two parts, each a JPEG, in order.
+    // MJPEG: two parts, each a JPEG, in order (the body is chunked: HTTP/1.1 with no
+    // length).
     let mut s = std::net::TcpStream::connect(server.addr).unwrap();
     s.set_read_timeout(Some(Duration::from_secs(30))).unwrap();
     s.write_all(b"GET /api/stream.mjpg HTTP/1.1\r\nHost: t\r\n\r\n")
@@ -67,17 +68,23 @@ fn serve_api_streams_the_live_panorama() {
     let mut line = String::new();
     r.read_line(&mut line).unwrap();
     assert!(line.contains("200"), "{line}");
+    let mut head = String::new();
+    while line != "\r\n" {
+        line.clear();
+        r.read_line(&mut line).unwrap();
+        head.push_str(&line);
+    }
+    let head = head.to_ascii_lowercase();
+    assert!(
+        head.contains("content-type: multipart/x-mixed-replace"),
+        "{head}"
+    );
+    assert!(head.contains("transfer-encoding: chunked"), "{head}");
+    let mut r = BufReader::new(hemicam_live::load::Chunked::new(r));
     let mut seqs = Vec::new();
-    let mut ctype = String::new();
     while seqs.len() < 2 {
         line.clear();
         r.read_line(&mut line).unwrap();
-        if line
-            .to_ascii_lowercase()
-            .starts_with("content-type: multipart")
-        {
-            ctype = line.clone();
-        }
         if let Some(v) = line.strip_prefix("X-Frame-Seq: ") {
             seqs.push(v.trim().parse::<u64>().unwrap());
         }
@@ -97,8 +104,35 @@ fn serve_api_streams_the_live_panorama() {
             assert_eq!(&body[..2], &[0xFF, 0xD8], "a part is not a JPEG");
         }
     }
-    assert!(ctype.contains("x-mixed-replace"), "{ctype}");
     assert!(seqs[1] > seqs[0], "{seqs:?}");
+
+    // HEAD: the headers of GET, no body; and the connection is kept for the next
+    // request.
+    let mut s = std::net::TcpStream::connect(server.addr).unwrap();
+    s.set_read_timeout(Some(Duration::from_secs(30))).unwrap();
+    s.write_all(b"HEAD /api/rig HTTP/1.1\r\nHost: t\r\n\r\nGET /api/rig HTTP/1.1\r\nHost: t\r\nConnection: close\r\n\r\n")
+        .unwrap();
+    let mut both = Vec::new();
+    s.read_to_end(&mut both).unwrap();
+    let both = String::from_utf8_lossy(&both);
+    let replies: Vec<&str> = both.split("HTTP/1.1 ").filter(|r| !r.is_empty()).collect();
+    assert_eq!(replies.len(), 2, "{both}");
+    let length = |reply: &str| -> usize {
+        reply
+            .lines()
+            .find_map(|l| l.strip_prefix("Content-Length: "))
+            .unwrap_or_else(|| panic!("{reply}"))
+            .trim()
+            .parse()
+            .unwrap()
+    };
+    assert!(
+        replies[0].starts_with("200") && replies[0].ends_with("\r\n\r\n"),
+        "HEAD sent a body: {}",
+        replies[0]
+    );
+    assert_eq!(length(replies[0]), length(replies[1]));
+    assert!(replies[1].contains("\"cells\""), "{}", replies[1]);
 
     // Stats see the stitcher running and the stream client.
     let (_, _, stats) = http(server.addr, "GET", "/api/stats", None);

@@ -1,4 +1,5 @@
-//! `hemicam bench video` and `hemicam bench serve`: the live system's throughput.
+//! The live system's throughput (`hemicam bench video`, `hemicam bench serve`): each
+//! benchmark returns its figures as JSON and as one line for people.
 
 use std::io::{BufRead, BufReader, Read, Write};
 use std::net::TcpStream;
@@ -11,8 +12,15 @@ use hemicam_core::RigSpec;
 use hemicam_stitch::{Projection, RemapTable};
 use serde_json::json;
 
-use crate::files::print_json;
-use crate::video::{self, PipelineOptions, Stitcher};
+use crate::{open_source, Cancel, ImageSequenceSink, Pipeline, SimSource, Source, Stitcher};
+
+/// A benchmark's figures: for scripts and for people.
+pub struct Measured {
+    /// Every figure, as JSON.
+    pub json: serde_json::Value,
+    /// One line that says what was measured.
+    pub line: String,
+}
 
 /// Adds deterministic sensor-like noise (±3 levels, triangular) to a frame.
 fn add_noise(frame: &mut [u8], seed: u64) {
@@ -26,14 +34,18 @@ fn add_noise(frame: &mut [u8], seed: u64) {
     }
 }
 
+/// Frame folders → native equirect → numbered frames: `seconds` × `fps` frames of the
+/// moving lobby (with sensor noise if `noise`) rendered first, then stitched as fast as
+/// the pipeline goes (into JPEG if `jpeg`, else PNG), in `keep` or a temporary folder;
+/// `on_frame` sees each panorama written.
 pub fn video(
     seconds: f64,
     fps: f64,
     noise: bool,
     jpeg: bool,
     keep: Option<std::path::PathBuf>,
-    json: bool,
-) -> Result<()> {
+    on_frame: Option<&(dyn Fn(u64) + Sync)>,
+) -> Result<Measured> {
     if !(seconds > 0.0 && fps > 0.0 && seconds * fps <= 100_000.0) {
         bail!("--seconds and --fps must be positive (and at most 100 000 frames)");
     }
@@ -41,7 +53,7 @@ pub fn video(
     let tmp;
     let root = match &keep {
         Some(k) => {
-            crate::files::ensure_dir(k)?;
+            std::fs::create_dir_all(k).with_context(|| k.display().to_string())?;
             k.clone()
         }
         None => {
@@ -63,14 +75,15 @@ pub fn video(
         rig.cameras.len(),
         input.display()
     );
-    let mut live = video::SimSource::new(&rig, "lobby", fps)?;
+    let mut live = SimSource::new(&rig, "lobby", fps)?;
     let mut bufs = vec![Vec::new(); rig.cameras.len()];
     for cam in &rig.cameras {
-        crate::files::ensure_dir(&input.join(&cam.name))?;
+        let dir = input.join(&cam.name);
+        std::fs::create_dir_all(&dir).with_context(|| dir.display().to_string())?;
     }
     let t0 = Instant::now();
     for i in 0..frames {
-        video::Source::read(&mut live, i, i as f64 / fps, &mut bufs)?;
+        Source::read(&mut live, i, i as f64 / fps, &mut bufs)?;
         use rayon::prelude::*;
         bufs.par_iter_mut()
             .zip(&rig.cameras)
@@ -92,35 +105,23 @@ pub fn video(
     // The measured run: frame folders → native equirect → numbered PNGs.
     let projection = Projection::rig_equirect(&rig, Projection::native_equirect_width(&rig));
     let table = RemapTable::build(&rig, &projection);
-    let (w, h) = (table.width, table.height);
+    let (w, h) = (table.width(), table.height());
     let mut stitcher = Stitcher::new(table, Vec::new());
-    let source = video::open_source(&input.to_string_lossy(), &rig, fps)?;
-    let gpano = crate::cmd_stitch::gpano_of(&projection);
-    let sink = Box::new(video::ImageSequenceSink::create(
-        &output,
-        jpeg,
-        (w, h),
-        gpano,
-    )?);
-    let report = video::run_pipeline(
-        source,
-        &mut stitcher,
-        sink,
-        rig.cameras.len(),
-        &PipelineOptions {
-            max_frames: None,
-            realtime: false,
-            looping: false,
-            progress: !json,
-        },
-    )?;
+    let source = open_source(&input.to_string_lossy(), &rig, fps)?;
+    let gpano = crate::stitcher::gpano_of(&projection);
+    let sink = Box::new(ImageSequenceSink::create(&output, jpeg, (w, h), gpano)?);
+    let mut pipeline = Pipeline::new(source, &mut stitcher, sink);
+    if let Some(f) = on_frame {
+        pipeline = pipeline.on_frame(f);
+    }
+    let report = pipeline.run()?;
     let output_bytes = walk_bytes(&output);
     if keep.is_none() {
         let _ = std::fs::remove_dir_all(&root);
     }
     let threads = rayon::current_num_threads();
-    if json {
-        print_json(&json!({
+    Ok(Measured {
+        json: json!({
             "bench": "video", "source": "frame folders (camK/%06d.png)", "sink": if jpeg { "numbered JPEG (4:2:0, quality 90, GPano)" } else { "numbered PNG (fast compression)" },
             "frames": report.frames, "fps_of_sequence": fps, "seconds_of_sequence": seconds,
             "noise": noise, "width": w, "height": h, "threads": threads,
@@ -128,9 +129,8 @@ pub fn video(
             "ms_per_frame": report.ms_per_frame,
             "input_mb": input_bytes as f64 / 1e6, "output_mb": output_bytes as f64 / 1e6,
             "render_input_s": render_s,
-        }))
-    } else {
-        println!(
+        }),
+        line: format!(
             "video: {} frames of 7 × 640 × 480 PNG{} → {w}×{h} {} in {:.1} s: {:.1} frames/s on {threads} threads; per frame decode {:.1} ms, stitch {:.1} ms, encode {:.1} ms (stages overlap)",
             report.frames,
             if noise { " (with sensor noise)" } else { "" },
@@ -140,9 +140,8 @@ pub fn video(
             report.ms_per_frame.decode,
             report.ms_per_frame.stitch,
             report.ms_per_frame.encode
-        );
-        Ok(())
-    }
+        ),
+    })
 }
 
 fn walk_bytes(dir: &std::path::Path) -> u64 {
@@ -173,6 +172,60 @@ pub fn rss_mb() -> f64 {
         .map_or(0.0, |kb| kb / 1024.0)
 }
 
+/// The body of an HTTP/1.1 response sent with `Transfer-Encoding: chunked` (as the
+/// server sends its MJPEG stream), read through the chunk framing.
+pub struct Chunked<R> {
+    inner: R,
+    left: usize,
+    done: bool,
+}
+
+impl<R: BufRead> Chunked<R> {
+    /// Reads the body that follows the response head already read from `inner`.
+    pub fn new(inner: R) -> Self {
+        Chunked {
+            inner,
+            left: 0,
+            done: false,
+        }
+    }
+}
+
+impl<R: BufRead> Read for Chunked<R> {
+    fn read(&mut self, buf: &mut [u8]) -> std::io::Result<usize> {
+        if self.done || buf.is_empty() {
+            return Ok(0);
+        }
+        if self.left == 0 {
+            let mut line = String::new();
+            self.inner.read_line(&mut line)?;
+            if line == "\r\n" {
+                // The CRLF that ends the previous chunk.
+                line.clear();
+                self.inner.read_line(&mut line)?;
+            }
+            let size = line.trim().split(';').next().unwrap_or("");
+            self.left = usize::from_str_radix(size, 16).map_err(|_| {
+                std::io::Error::new(
+                    std::io::ErrorKind::InvalidData,
+                    format!("chunk size {line:?}"),
+                )
+            })?;
+            if self.left == 0 {
+                self.done = true;
+                return Ok(0);
+            }
+        }
+        let take = buf.len().min(self.left);
+        let n = self.inner.read(&mut buf[..take])?;
+        if n == 0 {
+            return Err(std::io::ErrorKind::UnexpectedEof.into());
+        }
+        self.left -= n;
+        Ok(n)
+    }
+}
+
 /// One MJPEG client: reads parts until `stop`, counting frames.
 fn mjpeg_client(
     addr: std::net::SocketAddr,
@@ -188,6 +241,14 @@ fn mjpeg_client(
     if !line.contains(" 200 ") {
         bail!("stream: {line}");
     }
+    // The response head, then the multipart body in chunks.
+    while line != "\r\n" {
+        line.clear();
+        if r.read_line(&mut line)? == 0 {
+            bail!("stream: the response head ended early");
+        }
+    }
+    let mut r = BufReader::new(Chunked::new(r));
     let mut body = Vec::new();
     while !stop.load(Ordering::SeqCst) {
         let mut len = None;
@@ -213,7 +274,15 @@ fn mjpeg_client(
     Ok(())
 }
 
-pub fn serve(clients: usize, seconds: f64, stream_width: u32, json: bool) -> Result<()> {
+/// The live server under load: the live lobby stitched in real time and streamed at
+/// `stream_width`, `seconds` alone, then `seconds` with `clients` MJPEG clients and one
+/// that never reads (which must be dropped); `progress` sees each phase's figures.
+pub fn serve(
+    clients: usize,
+    seconds: f64,
+    stream_width: u32,
+    progress: &dyn Fn(&str),
+) -> Result<Measured> {
     if !(1.0..=600.0).contains(&seconds) || clients > 200 {
         bail!("--seconds must be 1…600 and --clients at most 200");
     }
@@ -223,27 +292,21 @@ pub fn serve(clients: usize, seconds: f64, stream_width: u32, json: bool) -> Res
         unreachable!()
     };
     let table = RemapTable::build(&rig, &projection);
-    let pano = (table.width, table.height);
+    let pano = (table.width(), table.height());
     let (addr, sink) =
         crate::server::start_live("127.0.0.1:0", &rig, pano, min_elevation, stream_width, 80)?;
     let (hub, stream) = (sink.hub().clone(), sink.stream_size());
-    let source = video::open_source("sim:lobby", &rig, 30.0)?;
+    let source = open_source("sim:lobby", &rig, 30.0)?;
     let sink = Box::new(sink);
-    let cameras = rig.cameras.len();
+    let cancel = Cancel::new();
+    let stop_pipeline = cancel.clone();
     let pipeline = std::thread::spawn(move || {
         let mut stitcher = Stitcher::new(table, Vec::new());
-        video::run_pipeline(
-            source,
-            &mut stitcher,
-            sink,
-            cameras,
-            &PipelineOptions {
-                max_frames: None,
-                realtime: true,
-                looping: true,
-                progress: false,
-            },
-        )
+        Pipeline::new(source, &mut stitcher, sink)
+            .realtime(true)
+            .looping(true)
+            .cancel(&cancel)
+            .run()
     });
     let published = || hub.stats()["frames"].as_u64().unwrap_or(0);
     let phase = |label: &str| -> (f64, f64) {
@@ -255,9 +318,9 @@ pub fn serve(clients: usize, seconds: f64, stream_width: u32, json: bool) -> Res
             peak = peak.max(rss_mb());
         }
         let fps = (published() - f0) as f64 / t0.elapsed().as_secs_f64();
-        if !json {
-            eprintln!("{label}: {fps:.1} frames/s, peak memory {peak:.0} MB");
-        }
+        progress(&format!(
+            "{label}: {fps:.1} frames/s, peak memory {peak:.0} MB"
+        ));
         (fps, peak)
     };
     // Warm up, then alone.
@@ -295,7 +358,7 @@ pub fn serve(clients: usize, seconds: f64, stream_width: u32, json: bool) -> Res
         }
     }
     drop(stalled);
-    video::STOP.store(true, Ordering::SeqCst);
+    stop_pipeline.cancel();
     let report = pipeline
         .join()
         .map_err(|_| anyhow::anyhow!("the pipeline panicked"))??;
@@ -303,8 +366,8 @@ pub fn serve(clients: usize, seconds: f64, stream_width: u32, json: bool) -> Res
     let mean = client_fps.iter().sum::<f64>() / client_fps.len().max(1) as f64;
     let drop_percent = 100.0 * (1.0 - fps_loaded / fps_alone.max(1e-9));
     let threads = rayon::current_num_threads();
-    if json {
-        print_json(&json!({
+    Ok(Measured {
+        json: json!({
             "bench": "serve", "source": "sim:lobby (30 fps, real time)", "stitched": {"width": pano.0, "height": pano.1},
             "stream": {"width": stream.0, "height": stream.1}, "threads": threads, "clients": clients,
             "frames_per_s_alone": fps_alone, "frames_per_s_with_clients": fps_loaded, "drop_percent": drop_percent,
@@ -313,12 +376,10 @@ pub fn serve(clients: usize, seconds: f64, stream_width: u32, json: bool) -> Res
             "stream_clients_during_load": streams_during,
             "rss_mb_alone": rss_alone, "rss_mb_with_clients": rss_loaded,
             "ms_per_frame": report.ms_per_frame,
-        }))
-    } else {
-        println!(
+        }),
+        line: format!(
             "serve: {}×{} stitched, {}×{} streamed: {fps_alone:.1} frames/s alone, {fps_loaded:.1} with {clients} MJPEG clients ({drop_percent:+.1} % drop); clients got {min:.1}–{mean:.1} frames/s; stalled client dropped: {stalled_dropped}; memory {rss_alone:.0} → {rss_loaded:.0} MB",
             pano.0, pano.1, stream.0, stream.1
-        );
-        Ok(())
-    }
+        ),
+    })
 }

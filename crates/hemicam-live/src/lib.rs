@@ -1,0 +1,31 @@
+//! Live video for the HEM camera: seven streams in, panoramas out.
+//!
+//! - [`Source`]s: frame folders, per-camera videos (through the system's ffmpeg) and the
+//!   live simulator ([`open_source`] picks one from a name);
+//! - [`Sink`]s: numbered frames, a video file, and the live web server
+//!   ([`server::start_live`]);
+//! - the bounded [`Pipeline`] between them, with a [`Cancel`] token;
+//! - [`stitcher::build`]: the per-frame stitcher of a rig file with its calibrated maps;
+//! - [`scenes::load`]: the scenes a name resolves to (for the simulator and `sim:`);
+//! - [`load`]: the live system's throughput benchmarks.
+//!
+//! The command-line tool is a thin layer over this crate; docs/architecture.md shows
+//! where it sits.
+#![deny(missing_docs)]
+
+pub mod load;
+mod pipeline;
+mod resize;
+pub mod scenes;
+pub mod server;
+mod sink;
+mod source;
+pub mod stitcher;
+
+pub use hemicam_stitch::Stitcher;
+pub use pipeline::{Cancel, Pipeline, PipelineReport, StageSeconds};
+pub use resize::Resizer;
+pub use sink::{FfmpegSink, ImageSequenceSink, Sink};
+pub use source::{
+    open_source, read_frame_into, FfmpegSource, ImageSequence, SimSource, Source, VIDEO_EXTENSIONS,
+};
