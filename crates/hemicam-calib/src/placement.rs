@@ -349,6 +349,48 @@ pub fn estimate_placement(
     })
 }
 
+/// A camera on its mount, for [`move_and_measure`]: it takes pictures of its lit mirror
+/// face and can be moved (a translation stage, or the simulator's rig).
+pub trait Mount {
+    /// An image of the lit mirror face (linear intensities, the camera's pixel grid);
+    /// `round` counts the pictures taken (0 before the move).
+    fn picture(&mut self, round: u32) -> Result<Image<f32>, CalibError>;
+    /// Moves the camera by `by` (rig frame, mm).
+    fn translate(&mut self, by: Vector3<f64>);
+}
+
+/// What one camera's move-and-measure loop found.
+#[derive(Clone, Debug)]
+pub struct MoveAndMeasure {
+    /// The pose measured before the move.
+    pub before: Placement,
+    /// How the camera was moved (rig frame, mm): minus the measured offset from its
+    /// ideal position.
+    pub moved_by: Vector3<f64>,
+    /// The pose measured after it.
+    pub after: Placement,
+}
+
+/// The paper's placement loop (§3, Table 1) for camera `index` of the calibrated `rig`:
+/// measure the pose from the mirror's edges, move the camera by the measured offset
+/// from its ideal position (positions only: the orientation is left as mounted, as in
+/// the paper), and measure again.
+pub fn move_and_measure(
+    rig: &Rig,
+    index: usize,
+    mount: &mut impl Mount,
+) -> Result<MoveAndMeasure, CalibError> {
+    let before = estimate_placement(rig, index, &mount.picture(0)?)?;
+    let moved_by = -(before.rig_from_cam.translation - rig.ideal_pose(index).translation);
+    mount.translate(moved_by);
+    let after = estimate_placement(rig, index, &mount.picture(1)?)?;
+    Ok(MoveAndMeasure {
+        before,
+        moved_by,
+        after,
+    })
+}
+
 /// The Table 1 layout: orientation angles and position offset.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct PlacementReport {

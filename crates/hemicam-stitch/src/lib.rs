@@ -10,6 +10,8 @@
 //! camera frames, pixel centres at integer coordinates; equirectangular row 0 is the
 //! zenith.
 #![deny(missing_docs)]
+// Every unsafe operation sits in its own block with the reason it is sound.
+#![deny(unsafe_op_in_unsafe_fn, clippy::undocumented_unsafe_blocks)]
 
 pub mod mixing;
 pub mod photometric;

@@ -547,8 +547,10 @@ mod simd {
         // planes[k][v]: byte k of the linear value of v.
         let planes: [[u8; 256]; 4] =
             std::array::from_fn(|k| std::array::from_fn(|v| (c.lut[v].to_bits() >> (8 * k)) as u8));
-        let table =
-            |k: usize, q: usize| _mm512_loadu_si512(planes[k][64 * q..].as_ptr() as *const _);
+        // SAFETY: q < 4, so each load reads the 64 bytes planes[k][64q..64q + 64].
+        let table = |k: usize, q: usize| unsafe {
+            _mm512_loadu_si512(planes[k][64 * q..].as_ptr() as *const _)
+        };
         let t: [[__m512i; 4]; 4] = std::array::from_fn(|k| std::array::from_fn(|q| table(k, q)));
         // The bytes are reordered so that, after the unpacks that assemble the four
         // planes into 32-bit values (which work within 128-bit lanes), value
@@ -557,7 +559,8 @@ mod simd {
             let (j, q, m) = (p / 16, (p / 4) % 4, p % 4);
             (16 * q + 4 * j + m) as u8
         });
-        let order = _mm512_loadu_si512(order.as_ptr() as *const _);
+        // SAFETY: `order` holds exactly the 64 bytes loaded.
+        let order = unsafe { _mm512_loadu_si512(order.as_ptr() as *const _) };
         let zero = _mm512_setzero_ps();
         // One raw pointer for the reads and the writes (a byte is written only after its
         // last read).
@@ -569,14 +572,21 @@ mod simd {
         const AHEAD: usize = 12;
         for (runs, windows_above) in c.rows() {
             for k in runs {
-                let run = c.runs.get_unchecked(k);
+                let run = &c.runs[k];
                 if let Some(a) = c.runs.get(k + AHEAD) {
-                    let p = src.add(a.src as usize) as *const i8;
-                    _mm_prefetch::<_MM_HINT_T0>(p);
-                    _mm_prefetch::<_MM_HINT_T0>(p.add((a.len as usize - 1).min(63)));
+                    // SAFETY: a prefetch never faults; the addresses are those of a
+                    // later run's bytes, inside the frame.
+                    unsafe {
+                        let p = src.add(a.src as usize) as *const i8;
+                        _mm_prefetch::<_MM_HINT_T0>(p);
+                        _mm_prefetch::<_MM_HINT_T0>(p.add((a.len as usize - 1).min(63)));
+                    }
                 }
-                let (s, len) = (src.add(run.src as usize), run.len as usize);
-                let (a, dst) = (alpha.add(run.alpha as usize), run.dst as usize);
+                // SAFETY: a run's bytes lie inside the frame and its α values inside
+                // `run_alpha` (the compensator's build; the frame's size is checked by
+                // the caller).
+                let (s, a) = unsafe { (src.add(run.src as usize), alpha.add(run.alpha as usize)) };
+                let (len, dst) = (run.len as usize, run.dst as usize);
                 let mut i = 0;
                 while i < len {
                     let m: u64 = if len - i >= 64 {
@@ -584,10 +594,10 @@ mod simd {
                     } else {
                         (1u64 << (len - i)) - 1
                     };
-                    let x = _mm512_permutexvar_epi8(
-                        order,
-                        _mm512_maskz_loadu_epi8(m, s.add(i) as *const i8),
-                    );
+                    // SAFETY: the mask `m` covers only the run's remaining len − i bytes.
+                    let x = _mm512_permutexvar_epi8(order, unsafe {
+                        _mm512_maskz_loadu_epi8(m, s.add(i) as *const i8)
+                    });
                     let high = _mm512_movepi8_mask(x);
                     let p: [__m512i; 4] = std::array::from_fn(|k| {
                         let lo = _mm512_permutex2var_epi8(t[k][0], x, t[k][1]);
@@ -611,8 +621,16 @@ mod simd {
                     for (q, v) in v.into_iter().enumerate() {
                         let o = i + 16 * q;
                         let v = _mm512_castsi512_ps(v);
-                        _mm512_storeu_ps(lin.add(o), v);
-                        _mm512_storeu_ps(alin.add(o), _mm512_mul_ps(_mm512_loadu_ps(a.add(o)), v));
+                        // SAFETY: the run buffers hold a run's length rounded up to 64
+                        // values plus a vector ([`Sums::size_for`]), and `run_alpha` is
+                        // padded likewise.
+                        unsafe {
+                            _mm512_storeu_ps(lin.add(o), v);
+                            _mm512_storeu_ps(
+                                alin.add(o),
+                                _mm512_mul_ps(_mm512_loadu_ps(a.add(o)), v),
+                            );
+                        }
                     }
                     i += 64;
                 }
@@ -623,7 +641,9 @@ mod simd {
                 while 16 * q + 3 < len {
                     let (lo, hi) = (3usize.saturating_sub(16 * q), (len - 3 - 16 * q).min(16));
                     let m = (((1u32 << hi) - 1) & !((1u32 << lo) - 1)) as u16;
-                    let three = |b: *const f32| {
+                    // SAFETY: vectors q − 1, q and q + 1 of a run buffer, all inside it
+                    // (16q + 3 < len, and the buffer is padded by a vector).
+                    let three = |b: *const f32| unsafe {
                         let u = _mm512_loadu_ps(b.add(16 * q));
                         let prev = if q == 0 {
                             zero
@@ -641,13 +661,19 @@ mod simd {
                         ));
                         _mm512_add_ps(_mm512_add_ps(before, u), after)
                     };
-                    _mm512_mask_storeu_ps(sums.add(dst + 16 * q), m, three(lin));
-                    _mm512_mask_storeu_ps(alpha_sums.add(dst + 16 * q), m, three(alin));
+                    // SAFETY: the masked lanes are the run's pixels dst + 3 … dst + len − 4,
+                    // inside the sums ([`Sums::size_for`]).
+                    unsafe {
+                        _mm512_mask_storeu_ps(sums.add(dst + 16 * q), m, three(lin));
+                        _mm512_mask_storeu_ps(alpha_sums.add(dst + 16 * q), m, three(alin));
+                    }
                     q += 1;
                 }
             }
             // The windows centred on the row above.
-            windows(windows_above, sums, alpha_sums, out, &c.encode);
+            // SAFETY: SSE4.1 is part of AVX-512; the windows' rows and outputs were
+            // checked by the compensator's build against the sums and the frame.
+            unsafe { windows(windows_above, sums, alpha_sums, out, &c.encode) };
         }
     }
 
@@ -657,7 +683,7 @@ mod simd {
     /// # Safety
     /// SSE4.1; every window's rows (plus one value) inside the sums, its output inside
     /// the frame at `out`.
-    #[inline(always)]
+    #[target_feature(enable = "sse4.1")]
     unsafe fn windows(
         windows: &[super::Window3],
         sums: *const f32,
@@ -670,7 +696,9 @@ mod simd {
         let half = _mm_set1_ps(0.5);
         for win in windows {
             let [a, b, d] = win.rows.map(|r| r as usize);
-            let three = |p: *const f32| {
+            // SAFETY: a window's three rows, plus the three values loaded past each,
+            // lie inside the sums (the caller's contract).
+            let three = |p: *const f32| unsafe {
                 _mm_add_ps(
                     _mm_add_ps(_mm_loadu_ps(p.add(a)), _mm_loadu_ps(p.add(b))),
                     _mm_loadu_ps(p.add(d)),
@@ -683,10 +711,19 @@ mod simd {
             let v = _mm_max_ps(v, _mm_setzero_ps());
             let v = _mm_min_ps(_mm_add_ps(_mm_mul_ps(v, top), half), top);
             let idx = _mm_cvttps_epi32(v);
-            let o = out.add(win.out as usize);
-            *o = *encode.get_unchecked(_mm_cvtsi128_si32(idx) as usize);
-            *o.add(1) = *encode.get_unchecked(_mm_extract_epi32::<1>(idx) as usize);
-            *o.add(2) = *encode.get_unchecked(_mm_extract_epi32::<2>(idx) as usize);
+            // The indices are clamped to 0 … ENCODE_STEPS − 1, the table's length.
+            let e = |lane: i32| encode[lane as usize];
+            let rgb = [
+                e(_mm_cvtsi128_si32(idx)),
+                e(_mm_extract_epi32::<1>(idx)),
+                e(_mm_extract_epi32::<2>(idx)),
+            ];
+            // SAFETY: the window's output pixel (three bytes) lies inside the frame (the
+            // caller's contract).
+            unsafe {
+                let o = out.add(win.out as usize);
+                std::ptr::copy_nonoverlapping(rgb.as_ptr(), o, 3);
+            }
         }
     }
 
@@ -704,34 +741,46 @@ mod simd {
         let [sums, alpha_sums, lin, alin] = sums.pointers();
         let lanes = _mm256_setr_epi32(0, 1, 2, 3, 4, 5, 6, 7);
         for (runs, windows_above) in c.rows() {
-            for run in c.runs.get_unchecked(runs) {
-                let (s, len) = (src.add(run.src as usize), run.len as usize);
-                let (a, dst) = (
-                    c.run_alpha.as_ptr().add(run.alpha as usize),
-                    run.dst as usize,
-                );
-                for i in 0..len {
-                    let l = *c.lut.get_unchecked(*s.add(i) as usize);
-                    *lin.add(i) = l;
-                    *alin.add(i) = *a.add(i) * l;
+            for run in &c.runs[runs] {
+                let len = run.len as usize;
+                let dst = run.dst as usize;
+                // SAFETY: a run's bytes lie inside the frame and its α values inside
+                // `run_alpha` (the compensator's build); the run buffers hold at least
+                // `len` values ([`Sums::size_for`]).
+                unsafe {
+                    let s = src.add(run.src as usize);
+                    let a = c.run_alpha.as_ptr().add(run.alpha as usize);
+                    for i in 0..len {
+                        let l = c.lut[*s.add(i) as usize];
+                        *lin.add(i) = l;
+                        *alin.add(i) = *a.add(i) * l;
+                    }
                 }
                 // Sums of three pixels at every pixel but the first and last, 8 at a time
                 // (the last ones masked).
                 let mut i = 3;
                 while i + 3 < len {
                     let m = _mm256_cmpgt_epi32(_mm256_set1_epi32((len - 3 - i) as i32), lanes);
-                    let three = |b: *const f32| {
+                    // SAFETY: values i − 3 … i + 10 of a run buffer, inside it (i + 3 < len
+                    // and the buffer is padded by a vector).
+                    let three = |b: *const f32| unsafe {
                         _mm256_add_ps(
                             _mm256_add_ps(_mm256_loadu_ps(b.add(i - 3)), _mm256_loadu_ps(b.add(i))),
                             _mm256_loadu_ps(b.add(i + 3)),
                         )
                     };
-                    _mm256_maskstore_ps(sums.add(dst + i), m, three(lin));
-                    _mm256_maskstore_ps(alpha_sums.add(dst + i), m, three(alin));
+                    // SAFETY: the masked lanes are the run's pixels below dst + len − 3,
+                    // inside the sums ([`Sums::size_for`]).
+                    unsafe {
+                        _mm256_maskstore_ps(sums.add(dst + i), m, three(lin));
+                        _mm256_maskstore_ps(alpha_sums.add(dst + i), m, three(alin));
+                    }
                     i += 8;
                 }
             }
-            windows(windows_above, sums, alpha_sums, out, &c.encode);
+            // SAFETY: SSE4.1 is part of AVX2; the windows' rows and outputs were checked
+            // by the compensator's build against the sums and the frame.
+            unsafe { windows(windows_above, sums, alpha_sums, out, &c.encode) };
         }
     }
 }

@@ -92,9 +92,9 @@ mod simd {
         );
         let (lin, pow) = (lin.as_ptr() as *const f32, pow.as_ptr() as *const f32);
         for g in 0..groups {
-            // SAFETY (whole body): group g's 24 values and 8 factors lie inside the
-            // slices (groups is bounded by all three lengths); the table indices are
-            // channel·256 + a byte, inside the 3 × 256 tables.
+            // SAFETY: group g's 24 values and 8 factors lie inside the slices (groups
+            // is bounded by all three lengths); the table indices are channel·256 + a
+            // byte, inside the 3 × 256 tables.
             unsafe {
                 let p = vals.as_mut_ptr().add(24 * g);
                 let mi =

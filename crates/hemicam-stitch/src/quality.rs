@@ -220,6 +220,64 @@ pub fn seam_delta_e(table: &crate::RemapTable, rgb: &[u8], wrap: bool) -> SeamCo
     }
 }
 
+/// One stitched panorama's figures against the truth, as the demo and the tests report
+/// them: WS-PSNR over the covered pixels, PSNR in the mixing bands and around the seams.
+pub struct AgainstTruth<'a> {
+    table: &'a crate::RemapTable,
+    projection: &'a crate::Projection,
+    truth: &'a [u8],
+    band: Vec<bool>,
+    seams: Vec<bool>,
+}
+
+impl<'a> AgainstTruth<'a> {
+    /// Scores outputs of `table` (an equirect of `projection`) against `truth`
+    /// (interleaved sRGB8): the bands are the pixels whose source has a true α inside
+    /// (0.02, 0.98) ([`band_mask`]), the seams the pixels within `seam_px` of a cell
+    /// boundary ([`seam_mask`]).
+    pub fn new(
+        table: &'a crate::RemapTable,
+        projection: &'a crate::Projection,
+        truth: &'a [u8],
+        true_alpha: &[&hemicam_core::image::Image<f32>],
+        seam_px: i64,
+    ) -> Self {
+        AgainstTruth {
+            table,
+            projection,
+            truth,
+            band: band_mask(table, true_alpha),
+            seams: seam_mask(table, seam_px),
+        }
+    }
+
+    /// WS-PSNR of `img` over the covered pixels (dB).
+    pub fn ws(&self, img: &[u8]) -> f64 {
+        equirect_ws_psnr(self.table, self.projection, img, self.truth)
+    }
+
+    /// PSNR of `img` in the mixing bands (dB).
+    pub fn band(&self, img: &[u8]) -> f64 {
+        psnr(img, self.truth, &|i| self.band[i])
+    }
+
+    /// PSNR of `img` around the seams (dB).
+    pub fn seam(&self, img: &[u8]) -> f64 {
+        psnr(img, self.truth, &|i| self.seams[i])
+    }
+
+    /// Output pixels in the bands.
+    pub fn band_pixels(&self) -> usize {
+        self.band.iter().filter(|&&b| b).count()
+    }
+}
+
+/// R = (PSNR_method − PSNR_off) / (PSNR_pinhole − PSNR_off) in the bands: the share of
+/// the loss to mixing that a compensation method wins back (1: all of it).
+pub fn recovered(method_db: f64, off_db: f64, pinhole_db: f64) -> f64 {
+    (method_db - off_db) / (pinhole_db - off_db)
+}
+
 #[cfg(test)]
 mod tests {
     #[test]

@@ -280,7 +280,8 @@ mod simd {
     ///
     /// # Safety
     /// AVX-512 F, BW, VL and VBMI; the tables at `p` lie in the frame.
-    #[inline(always)]
+    #[target_feature(enable = "avx512f,avx512bw,avx512vl,avx512vbmi")]
+    #[inline]
     unsafe fn blend_row(
         p: *const u8,
         stride: usize,
@@ -324,12 +325,10 @@ mod simd {
                 debug_assert!(layout == Layout::Narrow, "tall rows go to blend_tall");
                 let a = pair(load32(0), load32(stride));
                 let b = pair(load32(2 * stride), load32(3 * stride));
-                // SAFETY: the caller's contract (the features).
-                unsafe { pair_taps(a, b, even_bytes, idx, 32) }
+                pair_taps(a, b, even_bytes, idx, 32)
             }
         };
-        // SAFETY: as above.
-        unsafe { blend_words(taps, w) }
+        blend_words(taps, w)
     }
 
     /// [`blend_row`] for a tall layout (eight rows of 16 bytes): rare, so kept out of
@@ -365,11 +364,9 @@ mod simd {
 
     /// The four taps' bytes (in the even bytes of 16-bit lanes) out of one pair of
     /// tables whose rows are `below` bytes apart.
-    ///
-    /// # Safety
-    /// AVX-512 F, BW and VBMI.
-    #[inline(always)]
-    unsafe fn pair_taps(
+    #[target_feature(enable = "avx512f,avx512bw,avx512vl,avx512vbmi")]
+    #[inline]
+    fn pair_taps(
         a: __m512i,
         b: __m512i,
         even_bytes: __mmask64,
@@ -388,11 +385,9 @@ mod simd {
 
     /// The blend of the four taps: the row's 24 values in the low bytes of the 16-bit
     /// lanes.
-    ///
-    /// # Safety
-    /// AVX-512 F and BW.
-    #[inline(always)]
-    unsafe fn blend_words(
+    #[target_feature(enable = "avx512f,avx512bw,avx512vl,avx512vbmi")]
+    #[inline]
+    fn blend_words(
         [s00, s01, s10, s11]: [__m512i; 4],
         [w00, w01, w10, w11]: [__m512i; 4],
     ) -> __m512i {
@@ -404,11 +399,9 @@ mod simd {
     }
 
     /// The gain table on bytes.
-    ///
-    /// # Safety
-    /// AVX-512 F, BW and VBMI.
-    #[inline(always)]
-    unsafe fn gain(bytes: __m512i, luts: Option<[__m512i; 4]>) -> __m512i {
+    #[target_feature(enable = "avx512f,avx512bw,avx512vl,avx512vbmi")]
+    #[inline]
+    fn gain(bytes: __m512i, luts: Option<[__m512i; 4]>) -> __m512i {
         match luts {
             Some([l0, l1, l2, l3]) => {
                 let lo = _mm512_permutex2var_epi8(l0, bytes, l1);
@@ -424,7 +417,8 @@ mod simd {
     ///
     /// # Safety
     /// AVX-512 F, BW and VBMI.
-    #[inline(always)]
+    #[target_feature(enable = "avx512f,avx512bw,avx512vl,avx512vbmi")]
+    #[inline]
     unsafe fn finish(v: __m512i, luts: Option<[__m512i; 4]>) -> __m512i {
         // SAFETY: a 64-byte constant table; the caller's contract.
         unsafe {
@@ -438,7 +432,8 @@ mod simd {
     ///
     /// # Safety
     /// AVX-512 F, BW and VBMI.
-    #[inline(always)]
+    #[target_feature(enable = "avx512f,avx512bw,avx512vl,avx512vbmi")]
+    #[inline]
     unsafe fn finish_pair(a: __m512i, b: __m512i, luts: Option<[__m512i; 4]>) -> __m512i {
         // SAFETY: a 64-byte constant table; the caller's contract.
         unsafe {
@@ -486,6 +481,7 @@ mod simd {
                 _mm512_loadu_si512(LANES.channel.as_ptr().cast()),
             )
         };
+        // SAFETY: each weight selector is a 64-byte constant array.
         let sel: [__m512i; 4] =
             std::array::from_fn(|k| unsafe { _mm512_loadu_si512(LANES.weight[k].as_ptr().cast()) });
         let luts = lut_registers(lut);
@@ -513,9 +509,9 @@ mod simd {
                     l => finish(blend_row(p, stride, l, even_bytes, idx, w), luts),
                 }
             };
+            debug_assert!(j * row_bytes + 32 - r.store.leading_zeros() as usize <= out.len());
             // SAFETY: out holds the row's pixels (the caller's contract); the store
             // writes those only.
-            debug_assert!(j * row_bytes + 32 - r.store.leading_zeros() as usize <= out.len());
             unsafe {
                 _mm512_mask_storeu_epi8(
                     out.as_mut_ptr().add(j * row_bytes).cast(),
@@ -622,7 +618,7 @@ mod simd {
         unsafe { _mm256_storeu_si256(shifts.as_mut_ptr().cast(), shift) };
         let [start_x, step_x, start_y, step_y, min_x, min_y, bases] = v;
 
-        // SAFETY (all loads below): the constant tables are 64-byte arrays.
+        // SAFETY: the constant tables are 64-byte arrays.
         let (low, fraction, channel) = unsafe {
             (
                 _mm512_loadu_si512(LANES.low.as_ptr().cast()),

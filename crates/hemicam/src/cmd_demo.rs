@@ -18,7 +18,7 @@ use hemicam_sim::render::render_bare;
 use hemicam_sim::scene::{Illumination, Scene};
 use hemicam_sim::{render_camera, truth_panorama_rows, Noise, RenderSettings, World};
 use hemicam_stitch::mixing::{Compensator, MixingSettings};
-use hemicam_stitch::quality::{band_mask, equirect_ws_psnr, psnr, seam_mask};
+use hemicam_stitch::quality::AgainstTruth;
 use hemicam_stitch::remap::NO_CAMERA;
 use hemicam_stitch::unmix::{CameraMaps, UnmixSettings, Unmixer};
 use hemicam_stitch::{Projection, RemapTable, ViewAngles};
@@ -507,56 +507,74 @@ impl PlacementResult {
     }
 }
 
-/// Measures every camera's pose from its mirror edges, moves it by the reported offset
-/// (positions only, as in the paper), and measures again. `actual` is moved.
+/// The simulated camera on its mount: mirror-light renders of camera `index` of the
+/// actual rig, which the loop moves.
+struct SimulatedMount<'a> {
+    actual: &'a mut Rig,
+    index: usize,
+    samples: u32,
+    seed: u64,
+    progress: &'a Progress,
+}
+
+impl hemicam_calib::placement::Mount for SimulatedMount<'_> {
+    fn picture(&mut self, round: u32) -> Result<Image<f32>, hemicam_calib::CalibError> {
+        let s = RenderSettings {
+            samples: self.samples,
+            noise: Some(Noise::default()),
+            seed: self
+                .seed
+                .wrapping_add(2000 + 10 * self.index as u64 + round as u64),
+            ..Default::default()
+        };
+        let world = World::Calibration(Illumination::MirrorLight { level: 0.9 });
+        let r = render_camera(self.actual, self.index, &world, &s);
+        self.progress.inc(1);
+        Ok(green(&r.image))
+    }
+
+    fn translate(&mut self, by: nalgebra::Vector3<f64>) {
+        self.actual.cameras[self.index].rig_from_cam.translation += by;
+    }
+}
+
+/// Runs the paper's move-and-measure loop on every camera of `actual` (which is
+/// moved), with the truth beside each measurement.
 fn place_cameras(
     calibrated: &Rig,
     actual: &mut Rig,
     budget: &Budget,
     seed: u64,
 ) -> Result<PlacementResult> {
-    let world = World::Calibration(Illumination::MirrorLight { level: 0.9 });
     let n = actual.cameras.len();
     let progress = Progress::new(2 * n as u64, "placement");
+    let report = hemicam_calib::placement::report;
     let mut rows = Vec::new();
     for i in 0..n {
-        let measure = |rig: &Rig, round: u64| -> Result<hemicam_calib::placement::Placement> {
-            let s = RenderSettings {
-                samples: budget.calib_samples,
-                noise: Some(Noise::default()),
-                seed: seed.wrapping_add(2000 + 10 * i as u64 + round),
-                ..Default::default()
-            };
-            let r = render_camera(rig, i, &world, &s);
-            progress.inc(1);
-            Ok(hemicam_calib::placement::estimate_placement(
-                calibrated,
-                i,
-                &green(&r.image),
-            )?)
-        };
-        let report = hemicam_calib::placement::report;
         let ideal_t = calibrated.ideal_pose(i).translation;
         let truth_before = report(calibrated, i, &actual.cameras[i].rig_from_cam);
         let true_offset_before_mm = (actual.cameras[i].rig_from_cam.translation - ideal_t).norm();
-        let first = measure(actual, 0)?;
-        let measured_before = report(calibrated, i, &first.rig_from_cam);
-        // Move by the measured offset.
-        let moved = first.rig_from_cam.translation - ideal_t;
-        actual.cameras[i].rig_from_cam.translation -= moved;
-        let truth_after = report(calibrated, i, &actual.cameras[i].rig_from_cam);
-        let true_offset_after_mm = (actual.cameras[i].rig_from_cam.translation - ideal_t).norm();
-        let second = measure(actual, 1)?;
-        let measured_after = report(calibrated, i, &second.rig_from_cam);
+        let run = hemicam_calib::placement::move_and_measure(
+            calibrated,
+            i,
+            &mut SimulatedMount {
+                actual,
+                index: i,
+                samples: budget.calib_samples,
+                seed,
+                progress: &progress,
+            },
+        )?;
         let truth = actual.cameras[i].rig_from_cam;
+        let second = run.after;
         rows.push(PlacementRow {
             camera: actual.cameras[i].name.clone(),
             truth_before,
-            measured_before,
-            truth_after,
-            measured_after,
+            measured_before: report(calibrated, i, &run.before.rig_from_cam),
+            truth_after: report(calibrated, i, &truth),
+            measured_after: report(calibrated, i, &second.rig_from_cam),
             true_offset_before_mm,
-            true_offset_after_mm,
+            true_offset_after_mm: (truth.translation - ideal_t).norm(),
             final_estimate: second.rig_from_cam,
             final_rotation_error_deg: (truth.rotation.inverse() * second.rig_from_cam.rotation)
                 .angle()
@@ -650,7 +668,7 @@ impl Stitched {
     /// R = (PSNR_method − PSNR_off) / (PSNR_pinhole − PSNR_off) in the bands: the share
     /// of the loss to mixing a method wins back.
     fn recovered(&self, method: f64) -> f64 {
-        (method - self.band_off) / (self.band_pinhole - self.band_off)
+        hemicam_stitch::quality::recovered(method, self.band_off, self.band_pinhole)
     }
 }
 
@@ -777,28 +795,25 @@ fn stitch_scene(
     let unmix_true = apply(&table, &unmix_with(&table, &true_alpha).0);
     let geometry = apply(&table, &pinhole8);
     let truth = truth_panorama_rows(scene, w, h, 2).srgb8_interleaved();
-    let ws = |img: &[u8]| equirect_ws_psnr(&table, &proj, img, &truth);
-    // Mixing bands: output pixels whose source pixel has a true α inside (0.02, 0.98).
-    let band = band_mask(&table, &true_alpha);
-    let seams = seam_mask(&table, 4);
+    let score = AgainstTruth::new(&table, &proj, &truth, &true_alpha, 4);
     let result = Stitched {
         width: w,
         height: h,
-        ws_off: ws(&off),
-        ws_on: ws(&on),
-        band_off: psnr(&off, &truth, &|i| band[i]),
-        band_on: psnr(&on, &truth, &|i| band[i]),
-        band_on_true_alpha: psnr(&on_true, &truth, &|i| band[i]),
-        seam_on: psnr(&on, &truth, &|i| seams[i]),
-        ws_geometry: ws(&geometry),
-        seam_geometry: psnr(&geometry, &truth, &|i| seams[i]),
-        band_pixels: band.iter().filter(|&&b| b).count(),
+        ws_off: score.ws(&off),
+        ws_on: score.ws(&on),
+        band_off: score.band(&off),
+        band_on: score.band(&on),
+        band_on_true_alpha: score.band(&on_true),
+        seam_on: score.seam(&on),
+        ws_geometry: score.ws(&geometry),
+        seam_geometry: score.seam(&geometry),
+        band_pixels: score.band_pixels(),
         stitch_ms,
         samples: budget.scene_samples,
-        band_pinhole: psnr(&geometry, &truth, &|i| band[i]),
-        band_unmix: psnr(&unmix, &truth, &|i| band[i]),
-        band_unmix_true_alpha: psnr(&unmix_true, &truth, &|i| band[i]),
-        ws_unmix: ws(&unmix),
+        band_pinhole: score.band(&geometry),
+        band_unmix: score.band(&unmix),
+        band_unmix_true_alpha: score.band(&unmix_true),
+        ws_unmix: score.ws(&unmix),
         unmix_depth_mm: depth_mm,
         unmix_ms,
         blind_fraction: table.blind_fraction(),
