@@ -1,4 +1,4 @@
-//! Mixing-ratio maps from controlled illumination (paper §5, SPEC §7).
+//! Mixing-ratio maps from controlled illumination (paper §5, optics §6).
 //!
 //! With light that reaches the sensor only via the camera's own mirror face, a pixel
 //! records A = D + ρL·α (D the dark frame); with light that reaches it only not via the

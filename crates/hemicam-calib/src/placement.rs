@@ -1,4 +1,4 @@
-//! Camera placement from the images of the mirror edges (paper §3, SPEC §5).
+//! Camera placement from the images of the mirror edges (paper §3, optics §4).
 //!
 //! An image line l (in normalised, undistorted coordinates) back-projects to the plane
 //! lᵀ·X = 0 in the camera frame. A mirror edge P + s·D (rig frame) lies in that plane

@@ -233,7 +233,7 @@ mod tests {
 
     #[test]
     fn prototype_lens_fov() {
-        // SPEC §4: a 4 mm lens on a 640 × 480 sensor with 7.4 µm pixels covers 47.9° × 61.3°.
+        // optics §3: a 4 mm lens on a 640 × 480 sensor with 7.4 µm pixels covers 47.9° × 61.3°.
         let k = Intrinsics::centred(640, 480, 4.0 / 0.0074);
         assert!((k.vfov().to_degrees() - 47.9).abs() < 0.05);
         assert!((k.hfov().to_degrees() - 61.3).abs() < 0.05);

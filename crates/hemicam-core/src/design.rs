@@ -1,4 +1,4 @@
-//! Optical design of an N-face HEM camera (paper §2, SPEC §3).
+//! Optical design of an N-face HEM camera (paper §2, optics §2).
 //!
 //! The design fixes three angles: the tilt θ of a side camera's optical axis above the
 //! base plane (in the virtual, unfolded view), the side camera's vertical FOV φ and the

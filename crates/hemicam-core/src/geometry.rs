@@ -110,7 +110,7 @@ impl Plane {
 
     /// Reflects a camera pose in the plane. Reflection flips handedness, so the image x
     /// axis is flipped back: the reflected camera sees the left–right mirror image of
-    /// what the original sees, and its frame stays right-handed (SPEC §4).
+    /// what the original sees, and its frame stays right-handed (optics §3).
     pub fn reflect_camera(&self, a_from_cam: &Pose) -> Pose {
         let x = -self.reflect_vector(&a_from_cam.axis(0));
         let y = self.reflect_vector(&a_from_cam.axis(1));

@@ -1,4 +1,4 @@
-//! The rig: the mirror polyhedron and the N + 1 cameras around it (SPEC §4).
+//! The rig: the mirror polyhedron and the N + 1 cameras around it (optics §3).
 //!
 //! This is the one data structure that flows through hemicam: the design builds an ideal
 //! rig, the simulator renders a (perturbed) rig, calibration estimates the actual rig and
@@ -432,7 +432,7 @@ impl Rig {
     }
 
     /// Where a camera should be: the centre camera at O; a side camera at the reflection
-    /// of O in its face, oriented as the reflection of its virtual camera (SPEC §4).
+    /// of O in its face, oriented as the reflection of its virtual camera (optics §3).
     pub fn ideal_pose(&self, index: usize) -> Pose {
         let virt = self.ideal_virtual_pose(index);
         match self.cameras.get(index).map(|c| c.role) {
@@ -680,7 +680,7 @@ impl RigSpec {
     /// cameras with 4 mm lenses at a tilt of 42.5° covering 45°, a centre camera with a
     /// 3.5 mm lens covering 50°, 640 × 480 sensors. The paper names no sensor: we take a
     /// 1/3" sensor with 7.4 µm pixels (the Dragonfly's Sony ICX424), which gives the
-    /// lenses 47.9° and 53.8° vertically, more than the cells use (SPEC §4). Lenses at
+    /// lenses 47.9° and 53.8° vertically, more than the cells use (optics §3). Lenses at
     /// f/2 focused at 2 m; 0.5 mm flat transitions.
     pub fn prototype() -> Self {
         RigSpec {
@@ -801,7 +801,7 @@ mod tests {
         let rig = RigSpec::prototype().build().unwrap();
         assert_eq!(rig.cameras.len(), 7);
         assert!((rig.design.total_vfov_deg() - 140.0).abs() < 1e-9);
-        // SPEC §4: top edges at r·tan 65° = 74.56 mm, bottom at r·tan 20° = 12.66 mm.
+        // optics §3: top edges at r·tan 65° = 74.56 mm, bottom at r·tan 20° = 12.66 mm.
         assert!((rig.prism.mirror_top_mm - 74.56).abs() < 0.01);
         assert!((rig.prism.mirror_bottom_mm - 12.66).abs() < 0.01);
         // A prism's side camera sits at radius 2r at O's height.
@@ -811,7 +811,7 @@ mod tests {
 
     #[test]
     fn prototype_trapezoid_corners_match_spec() {
-        // SPEC §4: at tilt 42.5° the side trapezoid's corners fall at about
+        // optics §3: at tilt 42.5° the side trapezoid's corners fall at about
         // (176.7, 15.6), (462.3, 15.6), (2.1, 463.4), (636.9, 463.4) px.
         let rig = RigSpec::prototype().build().unwrap();
         let q = rig.prism.face_polygon(0);
@@ -829,7 +829,7 @@ mod tests {
 
     #[test]
     fn centre_view_hexagon_apothem() {
-        // SPEC §4: the hexagonal top opening has an apothem of ≈ 220.6 px in cam0.
+        // optics §3: the hexagonal top opening has an apothem of ≈ 220.6 px in cam0.
         let rig = RigSpec::prototype().build().unwrap();
         let (a, b) = rig.edge_segment(MirrorEdge {
             face: 0,

@@ -1,4 +1,4 @@
-//! Property tests of the rig geometry on random valid designs (SPEC §4).
+//! Property tests of the rig geometry on random valid designs (optics §3).
 
 use hemicam_core::rig::{Cell, RigDesign, RigSpec};
 use hemicam_core::{design, rig_file};

@@ -1,5 +1,5 @@
 //! The HEM simulator: a physically based ray tracer of the rig, the source of ground
-//! truth for every other part of hemicam (SPEC §8).
+//! truth for every other part of hemicam (optics §7).
 //!
 //! It renders what each sensor records through the mirror prism — finite mirror faces
 //! with a reflectance, the matte flat transitions, rims and tapered interior, thin-lens

@@ -1,4 +1,4 @@
-//! Known-answer tests of the simulator (issue: simulator; SPEC §8).
+//! Known-answer tests of the simulator (issue: simulator; optics §7).
 
 use std::path::PathBuf;
 use std::sync::Arc;
@@ -250,7 +250,7 @@ fn ncc(a: &[f64], b: &[f64]) -> f64 {
     sab / (saa * sbb).sqrt()
 }
 
-/// The seven pinhole views match an independent renderer's (SPEC §4): orientation,
+/// The seven pinhole views match an independent renderer's (optics §3): orientation,
 /// trapezoids, hexagon. A left–right mirrored environment map must not match.
 #[test]
 fn seven_views_match_the_independent_reference() {
@@ -321,8 +321,8 @@ fn band_width(alpha: &Image<f32>, x: u32, rows: std::ops::Range<u32>) -> u32 {
     .count() as u32
 }
 
-/// Mixing bands at a face's bottom and top edges (SPEC §7, §9). The independent
-/// computation in SPEC §9 gives, for the prototype with a thin lens focused at 2 m,
+/// Mixing bands at a face's bottom and top edges (optics §6, §8). The independent
+/// computation in optics §8 gives, for the prototype with a thin lens focused at 2 m,
 /// 29 / 13 px at f/2, 20 / 10 at f/2.8 and 14 / 6 at f/4 (bottom / top).
 #[test]
 fn mixing_bands_appear_where_the_paper_saw_them() {
@@ -350,14 +350,14 @@ fn mixing_bands_appear_where_the_paper_saw_them() {
         let r = render_camera(&strip, 1, &world, &settings);
         let bottom = band_width(&r.alpha, 4, 300..600);
         let top = band_width(&r.alpha, 4, 0..300);
-        println!("f/{f_number}: mixing band {bottom} px at the bottom edge, {top} px at the top edge (SPEC: {bottom_want} / {top_want}; paper ≈ 30 / 6–8)");
+        println!("f/{f_number}: mixing band {bottom} px at the bottom edge, {top} px at the top edge (optics §8: {bottom_want} / {top_want}; paper ≈ 30 / 6–8)");
         assert!(
             (bottom as i32 - bottom_want).abs() <= 3,
-            "f/{f_number}: bottom band {bottom} px, SPEC {bottom_want}"
+            "f/{f_number}: bottom band {bottom} px, optics §8 {bottom_want}"
         );
         assert!(
             (top as i32 - top_want).abs() <= 3,
-            "f/{f_number}: top band {top} px, SPEC {top_want}"
+            "f/{f_number}: top band {top} px, optics §8 {top_want}"
         );
         assert!(bottom > 2 * top, "the bottom band is the wider one");
     }

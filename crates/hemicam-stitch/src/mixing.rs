@@ -1,4 +1,4 @@
-//! Compensation of the mixing near mirror edges (paper §5, SPEC §7).
+//! Compensation of the mixing near mirror edges (paper §5, optics §6).
 //!
 //! A pixel records I_a = α·I + (1 − α)·I_n (eq. 12). Assuming I and I_n constant over a
 //! small window w around the pixel, the least-squares estimate of Ĩ = [I, I_n] is

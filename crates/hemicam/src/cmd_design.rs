@@ -75,7 +75,7 @@ fn shape_names(shapes: &[Shape]) -> String {
         .join(", ")
 }
 
-/// The JSON record of one optimal design (SPEC §3).
+/// The JSON record of one optimal design (optics §2).
 pub fn optimal_json(faces: u32, aspect: f64) -> Value {
     match design::optimal(faces, aspect) {
         Ok(d) => json!({
