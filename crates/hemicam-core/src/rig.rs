@@ -493,26 +493,41 @@ impl Rig {
         Some(self.virtual_pose(index).rotation * Vector3::new(sx, n.y, 1.0))
     }
 
-    /// Whether camera `index` really sees direction `dir` (from O) through its own
-    /// optics: a side camera via its face's mirror (its cell); the centre camera through
-    /// the top opening inside the flat transitions, which is a little narrower than its
-    /// cell — the 0.2° between is seen by no camera.
+    /// Whether camera `index`, where it actually stands, receives the scene direction
+    /// `dir` through its own optics: a side camera's ray toward the mirror image of `dir`
+    /// must meet its face's mirror; the centre camera's ray must leave through the top
+    /// opening inside the flat transitions (a little narrower than its cell: the 0.2°
+    /// between is seen by no camera). For a camera at its ideal pose this is its cell;
+    /// for a misplaced one it is where its real cell ends. The one definition of what a
+    /// camera sees: the remap table and photometric calibration both ask it.
     pub fn sees(&self, index: usize, dir: &Vector3<f64>) -> bool {
-        match self.cameras[index].role {
-            CameraRole::Side { face } => self.cell_of(dir) == Some(Cell::Side(face)),
+        let cam = &self.cameras[index];
+        let o = cam.rig_from_cam.origin();
+        let p = &self.prism;
+        match cam.role {
+            CameraRole::Side { face } => {
+                let plane = p.face_plane(face);
+                let ray = plane.reflect_vector(dir);
+                match plane.intersect(&o, &ray) {
+                    Some(t) if t > 0.0 => {
+                        let hit = o + ray * t;
+                        hit.z >= p.mirror_bottom_mm
+                            && hit.z <= p.mirror_top_mm
+                            && p.sector_of(&hit.coords) == face
+                    }
+                    _ => false,
+                }
+            }
             CameraRole::Centre => {
                 if dir.z <= 0.0 {
                     return false;
                 }
-                let t = self.prism.mirror_top_mm / dir.z;
-                let (x, y) = (dir.x * t, dir.y * t);
-                let apothem = (0..self.faces())
-                    .map(|k| {
-                        let u = self.prism.face_direction(k);
-                        u.x * x + u.y * y
-                    })
+                let t = (p.mirror_top_mm - o.z) / dir.z;
+                let hit = o + dir * t;
+                let apothem = (0..p.faces)
+                    .map(|k| p.face_direction(k).dot(&Vector3::new(hit.x, hit.y, 0.0)))
                     .fold(f64::NEG_INFINITY, f64::max);
-                apothem <= self.prism.inner_top_apothem()
+                apothem <= p.inner_top_apothem()
             }
         }
     }

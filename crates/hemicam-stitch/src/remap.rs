@@ -1144,42 +1144,6 @@ fn camera_view(rig: &Rig, index: usize) -> CameraView {
     }
 }
 
-/// Whether camera `index`, where it actually stands, receives the scene direction `d`
-/// through its own optics: a side camera's ray toward the mirror image of `d` must meet
-/// its face's mirror; the centre camera's ray must leave through the top opening. This
-/// is where a camera's real cell ends when it is not exactly at the reflection of O.
-fn physically_sees(rig: &Rig, index: usize, d: &Vector3<f64>) -> bool {
-    let cam = &rig.cameras[index];
-    let o = cam.rig_from_cam.origin();
-    let p = &rig.prism;
-    match cam.role {
-        CameraRole::Side { face } => {
-            let plane = p.face_plane(face);
-            let ray = plane.reflect_vector(d);
-            match plane.intersect(&o, &ray) {
-                Some(t) if t > 0.0 => {
-                    let hit = o + ray * t;
-                    hit.z >= p.mirror_bottom_mm
-                        && hit.z <= p.mirror_top_mm
-                        && p.sector_of(&hit.coords) == face
-                }
-                _ => false,
-            }
-        }
-        CameraRole::Centre => {
-            if d.z <= 0.0 {
-                return false;
-            }
-            let t = (p.mirror_top_mm - o.z) / d.z;
-            let hit = o + d * t;
-            let apothem = (0..p.faces)
-                .map(|k| p.face_direction(k).dot(&Vector3::new(hit.x, hit.y, 0.0)))
-                .fold(f64::NEG_INFINITY, f64::max);
-            apothem <= p.inner_top_apothem()
-        }
-    }
-}
-
 /// Source pixel position of a direction in camera `index`, if it projects.
 fn source_pixel(
     rig: &Rig,
@@ -1231,8 +1195,7 @@ fn cell_masks(rig: &Rig, views: &[CameraView]) -> Vec<Vec<bool>> {
                     ]
                     .iter()
                     .all(|(dx, dy)| {
-                        pixel_dir(rig, views, i, x + dx, y + dy)
-                            .is_some_and(|d| physically_sees(rig, i, &d))
+                        pixel_dir(rig, views, i, x + dx, y + dy).is_some_and(|d| rig.sees(i, &d))
                     })
                 })
                 .collect()
@@ -1290,7 +1253,7 @@ impl RemapTable {
                 };
                 let cam = std::iter::once(designed)
                     .chain(neighbours)
-                    .find(|&c| physically_sees(rig, c, &d))
+                    .find(|&c| rig.sees(c, &d))
                     .unwrap_or(designed);
                 let Some(src) = source_pixel(rig, &views, cam, &d) else {
                     return none;
