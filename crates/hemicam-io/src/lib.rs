@@ -10,6 +10,7 @@
 pub mod atomic;
 pub mod glb;
 pub mod images;
+pub mod outdir;
 pub mod plot;
 pub mod rig_model;
 pub mod stl;

@@ -21,8 +21,8 @@ use serde_json::json;
 use hemicam_live::scenes::{self as scenes, SceneSpec};
 
 use crate::files::{print_json, read_rig};
-use crate::outdir::OutputDir;
 use crate::progress::Progress;
+use hemicam_io::outdir::OutputDir;
 
 #[derive(Args)]
 #[command(allow_negative_numbers = true)]

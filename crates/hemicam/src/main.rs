@@ -8,9 +8,7 @@ mod cmd_rig;
 mod cmd_serve;
 mod cmd_simulate;
 mod cmd_stitch;
-mod demo_photometric;
 mod files;
-mod outdir;
 mod progress;
 
 use std::process::ExitCode;

@@ -97,3 +97,22 @@ impl FrameProgress {
         self.bar.finish_and_clear();
     }
 }
+
+/// The demo's stages as progress bars.
+pub struct Bars;
+
+impl hemicam_demo::Bars for Bars {
+    fn start(&self, label: &'static str, total: u64) -> Box<dyn hemicam_demo::Bar + '_> {
+        Box::new(Progress::new(total, label))
+    }
+}
+
+impl hemicam_demo::Bar for Progress {
+    fn inc(&self, n: u64) {
+        Progress::inc(self, n);
+    }
+
+    fn finish(&self) {
+        Progress::finish(self);
+    }
+}

@@ -4,8 +4,19 @@
 
 use std::path::{Path, PathBuf};
 
-use anyhow::{Context, Result};
+use crate::IoError;
 
+type Result<T> = std::result::Result<T, IoError>;
+
+/// The error of an operation on `path`.
+fn at(path: &Path) -> impl FnOnce(std::io::Error) -> IoError + '_ {
+    move |source| IoError::File {
+        path: path.to_path_buf(),
+        source,
+    }
+}
+
+/// An output folder being written (see the module).
 pub struct OutputDir {
     target: PathBuf,
     staging: PathBuf,
@@ -20,18 +31,18 @@ impl OutputDir {
             _ => PathBuf::from("."),
         };
         if target.exists() && !target.is_dir() {
-            anyhow::bail!("{}: exists and is not a folder", target.display());
+            return Err(at(target)(std::io::Error::other(
+                "exists and is not a folder",
+            )));
         }
-        std::fs::create_dir_all(&parent)
-            .with_context(|| format!("{}: cannot create the folder", parent.display()))?;
+        std::fs::create_dir_all(&parent).map_err(at(&parent))?;
         let name = target
             .file_name()
             .map(|n| n.to_string_lossy().into_owned())
             .unwrap_or_else(|| "out".into());
         let staging = parent.join(format!(".{name}.partial-{}", std::process::id()));
         let _ = std::fs::remove_dir_all(&staging);
-        std::fs::create_dir_all(&staging)
-            .with_context(|| format!("{}: cannot be written", target.display()))?;
+        std::fs::create_dir_all(&staging).map_err(at(target))?;
         Ok(OutputDir {
             target: target.to_path_buf(),
             staging,
@@ -43,8 +54,7 @@ impl OutputDir {
     pub fn path(&self, rel: impl AsRef<Path>) -> Result<PathBuf> {
         let p = self.staging.join(rel);
         if let Some(parent) = p.parent() {
-            std::fs::create_dir_all(parent)
-                .with_context(|| format!("{}: cannot create", parent.display()))?;
+            std::fs::create_dir_all(parent).map_err(at(parent))?;
         }
         Ok(p)
     }
@@ -52,12 +62,7 @@ impl OutputDir {
     /// Moves everything into the target folder (replacing files of the same name).
     pub fn commit(mut self) -> Result<PathBuf> {
         if !self.target.exists() {
-            std::fs::rename(&self.staging, &self.target).with_context(|| {
-                format!(
-                    "{}: cannot move the output into place",
-                    self.target.display()
-                )
-            })?;
+            std::fs::rename(&self.staging, &self.target).map_err(at(&self.target))?;
         } else {
             move_tree(&self.staging, &self.target)?;
             let _ = std::fs::remove_dir_all(&self.staging);
@@ -68,15 +73,14 @@ impl OutputDir {
 }
 
 fn move_tree(from: &Path, to: &Path) -> Result<()> {
-    std::fs::create_dir_all(to).with_context(|| format!("{}: cannot create", to.display()))?;
-    for entry in std::fs::read_dir(from).with_context(|| format!("{}", from.display()))? {
-        let entry = entry?;
+    std::fs::create_dir_all(to).map_err(at(to))?;
+    for entry in std::fs::read_dir(from).map_err(at(from))? {
+        let entry = entry.map_err(at(from))?;
         let dest = to.join(entry.file_name());
-        if entry.file_type()?.is_dir() {
+        if entry.file_type().map_err(at(&dest))?.is_dir() {
             move_tree(&entry.path(), &dest)?;
         } else {
-            std::fs::rename(entry.path(), &dest)
-                .with_context(|| format!("{}: cannot move into place", dest.display()))?;
+            std::fs::rename(entry.path(), &dest).map_err(at(&dest))?;
         }
     }
     Ok(())

@@ -16,7 +16,7 @@ use hemicam_stitch::quality::{equirect_ws_psnr, seam_delta_e};
 use hemicam_stitch::{Projection, RemapTable, Stitcher};
 use serde_json::json;
 
-use crate::outdir::OutputDir;
+use hemicam_io::outdir::OutputDir;
 
 /// What the section measured.
 pub struct PhotometricDemo {
@@ -74,6 +74,7 @@ pub fn run(
     quick: bool,
     seed: u64,
     out: &OutputDir,
+    bars: &dyn crate::Bars,
 ) -> Result<PhotometricDemo> {
     let mismatched = jitter(
         actual,
@@ -97,14 +98,14 @@ pub fn run(
     } else {
         (-10..=1).map(|e| 2f64.powi(e)).collect()
     };
-    let progress = crate::progress::Progress::new(series.len() as u64, "rendering flat fields");
+    let progress = bars.start("rendering flat fields", series.len() as u64);
     let shots: Vec<(f64, Vec<Image<[u8; 3]>>)> = series
         .iter()
         .map(|&t| {
             let f = frames(&mismatched, &uniform, 1, t as f32, seed)
                 .iter()
                 .zip(&mismatched.cameras)
-                .map(|(f, c)| crate::cmd_demo::rgb8(c.intrinsics.width, c.intrinsics.height, f))
+                .map(|(f, c)| crate::rgb8(c.intrinsics.width, c.intrinsics.height, f))
                 .collect();
             progress.inc(1);
             (t, f)
@@ -150,7 +151,7 @@ pub fn run(
     for (name, px) in [("ideal", &want), ("before", &before), ("after", &after)] {
         hemicam_io::images::write_png_rgb8(
             &out.path(format!("photometric/{name}.png"))?,
-            &crate::cmd_demo::rgb8(w, h, px),
+            &crate::rgb8(w, h, px),
         )?;
     }
 
@@ -230,46 +231,5 @@ impl PhotometricDemo {
             },
             "cameras": self.cameras.iter().map(|(n, t, f)| json!({"camera": n, "truth": t, "fitted": f})).collect::<Vec<_>>(),
         })
-    }
-
-    pub fn html(&self, section: u32) -> String {
-        let mut h = format!(
-            "<h2>{section} · Photometry: seven cameras that agree</h2><p>The placed rig given seven cameras that disagree as real ones do (seeded: exposure ±20 %, white balance ±10 %, cos⁴ and a radial fall-off, sRGB or gamma responses), calibrated from simulated flat fields (<code>builtin:uniform</code> at {} exposures: Debevec–Malik response, radial fall-off, gains; see <code>docs/photometric.md</code>). The scene (exposure {:.3}) stitched from their frames against the same scene recorded by ideal cameras: <b>WS-PSNR {:.2} dB</b> uncorrected, <b>{:.2} dB</b> corrected. Colour difference between the two sides of the seams (CIEDE2000 of the sides' mean colours): <b>{:.2}</b> uncorrected, <b>{:.2}</b> corrected, {:.2} with ideal cameras (what the scene itself differs across the seams).</p><div class=\"grid2\">",
-            self.flats,
-            self.exposure,
-            self.ws_before,
-            self.ws_after,
-            self.seam_before,
-            self.seam_after,
-            self.seam_ideal
-        );
-        for (src, cap) in [
-            (
-                "photometric/before.png",
-                "Uncorrected: every cell its own brightness, colour and fall-off",
-            ),
-            (
-                "photometric/after.png",
-                "Corrected with the calibrated models",
-            ),
-            (
-                "photometric/ideal.png",
-                "The same scene recorded by ideal cameras",
-            ),
-        ] {
-            h.push_str(&crate::cmd_demo::figure(src, cap));
-        }
-        h.push_str("</div><table><tr><th>camera</th><th>simulated (response; the light code 128 stands for in red, green, blue; fall-off)</th><th>calibrated</th></tr>");
-        for (n, t, f) in &self.cameras {
-            h.push_str(&format!("<tr><td>{n}</td><td>{t}</td><td>{f}</td></tr>"));
-        }
-        h.push_str(&format!(
-            "</table><p>Auto-exposure: each camera's exposure swinging ±20 % over 60 frames on its own, {} frames followed from the twelve seams with no calibration frames for it (<code>--track-exposure</code>): after 10 frames every camera's gain within <b>{:.2} %</b> of the truth (relative to the cameras' geometric mean, which the seams cannot see); seam colour difference {:.2} tracked against {:.2} with the static calibration alone.</p>",
-            self.tracking_frames,
-            self.tracking_worst_pct,
-            self.tracking_seam_tracked,
-            self.tracking_seam_untracked
-        ));
-        h
     }
 }
