@@ -40,6 +40,39 @@ pub enum Response {
     Table(Vec<f64>),
 }
 
+/// The command line's names of a response: `srgb`, `linear`, `gamma:G` or
+/// `curve:C1,C2,C3` (checked); the error says what was wrong.
+impl std::str::FromStr for Response {
+    type Err = String;
+
+    fn from_str(s: &str) -> Result<Self, String> {
+        let r = match s.split_once(':') {
+            None if s == "srgb" => Response::Srgb,
+            None if s == "linear" => Response::Linear,
+            Some(("gamma", g)) => Response::Gamma(
+                g.trim()
+                    .parse()
+                    .map_err(|_| format!("{g:?} is not a number"))?,
+            ),
+            Some(("curve", c)) => {
+                let v: Vec<f64> = c
+                    .split(',')
+                    .map(|x| x.trim().parse::<f64>())
+                    .collect::<Result<_, _>>()
+                    .map_err(|_| "the coefficients must be numbers".to_string())?;
+                let n = v.len();
+                Response::Curve(
+                    v.try_into()
+                        .map_err(|_| format!("a curve has {CURVE_TERMS} coefficients, got {n}"))?,
+                )
+            }
+            _ => return Err("expected srgb, linear, gamma:G or curve:C1,C2,C3".into()),
+        };
+        r.check()?;
+        Ok(r)
+    }
+}
+
 impl Response {
     /// Output code (0…1) of a linear value, clamped to 0…1 first.
     pub fn encode(&self, x: f64) -> f64 {

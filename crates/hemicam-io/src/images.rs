@@ -432,3 +432,39 @@ pub fn read_rgb8_strict(path: &Path) -> Result<Image<[u8; 3]>, IoError> {
         )),
     }
 }
+
+/// The exposure series under `dir` (`0.5/cam0.png …`: one folder per relative
+/// exposure): (exposure, folder), sorted by exposure.
+pub fn exposure_series(dir: &Path) -> Result<Vec<(f64, std::path::PathBuf)>, IoError> {
+    let bad = |path: &Path, message: String| IoError::Format {
+        path: path.to_path_buf(),
+        message,
+    };
+    let file = |source| IoError::File {
+        path: dir.to_path_buf(),
+        source,
+    };
+    let mut v = Vec::new();
+    for e in std::fs::read_dir(dir).map_err(file)? {
+        let path = e.map_err(file)?.path();
+        if !path.is_dir() {
+            continue;
+        }
+        let name = path
+            .file_name()
+            .map(|n| n.to_string_lossy().into_owned())
+            .unwrap_or_default();
+        let t: f64 = name.parse().map_err(|_| {
+            bad(dir, format!("the folders of an exposure series are named by their relative exposure (0.5, 0.25, 2), not {name:?}"))
+        })?;
+        if !(t.is_finite() && t > 0.0) {
+            return Err(bad(&path, format!("exposure {name} must be positive")));
+        }
+        v.push((t, path));
+    }
+    if v.is_empty() {
+        return Err(bad(dir, "no exposure folders (0.5/cam0.png …)".into()));
+    }
+    v.sort_by(|a, b| a.0.total_cmp(&b.0));
+    Ok(v)
+}

@@ -8,11 +8,14 @@
 #![deny(missing_docs)]
 
 pub mod atomic;
+pub mod board_poses;
+pub mod design_json;
 pub mod glb;
 pub mod images;
 pub mod outdir;
 pub mod plot;
 pub mod rig_model;
+pub mod rig_summary;
 pub mod stl;
 
 use std::path::PathBuf;
@@ -34,6 +37,14 @@ pub enum IoError {
         /// The file being drawn.
         path: PathBuf,
         /// The cause.
+        message: String,
+    },
+    /// A file's content is not what its format says.
+    #[error("{}: {message}", path.display())]
+    Format {
+        /// The file.
+        path: PathBuf,
+        /// What is wrong, and where in the file.
         message: String,
     },
     /// An image could not be encoded or decoded.

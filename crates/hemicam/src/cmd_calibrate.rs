@@ -73,35 +73,6 @@ struct FlatInputs<'a> {
     settings: hemicam_calib::photometric::PhotometricSettings,
 }
 
-/// The exposure series under `dir`: (relative exposure, folder), sorted by exposure.
-fn exposure_series(dir: &Path) -> Result<Vec<(f64, PathBuf)>> {
-    let mut v = Vec::new();
-    for e in std::fs::read_dir(dir)
-        .with_context(|| format!("{}: cannot read the folder", dir.display()))?
-    {
-        let path = e?.path();
-        if !path.is_dir() {
-            continue;
-        }
-        let name = path
-            .file_name()
-            .map(|n| n.to_string_lossy().into_owned())
-            .unwrap_or_default();
-        let t: f64 = name.parse().with_context(|| {
-            format!("{}: the folders of an exposure series are named by their relative exposure (0.5, 0.25, 2), not {name:?}", dir.display())
-        })?;
-        if !(t.is_finite() && t > 0.0) {
-            bail!("{}: exposure {name} must be positive", path.display());
-        }
-        v.push((t, path));
-    }
-    if v.is_empty() {
-        bail!("{}: no exposure folders (0.5/cam0.png …)", dir.display());
-    }
-    v.sort_by(|a, b| a.0.total_cmp(&b.0));
-    Ok(v)
-}
-
 /// Calibrates the photometric model of every camera of `rig` in place; a report per
 /// camera.
 fn calibrate_photometric(
@@ -110,7 +81,7 @@ fn calibrate_photometric(
 ) -> Result<Vec<serde_json::Value>> {
     let series = inputs
         .exposures
-        .map(exposure_series)
+        .map(hemicam_io::images::exposure_series)
         .transpose()?
         .unwrap_or_default();
     // The reference flat at exposure 1, then the series: every camera's frame of each.
@@ -310,51 +281,24 @@ struct IntrinsicsArgs {
     out: Option<PathBuf>,
 }
 
-/// The files a glob names (`*` and `?` in the last component only), sorted.
-pub fn expand_glob(pattern: &str) -> Result<Vec<PathBuf>> {
+/// The files `pattern` names: every file of a folder, or a glob's matches (the `glob`
+/// crate's syntax), sorted.
+fn expand_glob(pattern: &str) -> Result<Vec<PathBuf>> {
     let p = Path::new(pattern);
-    if p.is_dir() {
-        let mut v: Vec<PathBuf> = std::fs::read_dir(p)
+    let listed: Vec<PathBuf> = if p.is_dir() {
+        std::fs::read_dir(p)
             .with_context(|| format!("{pattern}: cannot read the folder"))?
             .filter_map(|e| e.ok().map(|e| e.path()))
-            .filter(|p| p.is_file())
-            .collect();
-        v.sort();
-        return Ok(v);
-    }
-    let name = p
-        .file_name()
-        .map(|n| n.to_string_lossy().into_owned())
-        .unwrap_or_default();
-    if !name.contains(['*', '?']) {
-        return Ok(vec![p.to_path_buf()]);
-    }
-    let dir = match p.parent() {
-        Some(d) if !d.as_os_str().is_empty() => d.to_path_buf(),
-        _ => PathBuf::from("."),
+            .collect()
+    } else {
+        glob::glob(pattern)
+            .with_context(|| format!("--images {pattern}: not a valid pattern"))?
+            .filter_map(|e| e.ok())
+            .collect()
     };
-    let mut v: Vec<PathBuf> = std::fs::read_dir(&dir)
-        .with_context(|| format!("{}: cannot read the folder", dir.display()))?
-        .filter_map(|e| e.ok())
-        .filter(|e| wildcard(&name, &e.file_name().to_string_lossy()))
-        .map(|e| e.path())
-        .collect();
-    v.sort();
-    Ok(v)
-}
-
-fn wildcard(pattern: &str, name: &str) -> bool {
-    let (p, n): (Vec<char>, Vec<char>) = (pattern.chars().collect(), name.chars().collect());
-    fn go(p: &[char], n: &[char]) -> bool {
-        match (p.first(), n.first()) {
-            (None, None) => true,
-            (Some('*'), _) => go(&p[1..], n) || (!n.is_empty() && go(p, &n[1..])),
-            (Some('?'), Some(_)) => go(&p[1..], &n[1..]),
-            (Some(a), Some(b)) if a == b => go(&p[1..], &n[1..]),
-            _ => false,
-        }
-    }
-    go(&p, &n)
+    let mut files: Vec<PathBuf> = listed.into_iter().filter(|p| p.is_file()).collect();
+    files.sort();
+    Ok(files)
 }
 
 pub fn run(a: CalibrateArgs) -> Result<()> {

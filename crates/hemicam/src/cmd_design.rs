@@ -59,10 +59,6 @@ fn parse_aspect(s: &str) -> Result<f64, String> {
     }
 }
 
-fn shapes_json(shapes: &[Shape]) -> Value {
-    json!(shapes)
-}
-
 fn shape_names(shapes: &[Shape]) -> String {
     shapes
         .iter()
@@ -73,38 +69,6 @@ fn shape_names(shapes: &[Shape]) -> String {
         })
         .collect::<Vec<_>>()
         .join(", ")
-}
-
-/// The JSON record of one optimal design (optics §2).
-pub fn optimal_json(faces: u32, aspect: f64) -> Value {
-    match design::optimal(faces, aspect) {
-        Ok(d) => json!({
-            "faces": faces,
-            "aspect": aspect,
-            "feasible": true,
-            "reason": null,
-            "tilt_deg": d.tilt.to_degrees(),
-            "utilization": d.utilization,
-            "side_vfov_deg": d.side_vfov.to_degrees(),
-            "total_vfov_deg": d.total_vfov.to_degrees(),
-            "slope_min_deg": d.slope_min.to_degrees(),
-            "slope_max_deg": d.slope_max.to_degrees(),
-            "shapes": shapes_json(&d.shapes),
-        }),
-        Err(why) => json!({
-            "faces": faces,
-            "aspect": aspect,
-            "feasible": false,
-            "reason": why.to_string(),
-            "tilt_deg": null,
-            "utilization": null,
-            "side_vfov_deg": null,
-            "total_vfov_deg": null,
-            "slope_min_deg": null,
-            "slope_max_deg": null,
-            "shapes": null,
-        }),
-    }
 }
 
 pub fn run(args: DesignArgs) -> Result<()> {
@@ -126,7 +90,7 @@ pub fn run(args: DesignArgs) -> Result<()> {
     if args.json {
         let designs: Vec<Value> = faces
             .iter()
-            .map(|&n| optimal_json(n, args.aspect))
+            .map(|&n| hemicam_io::design_json::optimal(n, args.aspect))
             .collect();
         return print_json(&json!({ "designs": designs }));
     }
@@ -202,22 +166,7 @@ fn run_general(args: &DesignArgs, tilt_deg: f64) -> Result<()> {
     );
     if args.json {
         return print_json(&json!({
-            "general": {
-                "faces": faces,
-                "aspect": args.aspect,
-                "tilt_deg": tilt_deg,
-                "side_vfov_deg": side,
-                "centre_vfov_deg": centre,
-                "utilization": g.utilization,
-                "trapezoid_width_fraction": g.trapezoid.width_fraction(args.aspect),
-                "trapezoid_base_angle_deg": g.trapezoid.base_angle().to_degrees(),
-                "total_vfov_deg": g.total_vfov.to_degrees(),
-                "contiguity_gap_deg": g.contiguity_gap.to_degrees(),
-                "resolution_ratio": g.resolution_ratio,
-                "slope_min_deg": g.slope_min.to_degrees(),
-                "slope_max_deg": g.slope_max.to_degrees(),
-                "shapes": shapes_json(&g.shapes),
-            }
+            "general": hemicam_io::design_json::general(&g, faces, args.aspect, tilt_deg, side, centre)
         }));
     }
     let opt = design::optimal(faces, args.aspect).ok();

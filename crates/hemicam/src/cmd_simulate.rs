@@ -1,9 +1,9 @@
 //! `hemicam simulate`: ray-traced images of every camera of a rig, with ground truth.
 
-use std::path::{Path, PathBuf};
+use std::path::PathBuf;
 use std::time::Instant;
 
-use anyhow::{bail, Context, Result};
+use anyhow::{bail, Result};
 use clap::Args;
 use hemicam_core::photometric::Response;
 use hemicam_core::rig_file;
@@ -128,33 +128,8 @@ pub struct SimulateArgs {
 
 /// Parses `--response`.
 pub fn parse_response(s: &str) -> Result<Response> {
-    let r = match s.split_once(':') {
-        None if s == "srgb" => Response::Srgb,
-        None if s == "linear" => Response::Linear,
-        Some(("gamma", g)) => Response::Gamma(
-            g.trim()
-                .parse()
-                .with_context(|| format!("--response {s}: {g:?} is not a number"))?,
-        ),
-        Some(("curve", c)) => {
-            let v: Vec<f64> = c
-                .split(',')
-                .map(|x| x.trim().parse::<f64>())
-                .collect::<Result<_, _>>()
-                .with_context(|| format!("--response {s}: the coefficients must be numbers"))?;
-            let coeffs: [f64; 3] = v.try_into().map_err(|v: Vec<f64>| {
-                anyhow::anyhow!(
-                    "--response {s}: a curve has 3 coefficients, got {}",
-                    v.len()
-                )
-            })?;
-            Response::Curve(coeffs)
-        }
-        _ => bail!("--response {s}: expected srgb, linear, gamma:G or curve:C1,C2,C3"),
-    };
-    r.check()
-        .map_err(|e| anyhow::anyhow!("--response {s}: {e}"))?;
-    Ok(r)
+    s.parse()
+        .map_err(|e| anyhow::anyhow!("--response {s}: {e}"))
 }
 
 pub fn run(a: SimulateArgs) -> Result<()> {
@@ -454,7 +429,7 @@ fn render_checkerboards(
     let cam = &rig.cameras[a.camera];
     let k = cam.intrinsics;
     let poses = match &a.poses {
-        Some(path) => read_poses(path)?,
+        Some(path) => hemicam_io::board_poses::read(path)?,
         None => board.random_poses(&k, a.views, a.seed),
     };
     if a.poses.is_none() && poses.len() < a.views {
@@ -509,58 +484,4 @@ fn render_checkerboards(
     files.push("board-truth.json".into());
     let rays = poses.len() as u64 * k.width as u64 * k.height as u64 * settings.samples as u64;
     Ok((rays, files))
-}
-
-/// Board poses from a JSON file (the layout of `board-truth.json`).
-fn read_poses(path: &Path) -> Result<Vec<hemicam_core::Pose>> {
-    let text = std::fs::read_to_string(path).with_context(|| path.display().to_string())?;
-    let v: serde_json::Value =
-        serde_json::from_str(&text).with_context(|| format!("{}: not JSON", path.display()))?;
-    let views = v["views"]
-        .as_array()
-        .with_context(|| format!("{}: no \"views\" array", path.display()))?;
-    if views.is_empty() {
-        bail!("{}: \"views\" is empty", path.display());
-    }
-    views
-        .iter()
-        .enumerate()
-        .map(|(i, view)| {
-            let p = &view["cam_from_board"];
-            let num = |x: &serde_json::Value, what: &str| {
-                x.as_f64().filter(|f| f.is_finite()).with_context(|| {
-                    format!(
-                        "{}: views[{i}].cam_from_board.{what} must be finite numbers",
-                        path.display()
-                    )
-                })
-            };
-            let mut m = nalgebra::Matrix3::zeros();
-            for r in 0..3 {
-                for c in 0..3 {
-                    m[(r, c)] = num(&p["rotation"][r][c], "rotation")?;
-                }
-            }
-            if (m.transpose() * m - nalgebra::Matrix3::identity())
-                .abs()
-                .max()
-                > 1e-6
-                || m.determinant() < 0.0
-            {
-                bail!(
-                    "{}: views[{i}].cam_from_board.rotation is not a rotation",
-                    path.display()
-                );
-            }
-            let t = nalgebra::Vector3::new(
-                num(&p["translation_mm"][0], "translation_mm")?,
-                num(&p["translation_mm"][1], "translation_mm")?,
-                num(&p["translation_mm"][2], "translation_mm")?,
-            );
-            Ok(hemicam_core::Pose {
-                rotation: nalgebra::Rotation3::from_matrix_unchecked(m),
-                translation: t,
-            })
-        })
-        .collect()
 }
