@@ -435,7 +435,7 @@ pub fn stitch(
     mode: Mixing,
     photometric: bool,
     frames: u32,
-    kernel: hemicam_stitch::remap::Kernel,
+    kernel: hemicam_stitch::Kernel,
     export: Option<std::path::PathBuf>,
 ) -> Result<Measured> {
     use hemicam_stitch::mixing::{Compensator, MixingSettings, Scratch};

@@ -13,6 +13,7 @@
 // Every unsafe operation sits in its own block with the reason it is sound.
 #![deny(unsafe_op_in_unsafe_fn, clippy::undocumented_unsafe_blocks)]
 
+pub mod kernel;
 pub mod mixing;
 pub mod photometric;
 pub mod projection;
@@ -21,6 +22,7 @@ pub mod remap;
 pub mod stitcher;
 pub mod unmix;
 
+pub use kernel::Kernel;
 pub use projection::{Projection, ViewAngles};
 pub use remap::RemapTable;
 pub use stitcher::Stitcher;

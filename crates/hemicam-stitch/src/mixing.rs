@@ -15,6 +15,8 @@
 
 use hemicam_core::image::{linear_from_srgb8_table, srgb8_from_linear, Image};
 
+use crate::kernel::Kernel;
+
 /// The largest window side a compensator takes.
 pub const MAX_WINDOW: u32 = 15;
 
@@ -173,11 +175,6 @@ impl Sums {
         ]
     }
 }
-
-/// How [`Compensator::apply_rgb8_kernel`] runs: the scalar loop, AVX2 (sums 8 at a
-/// time) or AVX-512 (the sRGB table as byte permutes, 64 values at a time; sums 16 at a
-/// time). All give the same bytes.
-pub use crate::remap::Kernel;
 
 impl Compensator {
     /// Prepares the compensation for a camera with mixing-ratio map `alpha`.

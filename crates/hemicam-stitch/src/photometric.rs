@@ -19,7 +19,7 @@
 use hemicam_core::photometric::{vignetting_at, Photometric};
 use hemicam_core::rig::{Camera, Rig};
 
-use crate::remap::Kernel;
+use crate::kernel::Kernel;
 
 /// The fixed-point unit of the per-pixel fall-off factor V^(−1/2.4) (which lies in
 /// 1…4 for fall-offs down to 3 %).

@@ -162,7 +162,8 @@ fn fast_apply_matches_the_scalar_oracle() {
 /// per-frame loop giving exactly what its own taps give.
 #[test]
 fn blocked_table_stays_within_its_bound_of_the_exact_table() {
-    use hemicam_stitch::remap::{Kernel, MAX_INTERPOLATION_ERROR, NO_CAMERA};
+    use hemicam_stitch::remap::{MAX_INTERPOLATION_ERROR, NO_CAMERA};
+    use hemicam_stitch::Kernel;
     use hemicam_stitch::ViewAngles;
     let ideal = RigSpec::prototype().build().unwrap();
     let mut distorted = perturb(

@@ -46,7 +46,7 @@ enum BenchWhat {
         /// The remap's inner loop (default: the fastest this CPU has); all give the same
         /// bytes.
         #[arg(long, value_parser = clap::builder::PossibleValuesParser::new(
-            hemicam_stitch::remap::Kernel::ALL.map(|k| k.name())
+            hemicam_stitch::Kernel::ALL.map(|k| k.name())
         ))]
         kernel: Option<String>,
         /// Write the frames, the remap as float maps and the output for the OpenCV peer.
@@ -160,7 +160,7 @@ pub fn run(a: BenchArgs) -> Result<()> {
             export,
             json,
         } => {
-            use hemicam_stitch::remap::Kernel;
+            use hemicam_stitch::Kernel;
             let kernel = match kernel.as_deref() {
                 None => Kernel::best(),
                 Some(name) => {

@@ -1,0 +1,344 @@
+//! Applying the table to a frame: the blocked loops, the exact reference, the fills.
+
+use super::*;
+
+impl RemapTable {
+    /// Fills the blind output pixels of an 8-bit output from their seen neighbours.
+    fn fill_blind(&self, out: &mut [u8]) {
+        for (p, from) in &self.blind {
+            if from.is_empty() {
+                continue;
+            }
+            let mut acc = [0.0f32; 3];
+            for &(q, wt) in from {
+                let o = 3 * q as usize;
+                for (c, a) in acc.iter_mut().enumerate() {
+                    *a += wt * out[o + c] as f32;
+                }
+            }
+            let o = 3 * *p as usize;
+            for (c, a) in acc.iter().enumerate() {
+                out[o + c] = a.round().clamp(0.0, 255.0) as u8;
+            }
+        }
+    }
+
+    /// The plain scalar version, on linear float frames: the test oracle.
+    pub fn apply_f32(&self, frames: &[&Image<Rgb>]) -> Image<Rgb> {
+        let mut out = Image::filled(self.width, self.height, [0.0f32; 3]);
+        for (o, t) in out.data.iter_mut().zip(&self.taps) {
+            if t.camera == NO_CAMERA {
+                continue;
+            }
+            let src = frames[t.camera as usize];
+            let w = src.width as usize;
+            let base = t.index as usize;
+            let idx = [base, base + 1, base + w, base + w + 1];
+            let gain = self.gains[t.camera as usize] as f32 / 256.0;
+            for (c, oc) in o.iter_mut().enumerate() {
+                let acc: f32 = idx
+                    .iter()
+                    .zip(&t.weights)
+                    .map(|(&i, &w)| w as f32 / WEIGHT_ONE as f32 * src.data[i][c])
+                    .sum();
+                *oc = acc * gain;
+            }
+        }
+        for (p, from) in &self.blind {
+            if !from.is_empty() {
+                let v = from.iter().fold([0.0f32; 3], |a, &(q, wt)| {
+                    let s = out.data[q as usize];
+                    [a[0] + wt * s[0], a[1] + wt * s[1], a[2] + wt * s[2]]
+                });
+                out.data[*p as usize] = v;
+            }
+        }
+        out
+    }
+
+    /// Applies the table to 8-bit RGB frames (interleaved, one slice per camera) into a
+    /// caller-owned RGB buffer: fixed-point bilinear on the encoded values, then the
+    /// camera's gain table; bands of [`BLOCK`] rows in parallel; no allocation. Blocks
+    /// whose source positions interpolate from their corners (within
+    /// [`MAX_INTERPOLATION_ERROR`] of the exact table, reading only pixels of the
+    /// camera's cell) are stepped without reading a table; the others read their exact
+    /// taps. Uncovered pixels get `background`.
+    ///
+    /// # Panics
+    /// If a frame is smaller than its camera's image.
+    pub fn apply_into(&self, frames: &[&[u8]], background: [u8; 3], out: &mut [u8]) {
+        self.apply_blocked(frames, background, out, Kernel::best());
+    }
+
+    /// The blocked remap, then the fill of the blind pixels.
+    fn apply_blocked(&self, frames: &[&[u8]], background: [u8; 3], out: &mut [u8], kernel: Kernel) {
+        self.apply_blocks(frames, background, out, kernel);
+        self.fill_blind(out);
+    }
+
+    /// [`RemapTable::apply_into`] with a given inner loop (panics if the CPU lacks
+    /// it): what other CPUs run, for the tests to compare.
+    #[doc(hidden)]
+    pub fn apply_into_kernel(
+        &self,
+        kernel: Kernel,
+        frames: &[&[u8]],
+        background: [u8; 3],
+        out: &mut [u8],
+    ) {
+        assert!(
+            kernel.is_available(),
+            "the {} kernel is not available on this CPU",
+            kernel.name()
+        );
+        self.apply_blocked(frames, background, out, kernel);
+    }
+
+    fn apply_blocks(&self, frames: &[&[u8]], background: [u8; 3], out: &mut [u8], kernel: Kernel) {
+        self.check_frames(frames, out);
+        let width = self.width as usize;
+        let (luts, identity) = (&self.luts[..], &self.identity[..]);
+        let blocks = &self.blocks;
+        out.par_chunks_mut(width * 3 * BLOCK as usize)
+            .enumerate()
+            .for_each(|(band, orows)| {
+                let rows = orows.len() / (width * 3);
+                let row_blocks = &blocks.blocks
+                    [band * blocks.across as usize..(band + 1) * blocks.across as usize];
+                for (bx, block) in row_blocks.iter().enumerate() {
+                    let x0 = bx * BLOCK as usize;
+                    let cols = (width - x0).min(BLOCK as usize);
+                    let row = |j: usize| (j * width + x0) * 3..(j * width + x0 + cols) * 3;
+                    match *block {
+                        Block::Empty => {
+                            for j in 0..rows {
+                                for px in orows[row(j)].chunks_exact_mut(3) {
+                                    px.copy_from_slice(&background);
+                                }
+                            }
+                        }
+                        Block::Exact {
+                            start,
+                            packed,
+                            first,
+                        } => {
+                            // The pixels of each row left to the scalar loop.
+                            let mut left = [((1u32 << cols) - 1) as u8; BLOCK as usize];
+                            #[cfg(target_arch = "x86_64")]
+                            if kernel == Kernel::Avx512 {
+                                let rows = &blocks.packed[first as usize..][..packed as usize];
+                                for group in rows.chunk_by(|a, b| a.camera == b.camera) {
+                                    let cam = group[0].camera as usize;
+                                    for r in group {
+                                        left[r.row as usize] &= !r.pixels;
+                                    }
+                                    let lut = (!identity[cam]).then_some(&luts[cam]);
+                                    // SAFETY: AVX-512 VBMI is present (`Kernel::available`);
+                                    // the build checked each packed row's window to lie in
+                                    // its camera's image; orows holds the block's rows
+                                    // from x0.
+                                    unsafe {
+                                        simd::packed_rows_vbmi(
+                                            frames[cam],
+                                            self.sources[cam].0 as usize * 3,
+                                            group,
+                                            lut,
+                                            &mut orows[x0 * 3..],
+                                            width * 3,
+                                        )
+                                    };
+                                }
+                            }
+                            for (j, &left) in left.iter().enumerate().take(rows) {
+                                if left == 0 {
+                                    continue;
+                                }
+                                let taps = &blocks.taps[start as usize + j * cols..][..cols];
+                                let pixels = orows[row(j)].chunks_exact_mut(3).zip(taps);
+                                for (i, (px, t)) in pixels.enumerate() {
+                                    if left & (1 << i) != 0 {
+                                        self.tap_pixel(frames, luts, t, background, px);
+                                    }
+                                }
+                            }
+                        }
+                        Block::Smooth { camera, corners } => {
+                            let cam = camera as usize;
+                            let src = frames[cam];
+                            let stride = self.sources[cam].0 as usize * 3;
+                            let lut = &luts[cam];
+                            let mut todo = (1u32 << rows) - 1;
+                            #[cfg(target_arch = "x86_64")]
+                            if kernel == Kernel::Avx512 && cols == BLOCK as usize {
+                                let lut = (!identity[cam]).then_some(lut);
+                                // SAFETY: AVX-512 VBMI is present (`Kernel::available`);
+                                // orows holds the block's rows from x0.
+                                todo = unsafe {
+                                    simd::smooth_block_vbmi(
+                                        src,
+                                        stride,
+                                        &corners,
+                                        rows,
+                                        lut,
+                                        &mut orows[x0 * 3..],
+                                        width * 3,
+                                    )
+                                };
+                            }
+                            while todo != 0 {
+                                let j = todo.trailing_zeros() as usize;
+                                todo &= todo - 1;
+                                let o = &mut orows[row(j)];
+                                let (start, step) = row_start_step(&corners, j as u32);
+                                #[cfg(target_arch = "x86_64")]
+                                if kernel != Kernel::Scalar && cols == BLOCK as usize {
+                                    // SAFETY: AVX2 is present; the build checked every
+                                    // 2 × 2 block this row reads to lie in the image.
+                                    unsafe { simd::smooth_row8(src, stride, start, step, lut, o) };
+                                    continue;
+                                }
+                                let (mut px, mut py) = (start[0], start[1]);
+                                for out_px in o.chunks_exact_mut(3) {
+                                    let ((sx, sy), w) = fixed_tap(px, py);
+                                    // SAFETY: the build checked this 2 × 2 block to lie in
+                                    // the image (`readable`).
+                                    let v = unsafe { blend(src, sy * stride + sx * 3, stride, w) };
+                                    put(out_px, lut, v);
+                                    px += step[0];
+                                    py += step[1];
+                                }
+                            }
+                        }
+                    }
+                }
+            });
+    }
+
+    fn check_frames(&self, frames: &[&[u8]], out: &[u8]) {
+        assert_eq!(frames.len(), self.sources.len(), "one frame per camera");
+        for (k, (f, (w, h))) in frames.iter().zip(&self.sources).enumerate() {
+            assert!(
+                f.len() >= (w * h * 3) as usize,
+                "frame of camera {k} too small"
+            );
+        }
+        assert_eq!(
+            out.len(),
+            (self.width * self.height * 3) as usize,
+            "output size"
+        );
+    }
+
+    /// One output pixel from its exact tap.
+    #[inline(always)]
+    fn tap_pixel(
+        &self,
+        frames: &[&[u8]],
+        luts: &[[u8; 256]],
+        t: &Tap,
+        background: [u8; 3],
+        o: &mut [u8],
+    ) {
+        if t.camera == NO_CAMERA {
+            o.copy_from_slice(&background);
+            return;
+        }
+        let cam = t.camera as usize;
+        // SAFETY: the build clamps every tap's 2 × 2 block into the image.
+        let v = unsafe {
+            blend(
+                frames[cam],
+                t.index as usize * 3,
+                self.sources[cam].0 as usize * 3,
+                t.weights.map(|v| v as u32),
+            )
+        };
+        put(o, &luts[cam], v);
+    }
+
+    /// Applies the exact per-pixel table (no blocks) to 8-bit frames: the reference the
+    /// blocked [`RemapTable::apply_into`] is tested against.
+    pub fn apply_taps_into(&self, frames: &[&[u8]], background: [u8; 3], out: &mut [u8]) {
+        self.check_frames(frames, out);
+        for (o, t) in out.chunks_exact_mut(3).zip(&self.taps) {
+            self.tap_pixel(frames, &self.luts, t, background, o);
+        }
+        self.fill_blind(out);
+    }
+
+    /// [`RemapTable::apply_taps_into`] with another list of taps in place of the exact
+    /// table (the blocked table's test applies [`RemapTable::blocked_taps`] this way).
+    ///
+    /// # Panics
+    /// If `taps` is not one per output pixel, or a tap names a camera the table does not
+    /// have or reads outside its image.
+    #[doc(hidden)]
+    pub fn apply_tap_list_into(
+        &self,
+        taps: &[Tap],
+        frames: &[&[u8]],
+        background: [u8; 3],
+        out: &mut [u8],
+    ) {
+        assert_eq!(taps.len(), self.taps.len(), "one tap per output pixel");
+        for t in taps.iter().filter(|t| t.camera != NO_CAMERA) {
+            let &(w, h) = self
+                .sources
+                .get(t.camera as usize)
+                .expect("a tap names a camera of the table");
+            let (x, y) = (t.index % w, t.index / w);
+            assert!(
+                x + 1 < w && y + 1 < h,
+                "a tap reads outside its camera's image"
+            );
+        }
+        self.check_frames(frames, out);
+        for (o, t) in out.chunks_exact_mut(3).zip(taps) {
+            self.tap_pixel(frames, &self.luts, t, background, o);
+        }
+        self.fill_blind(out);
+    }
+
+    /// The taps as the blocked table applies them, one per output pixel: the exact taps
+    /// in exact blocks, the stepped positions' taps in interpolated ones.
+    pub fn blocked_taps(&self) -> Vec<Tap> {
+        let (width, height) = (self.width as usize, self.height as usize);
+        let none = Tap {
+            camera: NO_CAMERA,
+            index: 0,
+            weights: [0; 4],
+        };
+        let mut taps = vec![none; width * height];
+        let b = &self.blocks;
+        for (i, block) in b.blocks.iter().enumerate() {
+            let x0 = (i % b.across as usize) * BLOCK as usize;
+            let y0 = (i / b.across as usize) * BLOCK as usize;
+            let cols = (width - x0).min(BLOCK as usize);
+            for j in 0..(height - y0).min(BLOCK as usize) {
+                let row = &mut taps[(y0 + j) * width + x0..][..cols];
+                match *block {
+                    Block::Empty => {}
+                    Block::Exact { start, .. } => {
+                        row.copy_from_slice(&b.taps[start as usize + j * cols..][..cols])
+                    }
+                    Block::Smooth { camera, corners } => {
+                        let w = self.sources[camera as usize].0;
+                        let (start, step) = row_start_step(&corners, j as u32);
+                        for (i, t) in row.iter_mut().enumerate() {
+                            let ((sx, sy), weights) = fixed_tap(
+                                start[0] + step[0] * i as i32,
+                                start[1] + step[1] * i as i32,
+                            );
+                            *t = Tap {
+                                camera,
+                                index: sy as u32 * w + sx as u32,
+                                weights: weights.map(|v| v as u16),
+                            };
+                        }
+                    }
+                }
+            }
+        }
+        taps
+    }
+}

@@ -1,0 +1,195 @@
+//! The remap table: built once from a (calibrated) rig and a projection, applied to
+//! every frame.
+//!
+//! For each output pixel the table holds the camera whose cell contains the pixel's
+//! direction — decided by the rig's geometry ([`Rig::cell_of`]), since the cells do not
+//! overlap — and the bilinear taps in that camera's image. The source position is eq.
+//! (11): the direction is rotated into the camera's *virtual* frame (its actual pose
+//! reflected in its face; a pure rotation, translation having been removed by
+//! placement), mirrored for a side camera, then projected with its intrinsics and
+//! distortion. Taps on source pixels outside the camera's own cell get no weight (the
+//! remaining ones are renormalised), so a sample never mixes in another camera's
+//! content or the direct view beside the mirror's trapezoid.
+
+use hemicam_core::image::{linear_from_srgb, srgb8_from_linear, Image, Rgb};
+use hemicam_core::rig::{CameraRole, Rig};
+use hemicam_core::Pose;
+use nalgebra::{Point2, Vector3};
+use rayon::prelude::*;
+
+use crate::kernel::Kernel;
+use crate::projection::Projection;
+
+/// Weights are fixed-point with this sum.
+pub const WEIGHT_ONE: u32 = 1 << 8;
+
+/// No camera: the pixel is outside the field of view.
+pub const NO_CAMERA: u8 = u8::MAX;
+
+/// One output pixel's source.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct Tap {
+    /// Camera index, or [`NO_CAMERA`].
+    pub camera: u8,
+    /// Index of the top-left source pixel (y0·width + x0).
+    pub index: u32,
+    /// Bilinear weights of (x0, y0), (x0 + 1, y0), (x0, y0 + 1), (x0 + 1, y0 + 1),
+    /// summing to [`WEIGHT_ONE`].
+    pub weights: [u16; 4],
+}
+
+/// The table.
+#[derive(Clone, Debug)]
+pub struct RemapTable {
+    /// Output width.
+    width: u32,
+    /// Output height.
+    height: u32,
+    /// Source image size of each camera.
+    sources: Vec<(u32, u32)>,
+    /// Per-camera radiometric gain (1/ρ for side cameras: the mirror's loss undone), as
+    /// 8.8 fixed point; see [`RemapTable::set_gains`].
+    gains: Vec<u16>,
+    /// The gains as tables on 8-bit sRGB values, and whether each is the identity (the
+    /// centre camera's, skipped per frame).
+    luts: Vec<[u8; 256]>,
+    identity: Vec<bool>,
+    /// One tap per output pixel, row by row: the exact table.
+    taps: Vec<Tap>,
+    /// The same table as applied per frame: blocks of [`BLOCK`] × [`BLOCK`] pixels,
+    /// interpolated from their corners where that reproduces the exact taps (within
+    /// 1/32 px: the sub-pixel precision of OpenCV's own fixed-point remap).
+    blocks: Blocks,
+    /// Output pixels inside the field that no camera's pixels showing its cell reach,
+    /// and the output pixels (with weights summing to 1) they are filled from per frame:
+    /// the nearest seen pixel in each of the four directions, by inverse distance, so a
+    /// thin gap between two cells (the directions behind the flat transitions, a sliver
+    /// of a misplaced rig) is filled from both sides. Empty: the nearest source pixel
+    /// the tap already holds.
+    blind: Vec<(u32, Vec<(u32, f32)>)>,
+    /// Whether an output pixel is such a fill (one flag per pixel; empty: none).
+    filled: Vec<bool>,
+}
+
+mod apply;
+mod blocks;
+mod geometry;
+mod kernels;
+
+pub use blocks::{BLOCK, MAX_INTERPOLATION_ERROR};
+use blocks::*;
+use geometry::*;
+use kernels::*;
+
+impl RemapTable {
+    /// Output width (pixels).
+    pub fn width(&self) -> u32 {
+        self.width
+    }
+
+    /// Output height (pixels).
+    pub fn height(&self) -> u32 {
+        self.height
+    }
+
+    /// Every source camera's image size, as the table reads it.
+    pub fn sources(&self) -> &[(u32, u32)] {
+        &self.sources
+    }
+
+    /// The exact table: one tap per output pixel, row by row.
+    pub fn taps(&self) -> &[Tap] {
+        &self.taps
+    }
+
+    /// Per-camera radiometric gain, 8.8 fixed point.
+    pub fn gains(&self) -> &[u16] {
+        &self.gains
+    }
+
+    /// Replaces the per-camera gains (8.8 fixed point; one per source camera).
+    ///
+    /// # Panics
+    /// If there is not one gain per camera.
+    pub fn set_gains(&mut self, gains: Vec<u16>) {
+        assert_eq!(gains.len(), self.sources.len(), "one gain per camera");
+        self.luts = gains
+            .iter()
+            .map(|&g| {
+                let g = g as f32 / 256.0;
+                std::array::from_fn(|v| {
+                    srgb8_from_linear((linear_from_srgb(v as f32 / 255.0) * g).min(1.0))
+                })
+            })
+            .collect();
+        self.identity = self
+            .luts
+            .iter()
+            .map(|l| l.iter().enumerate().all(|(i, &v)| v as usize == i))
+            .collect();
+        self.gains = gains;
+    }
+
+    /// The share of the covered output pixels that no camera's pixels showing its cell
+    /// reach (the directions behind the flat transitions; slivers of a rig whose
+    /// cameras are off the single viewpoint), filled from the nearest pixel that does.
+    pub fn blind_fraction(&self) -> f64 {
+        let covered = self.taps.iter().filter(|t| t.camera != NO_CAMERA).count();
+        self.blind.len() as f64 / covered.max(1) as f64
+    }
+
+    /// The camera whose reading output pixel i is: [`NO_CAMERA`] where it shows
+    /// nothing or is a fill from both sides of a gap no camera sees.
+    pub fn seen_camera(&self, i: usize) -> u8 {
+        if self.filled.get(i).copied().unwrap_or(false) {
+            NO_CAMERA
+        } else {
+            self.taps[i].camera
+        }
+    }
+
+    /// Whether output pixel i shows anything.
+    pub fn covered(&self, i: usize) -> bool {
+        self.taps[i].camera != NO_CAMERA
+    }
+
+    /// Per camera, the gain as a table on 8-bit sRGB values: decoded, multiplied by the
+    /// (linear) gain, encoded again.
+    pub fn gain_tables(&self) -> &[[u8; 256]] {
+        &self.luts
+    }
+
+    /// Which pixels of each camera the table reads (with a non-zero weight): the only
+    /// ones mixing compensation needs to correct.
+    pub fn source_usage(&self) -> Vec<Vec<bool>> {
+        let mut used: Vec<Vec<bool>> = self
+            .sources
+            .iter()
+            .map(|&(w, h)| vec![false; (w * h) as usize])
+            .collect();
+        for t in self.blocked_taps() {
+            if t.camera == NO_CAMERA {
+                continue;
+            }
+            let w = self.sources[t.camera as usize].0 as usize;
+            let b = t.index as usize;
+            for (k, o) in [0, 1, w, w + 1].into_iter().enumerate() {
+                if t.weights[k] > 0 {
+                    used[t.camera as usize][b + o] = true;
+                }
+            }
+        }
+        used
+    }
+
+    /// Fraction of output pixels in interpolated (table-free) blocks.
+    pub fn interpolated_fraction(&self) -> f64 {
+        let n = self
+            .blocks
+            .blocks
+            .iter()
+            .filter(|b| matches!(b, Block::Smooth { .. }))
+            .count();
+        (n * (BLOCK * BLOCK) as usize) as f64 / (self.width * self.height) as f64
+    }
+}
