@@ -76,8 +76,8 @@ mod blocks;
 mod geometry;
 mod kernels;
 
-pub use blocks::{BLOCK, MAX_INTERPOLATION_ERROR};
 use blocks::*;
+pub use blocks::{BLOCK, MAX_INTERPOLATION_ERROR};
 use geometry::*;
 use kernels::*;
 
