@@ -34,7 +34,7 @@ pub mod rig_file;
 
 pub use camera::{Distortion, Intrinsics};
 pub use geometry::{Plane, Pose};
-pub use rig::{Camera, CameraRole, Cell, Prism, Rig, RigDesign, RigSpec};
+pub use rig::{Camera, CameraRole, Prism, Rig, RigDesign, RigSpec};
 
 /// Errors of the core crate.
 #[derive(Debug, thiserror::Error)]

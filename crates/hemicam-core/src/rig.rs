@@ -387,21 +387,13 @@ pub struct Rig {
     pub cameras: Vec<Camera>,
 }
 
-/// Which cell of the panorama a direction from O falls in.
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
-pub enum Cell {
-    /// Through the top opening: the centre camera.
-    Centre,
-    /// Via mirror face k: side camera k + 1.
-    Side(u32),
-}
-
-impl Cell {
-    /// Index of the camera that sees this cell.
+impl CameraRole {
+    /// Index of the camera with this role (the centre camera is camera 0, side camera
+    /// k + 1 sees face k).
     pub fn camera_index(self) -> usize {
         match self {
-            Cell::Centre => 0,
-            Cell::Side(k) => k as usize + 1,
+            CameraRole::Centre => 0,
+            CameraRole::Side { face } => face as usize + 1,
         }
     }
 }
@@ -413,7 +405,7 @@ impl Rig {
     }
 
     /// The camera that sees a cell.
-    pub fn camera_of(&self, cell: Cell) -> &Camera {
+    pub fn camera_of(&self, cell: CameraRole) -> &Camera {
         &self.cameras[cell.camera_index()]
     }
 
@@ -458,9 +450,10 @@ impl Rig {
         }
     }
 
-    /// The cell a direction from O belongs to by the rig's geometry, or `None` outside
-    /// the field of view (below the mirrors' bottom edges).
-    pub fn cell_of(&self, dir: &Vector3<f64>) -> Option<Cell> {
+    /// The cell a direction from O belongs to by the rig's geometry, named by the role of
+    /// the camera that provides it; `None` outside the field of view (below the mirrors'
+    /// bottom edges).
+    pub fn cell_of(&self, dir: &Vector3<f64>) -> Option<CameraRole> {
         let face = self.prism.sector_of(dir);
         let plane = self.prism.face_plane(face);
         let o = Point3::origin();
@@ -468,15 +461,15 @@ impl Rig {
             Some(t) if t > 0.0 => {
                 let z = t * dir.z;
                 if z > self.prism.mirror_top_mm {
-                    Some(Cell::Centre)
+                    Some(CameraRole::Centre)
                 } else if z >= self.prism.mirror_bottom_mm {
-                    Some(Cell::Side(face))
+                    Some(CameraRole::Side { face })
                 } else {
                     None
                 }
             }
             // Pointing away from the face plane: up through the opening, if upward.
-            _ => (dir.z > 0.0).then_some(Cell::Centre),
+            _ => (dir.z > 0.0).then_some(CameraRole::Centre),
         }
     }
 

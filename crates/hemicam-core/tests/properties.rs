@@ -1,6 +1,6 @@
 //! Property tests of the rig geometry on random valid designs (optics §3).
 
-use hemicam_core::rig::{Cell, RigDesign, RigSpec};
+use hemicam_core::rig::{CameraRole, RigDesign, RigSpec};
 use hemicam_core::{design, rig_file};
 use nalgebra::{Point3, Vector3};
 use proptest::prelude::*;
@@ -123,7 +123,9 @@ proptest! {
             }
         }
         prop_assert_eq!(hits, 1);
-        prop_assert_eq!(rig.cell_of(&dir), Some(Cell::Side(p.sector_of(&dir))));
+        prop_assert_eq!(rig.cell_of(&dir), Some(CameraRole::Side {
+            face: p.sector_of(&dir)
+        }));
     }
 
     #[test]
@@ -139,8 +141,8 @@ proptest! {
             // Directions just inside are the centre cell, just outside face k's cell.
             let d_in = mid.normalize() + Vector3::z() * 1e-6;
             let d_out = mid.normalize() - Vector3::z() * 1e-6;
-            prop_assert_eq!(rig.cell_of(&d_in), Some(Cell::Centre));
-            prop_assert_eq!(rig.cell_of(&d_out), Some(Cell::Side(k)));
+            prop_assert_eq!(rig.cell_of(&d_in), Some(CameraRole::Centre));
+            prop_assert_eq!(rig.cell_of(&d_out), Some(CameraRole::Side { face: k }));
         }
     }
 
