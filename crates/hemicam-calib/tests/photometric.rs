@@ -80,7 +80,7 @@ fn stitch(stitcher: &mut Stitcher, frames: &[Image<[u8; 3]>]) -> Vec<u8> {
         .iter()
         .map(|i| i.data.iter().flatten().copied().collect())
         .collect();
-    let mut out = vec![0u8; (stitcher.table.width() * stitcher.table.height() * 3) as usize];
+    let mut out = vec![0u8; (stitcher.table().width() * stitcher.table().height() * 3) as usize];
     stitcher.stitch(&mut f, &mut out);
     out
 }

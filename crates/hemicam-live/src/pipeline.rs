@@ -214,8 +214,8 @@ fn run(
     on_frame: Option<&(dyn Fn(u64) + Sync)>,
 ) -> Result<PipelineReport> {
     const POOL: usize = 3;
-    let (w, h) = (stitcher.table.width(), stitcher.table.height());
-    let cameras = stitcher.table.sources().len();
+    let (w, h) = (stitcher.table().width(), stitcher.table().height());
+    let cameras = stitcher.table().sources().len();
     let pano_len = (w * h * 3) as usize;
     let fps = source.fps();
     let failed = AtomicBool::new(false);

@@ -118,7 +118,7 @@ pub fn build(
         }
     };
     Ok(if track_exposure {
-        let tracker = ExposureTracker::new(&st.table, rig.cameras.len(), TRACKER_GAP_PX, wrap);
+        let tracker = ExposureTracker::new(st.table(), rig.cameras.len(), TRACKER_GAP_PX, wrap);
         if tracker.seams() == 0 {
             bail!("--track-exposure: the output shows no seam between two cameras to track from");
         }

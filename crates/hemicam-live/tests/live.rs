@@ -169,7 +169,7 @@ fn get(addr: SocketAddr, request: &str) -> (u16, String, Vec<u8>) {
 #[test]
 fn the_server_answers_its_endpoints_head_and_errors() {
     let (rig, mut stitcher) = rig_and_stitcher(512);
-    let pano = (stitcher.table.width(), stitcher.table.height());
+    let pano = (stitcher.table().width(), stitcher.table().height());
     let (addr, sink) = start_live("127.0.0.1:0", &rig, pano, -0.6, 256, 80).unwrap();
     let hub = sink.hub().clone();
     let cancel = Cancel::new();

@@ -11,16 +11,16 @@ use crate::RemapTable;
 /// The stitching stage of a pipeline: built once, applied to every set of frames.
 pub struct Stitcher {
     /// The remap table.
-    pub table: RemapTable,
+    table: RemapTable,
     /// The mixing compensation of every camera, or none (off).
-    pub compensators: Vec<Compensator>,
+    compensators: Vec<Compensator>,
     /// The photometric correction of the cameras, if any camera needs one.
-    pub photometric: Option<Correction>,
+    photometric: Option<Correction>,
     /// Per-frame exposure tracking from the seams, if on.
-    pub tracker: Option<ExposureTracker>,
+    tracker: Option<ExposureTracker>,
     /// The unmixing of the bands from the rig's geometry (`--mixing unmix`), instead
     /// of `compensators`.
-    pub unmixer: Option<Unmixer>,
+    unmixer: Option<Unmixer>,
     scratch: Vec<Scratch>,
     unmix_scratch: UnmixScratch,
 }
@@ -126,6 +126,11 @@ impl Stitcher {
                 }
             }
         }
+    }
+
+    /// The remap table.
+    pub fn table(&self) -> &RemapTable {
+        &self.table
     }
 
     /// The tracked gains per camera and channel, if tracking.

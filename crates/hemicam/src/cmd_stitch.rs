@@ -195,7 +195,7 @@ pub fn run(a: StitchArgs) -> Result<()> {
     let mut stitcher = hemicam_live::stitcher::build(&a.rig, &rig, choice, table, false, false)?;
     let mut out = vec![0u8; (w * h * 3) as usize];
     stitcher.stitch(&mut frames, &mut out);
-    let table = &stitcher.table;
+    let table = stitcher.table();
     let img = hemicam_core::image::Image {
         width: w,
         height: h,
