@@ -526,7 +526,7 @@ impl ServerSink {
 impl Sink for ServerSink {
     fn write(&mut self, _index: u64, rgb: &[u8], captured: Instant) -> Result<()> {
         let t = Instant::now();
-        let pixels = match &self.resizer {
+        let pixels = match &mut self.resizer {
             Some(r) => {
                 r.resize(rgb, &mut self.small);
                 &self.small[..]
