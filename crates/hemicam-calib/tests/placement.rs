@@ -1,6 +1,7 @@
 //! Placement from mirror-light images of perturbed rigs, against the rig rendered.
 
-use hemicam_calib::placement::{estimate_placement, report, Placement};
+use hemicam_calib::placement::{estimate_placement, move_and_measure, report, Mount, Placement};
+use hemicam_calib::CalibError;
 use hemicam_core::image::Image;
 use hemicam_core::rig::Rig;
 use hemicam_core::RigSpec;
@@ -76,6 +77,35 @@ fn perturbed_rigs_are_recovered_from_their_mirror_edges() {
 
 /// The paper's procedure (Table 1): measure, move the camera by the reported offset,
 /// measure again. The offset must shrink to the measurement's own error.
+/// The simulated camera on its mount: mirror-light renders of one camera of a rig that
+/// the loop moves.
+struct SimulatedMount<'a> {
+    actual: &'a mut Rig,
+    index: usize,
+}
+
+impl Mount for SimulatedMount<'_> {
+    fn picture(&mut self, round: u32) -> Result<Image<f32>, CalibError> {
+        let world = World::Calibration(Illumination::MirrorLight { level: 0.9 });
+        let settings = RenderSettings {
+            samples: 16,
+            noise: Some(Noise::default()),
+            seed: round as u64,
+            ..Default::default()
+        };
+        let r = render_camera(self.actual, self.index, &world, &settings);
+        Ok(Image {
+            width: r.image.width,
+            height: r.image.height,
+            data: r.image.data.iter().map(|c| c[1]).collect(),
+        })
+    }
+
+    fn translate(&mut self, by: nalgebra::Vector3<f64>) {
+        self.actual.cameras[self.index].rig_from_cam.translation += by;
+    }
+}
+
 #[test]
 fn the_placement_loop_brings_the_camera_into_place() {
     let ideal = RigSpec::prototype().build().unwrap();
@@ -88,26 +118,36 @@ fn the_placement_loop_brings_the_camera_into_place() {
         },
     );
     let index = 2;
-    let mut offsets = Vec::new();
-    for round in 0..3u64 {
-        let est = place_from_render(&ideal, &actual, index, round);
-        let rep = report(&ideal, index, &est.rig_from_cam);
-        let true_offset = (actual.cameras[index].rig_from_cam.translation
-            - ideal.cameras[index].rig_from_cam.translation)
-            .norm();
-        println!("round {round}: measured orientation {:.3?}°, offset {:.4?} mm (true offset {true_offset:.4} mm)", rep.orientation_deg, rep.offset_mm);
-        offsets.push(true_offset);
-        // Move the camera by the reported offset (positions only, as in the paper).
-        let o = est.rig_from_cam.translation - ideal.cameras[index].rig_from_cam.translation;
-        actual.cameras[index].rig_from_cam.translation -= o;
-    }
-    assert!(
-        offsets[0] > 0.5,
-        "the perturbation should start the camera out of place"
+    let ideal_t = ideal.cameras[index].rig_from_cam.translation;
+    let before = (actual.cameras[index].rig_from_cam.translation - ideal_t).norm();
+    let run = move_and_measure(
+        &ideal,
+        index,
+        &mut SimulatedMount {
+            actual: &mut actual,
+            index,
+        },
+    )
+    .unwrap();
+    let after = (actual.cameras[index].rig_from_cam.translation - ideal_t).norm();
+    let rep = report(&ideal, index, &run.after.rig_from_cam);
+    println!(
+        "true offset {before:.4} → {after:.4} mm; measured after the move {:.4?} mm",
+        rep.offset_mm
     );
     assert!(
-        offsets[1] < 0.15 && offsets[2] < 0.15,
-        "offsets {offsets:?}"
+        before > 0.5,
+        "the perturbation should start the camera out of place"
+    );
+    assert!(after < 0.15, "{before} → {after} mm");
+    // It moved by minus the offset it measured first, and the second measurement sees
+    // the camera where it now is.
+    let measured = run.before.rig_from_cam.translation - ideal_t;
+    assert!((run.moved_by + measured).norm() < 1e-12);
+    let seen = (run.after.rig_from_cam.translation - ideal_t).norm();
+    assert!(
+        (seen - after).abs() < 0.15,
+        "measured {seen}, true {after} mm"
     );
 }
 
