@@ -12,7 +12,7 @@ use hemicam_core::{Rig, RigSpec};
 use hemicam_sim::scene::{Illumination, Scene};
 use hemicam_sim::{render_camera, truth_panorama_rows, Noise, RenderSettings, World};
 use hemicam_stitch::mixing::{Compensator, MixingSettings};
-use hemicam_stitch::quality::{band_mask, equirect_ws_psnr, psnr};
+use hemicam_stitch::quality::AgainstTruth;
 use hemicam_stitch::unmix::{CameraMaps, UnmixSettings, Unmixer};
 use hemicam_stitch::{Projection, RemapTable};
 
@@ -145,10 +145,8 @@ fn score(rig: &Rig, scene: &Scene, maps: &Maps, settings: &UnmixSettings) -> Sco
     let calibrated: Vec<&Image<f32>> = maps.iter().map(|(a, _)| a).collect();
     let true_alpha: Vec<&Image<f32>> = renders.iter().map(|r| &r.alpha).collect();
     let truth = truth_panorama_rows(scene, w, h, 2).srgb8_interleaved();
-    // Output pixels whose source pixel has a true α inside (0.02, 0.98).
-    let band = band_mask(&table, &true_alpha);
-    let in_band = |i: usize| band[i];
-    let ws = |img: &[u8]| equirect_ws_psnr(&table, &proj, img, &truth);
+    // The bands: output pixels whose source pixel has a true α inside (0.02, 0.98).
+    let score = AgainstTruth::new(&table, &proj, &truth, &true_alpha, 4);
     let (off, paper, unmix, unmix_t, pin) = (
         stitch(&frames),
         stitch(&paper),
@@ -157,14 +155,14 @@ fn score(rig: &Rig, scene: &Scene, maps: &Maps, settings: &UnmixSettings) -> Sco
         stitch(&pinhole),
     );
     Scores {
-        pinhole: psnr(&pin, &truth, &in_band),
-        off: psnr(&off, &truth, &in_band),
-        paper: psnr(&paper, &truth, &in_band),
-        unmix: psnr(&unmix, &truth, &in_band),
-        unmix_true_alpha: psnr(&unmix_t, &truth, &in_band),
-        ws_off: ws(&off),
-        ws_paper: ws(&paper),
-        ws_unmix: ws(&unmix),
+        pinhole: score.band(&pin),
+        off: score.band(&off),
+        paper: score.band(&paper),
+        unmix: score.band(&unmix),
+        unmix_true_alpha: score.band(&unmix_t),
+        ws_off: score.ws(&off),
+        ws_paper: score.ws(&paper),
+        ws_unmix: score.ws(&unmix),
     }
 }
 
