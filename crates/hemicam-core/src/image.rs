@@ -151,7 +151,7 @@ pub fn linear_from_srgb8_table() -> [f32; 256] {
 /// column u looks at azimuth 2π·(u + ½)/W measured from +X toward +Y… mirrored so that
 /// the panorama reads left to right as seen from inside, like every 360° viewer:
 /// azimuth = π − 2π·(u + ½)/W, so the centre column looks along −X… see
-/// [`equirect_dir`] for the exact formula.
+/// [`equirect::equirect_dir`] for the exact formula.
 pub mod equirect {
     use super::*;
     use std::f64::consts::{PI, TAU};

@@ -2,7 +2,9 @@
 //! a misplaced rig, simulated calibration (intrinsics, placement with the paper's
 //! move-and-measure loop, mixing ratios), a real-aperture render stitched without and
 //! with mixing compensation, a resolution-uniformity comparison with the alternatives,
-//! live video, photometric calibration of mismatched cameras, and `report.html`.
+//! live video, photometric calibration of mismatched cameras, and `report.html`, each
+//! stage measured against the simulator's truth. `hemicam demo` runs [`run`].
+#![deny(missing_docs)]
 
 use std::path::PathBuf;
 use std::time::Instant;
