@@ -372,22 +372,44 @@ pub fn write_rgb8_by_extension(
     }
 }
 
-/// Reads an 8-bit RGB image as interleaved bytes into `buf` (reusing its memory), as
-/// [`read_rgb8_strict`] does but faster for PNG (the frames of video sequences);
-/// returns the size.
-pub fn read_rgb8_into(path: &Path, buf: &mut Vec<u8>) -> Result<(u32, u32), IoError> {
+/// Reads an 8-bit RGB image of `expected` size (width, height) as interleaved bytes into
+/// `buf` (reusing its memory), as [`read_rgb8_strict`] does but faster for PNG (the
+/// frames of video sequences). The size in the file's header is checked before any
+/// pixel memory is allocated, so a header that claims a huge image costs nothing.
+pub fn read_rgb8_into(path: &Path, expected: (u32, u32), buf: &mut Vec<u8>) -> Result<(), IoError> {
     let bytes = crate::atomic::read(path)?;
+    let check = |found: (u32, u32)| {
+        if found == expected {
+            Ok(())
+        } else {
+            Err(IoError::Size {
+                path: path.to_path_buf(),
+                found,
+                expected,
+            })
+        }
+    };
     if !bytes.starts_with(b"\x89PNG\r\n\x1a\n") {
+        let header = image::ImageReader::new(std::io::Cursor::new(&bytes[..]))
+            .with_guessed_format()
+            .map_err(|e| image_err(path, format!("cannot read: {e}")))?;
+        check(
+            header
+                .into_dimensions()
+                .map_err(|e| image_err(path, format!("cannot decode: {e}")))?,
+        )?;
         let img = read_rgb8_strict(path)?;
         buf.clear();
         buf.extend(img.data.iter().flatten());
-        return Ok((img.width, img.height));
+        return Ok(());
     }
     let mut dec = png::Decoder::new(std::io::Cursor::new(&bytes[..]));
     dec.set_transformations(png::Transformations::EXPAND);
     let mut reader = dec
         .read_info()
         .map_err(|e| image_err(path, format!("cannot decode: {e}")))?;
+    let info = reader.info();
+    check((info.width, info.height))?;
     let (color, depth) = reader.output_color_type();
     if color != png::ColorType::Rgb || depth != png::BitDepth::Eight {
         return Err(image_err(
@@ -407,7 +429,7 @@ pub fn read_rgb8_into(path: &Path, buf: &mut Vec<u8>) -> Result<(u32, u32), IoEr
         .next_frame(buf)
         .map_err(|e| image_err(path, format!("cannot decode: {e}")))?;
     buf.truncate(info.buffer_size());
-    Ok((info.width, info.height))
+    Ok(())
 }
 
 /// Reads an 8-bit RGB image, refusing other channel counts and depths (a grey or RGBA

@@ -39,6 +39,16 @@ pub enum IoError {
         /// The cause.
         message: String,
     },
+    /// An image is not of the size it must have.
+    #[error("{}: is {}×{}, expected {}×{}", path.display(), found.0, found.1, expected.0, expected.1)]
+    Size {
+        /// The file.
+        path: PathBuf,
+        /// The size its header gives (width, height).
+        found: (u32, u32),
+        /// The size it must have.
+        expected: (u32, u32),
+    },
     /// A file's content is not what its format says.
     #[error("{}: {message}", path.display())]
     Format {

@@ -177,23 +177,25 @@ impl Source for ImageSequence {
 }
 
 /// Reads one camera's frame into `buf` (interleaved RGB8), refusing other channel
-/// counts and sizes other than the rig's `(w, h)`; `what` names it in errors
-/// ("frame of cam3", "frame 12 of cam3").
+/// counts and sizes other than the rig's `(w, h)` — from the file's header, before any
+/// pixel memory is allocated; `what` names it in errors ("frame of cam3", "frame 12 of
+/// cam3").
 pub fn read_frame_into(
     path: &Path,
     what: &str,
     (w, h): (u32, u32),
     buf: &mut Vec<u8>,
 ) -> Result<()> {
-    let (fw, fh) =
-        hemicam_io::images::read_rgb8_into(path, buf).with_context(|| what.to_string())?;
-    if (fw, fh) != (w, h) {
-        bail!(
+    match hemicam_io::images::read_rgb8_into(path, (w, h), buf) {
+        Ok(()) => Ok(()),
+        Err(hemicam_io::IoError::Size {
+            found: (fw, fh), ..
+        }) => bail!(
             "{}: {what} is {fw}×{fh}, the rig says {w}×{h}",
             path.display()
-        );
+        ),
+        Err(e) => Err(anyhow::Error::new(e).context(what.to_string())),
     }
-    Ok(())
 }
 
 /// Says whether an ffmpeg tool can run, with how to get it when not.

@@ -285,3 +285,68 @@ fn slow_clients_are_dropped_and_connections_are_capped() {
     drop(server);
     assert!(TcpStream::connect_timeout(&addr, Duration::from_secs(1)).is_err());
 }
+
+/// CRC-32 (PNG's) of `data`.
+fn crc32(data: &[u8]) -> u32 {
+    let mut c = !0u32;
+    for &b in data {
+        c ^= b as u32;
+        for _ in 0..8 {
+            c = if c & 1 != 0 {
+                0xEDB8_8320 ^ (c >> 1)
+            } else {
+                c >> 1
+            };
+        }
+    }
+    !c
+}
+
+/// A PNG chunk: length, type, data, CRC.
+fn chunk(kind: &[u8; 4], data: &[u8]) -> Vec<u8> {
+    let mut c = (data.len() as u32).to_be_bytes().to_vec();
+    let body: Vec<u8> = kind.iter().chain(data).copied().collect();
+    c.extend(&body);
+    c.extend(crc32(&body).to_be_bytes());
+    c
+}
+
+#[test]
+fn a_frame_whose_header_claims_a_huge_image_is_refused_before_any_allocation() {
+    let dir = tempfile_dir();
+    // 8-bit RGB, 100 000 × 100 000 (30 GB of pixels), with an empty zlib stream for
+    // pixel data: 73 bytes in all.
+    let mut ihdr = Vec::new();
+    ihdr.extend(100_000u32.to_be_bytes());
+    ihdr.extend(100_000u32.to_be_bytes());
+    ihdr.extend([8, 2, 0, 0, 0]);
+    let mut png = b"\x89PNG\r\n\x1a\n".to_vec();
+    png.extend(chunk(b"IHDR", &ihdr));
+    png.extend(chunk(
+        b"IDAT",
+        &[0x78, 0x9c, 0x03, 0x00, 0x00, 0x00, 0x00, 0x01],
+    ));
+    png.extend(chunk(b"IEND", &[]));
+    let path = dir.join("cam0.png");
+    std::fs::write(&path, &png).unwrap();
+    let mut buf = Vec::new();
+    let e =
+        hemicam_live::read_frame_into(&path, "frame of cam0", (640, 480), &mut buf).unwrap_err();
+    let e = format!("{e:#}");
+    assert!(
+        e.contains("cam0.png") && e.contains("100000×100000") && e.contains("640×480"),
+        "{e}"
+    );
+    assert!(
+        buf.capacity() < 1 << 20,
+        "{} bytes allocated",
+        buf.capacity()
+    );
+    let _ = std::fs::remove_dir_all(dir);
+}
+
+fn tempfile_dir() -> std::path::PathBuf {
+    let d = std::env::temp_dir().join(format!("hemicam-live-test-{}", std::process::id()));
+    std::fs::create_dir_all(&d).unwrap();
+    d
+}
