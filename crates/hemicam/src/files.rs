@@ -32,8 +32,12 @@ pub fn print_json(value: &serde_json::Value) -> Result<()> {
     Ok(())
 }
 
+/// The most inner corners a board may have along a side (real boards have tens; the
+/// simulator's board scene and the detector's buffers grow with the square of it).
+pub const MAX_BOARD_CORNERS: u32 = 100;
+
 /// Parses `--board COLSxROWS` and `--square-mm` into a board of at least
-/// `min × min` inner corners.
+/// `min × min` and at most [`MAX_BOARD_CORNERS`] inner corners a side.
 pub fn parse_board(s: &str, square_mm: f64, min: u32) -> Result<hemicam_core::board::Board> {
     let (c, r) = s
         .split_once(['x', 'X'])
@@ -46,6 +50,11 @@ pub fn parse_board(s: &str, square_mm: f64, min: u32) -> Result<hemicam_core::bo
         .with_context(|| format!("--board {s}: {r:?} is not a number"))?;
     if cols < min || rows < min {
         anyhow::bail!("--board {s}: needs at least {min} × {min} inner corners");
+    }
+    if cols > MAX_BOARD_CORNERS || rows > MAX_BOARD_CORNERS {
+        anyhow::bail!(
+            "--board {s}: at most {MAX_BOARD_CORNERS} × {MAX_BOARD_CORNERS} inner corners"
+        );
     }
     if !(square_mm.is_finite() && square_mm > 0.0) {
         anyhow::bail!("--square-mm must be positive, got {square_mm}");

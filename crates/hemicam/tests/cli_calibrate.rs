@@ -84,6 +84,21 @@ fn calibrates_the_real_photos_and_refuses_bad_input() {
         ),
         &["usable board views"],
     );
+    // A board too large to be real is refused before any work (it used to take 3 GB).
+    fails(
+        &hemicam(
+            &[
+                "calibrate",
+                "intrinsics",
+                "--images",
+                &glob,
+                "--board",
+                "1000000x1000000",
+            ],
+            d,
+        ),
+        &["--board 1000000x1000000", "at most 100"],
+    );
     // An unreadable image and one of another size are named.
     std::fs::write(d.join("few/left03.jpg"), b"broken").unwrap();
     fails(
