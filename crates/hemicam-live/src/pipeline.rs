@@ -187,183 +187,168 @@ impl<'a> Pipeline<'a> {
     /// that reached the sink before an error is kept.
     pub fn run(self) -> Result<PipelineReport> {
         let Pipeline {
-            source,
+            mut source,
             stitcher,
-            sink,
+            mut sink,
             max_frames,
             realtime,
             looping,
             cancel,
             on_frame,
         } = self;
-        run(
-            source, stitcher, sink, max_frames, realtime, looping, &cancel, on_frame,
-        )
-    }
-}
-
-#[allow(clippy::too_many_arguments)]
-fn run(
-    mut source: Box<dyn Source>,
-    stitcher: &mut Stitcher,
-    mut sink: Box<dyn Sink>,
-    max_frames: Option<u64>,
-    realtime: bool,
-    looping: bool,
-    cancel: &Cancel,
-    on_frame: Option<&(dyn Fn(u64) + Sync)>,
-) -> Result<PipelineReport> {
-    const POOL: usize = 3;
-    let (w, h) = (stitcher.table().width(), stitcher.table().height());
-    let cameras = stitcher.table().sources().len();
-    let pano_len = (w * h * 3) as usize;
-    let fps = source.fps();
-    let failed = AtomicBool::new(false);
-    let start = Instant::now();
-    let (to_stitch, from_reader) = sync_channel::<Captured>(1);
-    let (to_sink, from_stitcher) = sync_channel::<Stitched>(1);
-    let (free_in_tx, free_in) = sync_channel::<Vec<Vec<u8>>>(POOL);
-    let (free_out_tx, free_out) = sync_channel::<Vec<u8>>(POOL);
-    for _ in 0..POOL {
-        free_in_tx.send(vec![Vec::new(); cameras]).expect("pool");
-        free_out_tx.send(vec![0u8; pano_len]).expect("pool");
-    }
-    let (reader_result, sink_result) = std::thread::scope(|s| {
-        let failed = &failed;
-        let reader = s.spawn(move || -> Result<()> {
-            let src_len = source.len();
-            let mut index = 0u64;
-            loop {
-                if cancel.is_cancelled() || failed.load(Ordering::SeqCst) {
-                    return Ok(());
-                }
-                if max_frames.is_some_and(|m| index >= m) {
-                    return Ok(());
-                }
-                let Ok(mut bufs) = free_in.recv() else {
-                    return Ok(());
-                };
-                let t = if realtime {
-                    let due = start + Duration::from_secs_f64(index as f64 / fps);
-                    let now = Instant::now();
-                    if due > now {
-                        std::thread::sleep(due - now);
+        let cancel = &cancel;
+        const POOL: usize = 3;
+        let (w, h) = (stitcher.table().width(), stitcher.table().height());
+        let cameras = stitcher.table().sources().len();
+        let pano_len = (w * h * 3) as usize;
+        let fps = source.fps();
+        let failed = AtomicBool::new(false);
+        let start = Instant::now();
+        let (to_stitch, from_reader) = sync_channel::<Captured>(1);
+        let (to_sink, from_stitcher) = sync_channel::<Stitched>(1);
+        let (free_in_tx, free_in) = sync_channel::<Vec<Vec<u8>>>(POOL);
+        let (free_out_tx, free_out) = sync_channel::<Vec<u8>>(POOL);
+        for _ in 0..POOL {
+            free_in_tx.send(vec![Vec::new(); cameras]).expect("pool");
+            free_out_tx.send(vec![0u8; pano_len]).expect("pool");
+        }
+        let (reader_result, sink_result) = std::thread::scope(|s| {
+            let failed = &failed;
+            let reader = s.spawn(move || -> Result<()> {
+                let src_len = source.len();
+                let mut index = 0u64;
+                loop {
+                    if cancel.is_cancelled() || failed.load(Ordering::SeqCst) {
+                        return Ok(());
                     }
-                    start.elapsed().as_secs_f64()
-                } else {
-                    index as f64 / fps
-                };
-                let at = Instant::now();
-                let pos = match (looping, src_len) {
-                    (true, Some(n)) if n > 0 => index % n,
-                    _ => index,
-                };
-                if !source.read(pos, t, &mut bufs)? {
-                    return Ok(());
+                    if max_frames.is_some_and(|m| index >= m) {
+                        return Ok(());
+                    }
+                    let Ok(mut bufs) = free_in.recv() else {
+                        return Ok(());
+                    };
+                    let t = if realtime {
+                        let due = start + Duration::from_secs_f64(index as f64 / fps);
+                        let now = Instant::now();
+                        if due > now {
+                            std::thread::sleep(due - now);
+                        }
+                        start.elapsed().as_secs_f64()
+                    } else {
+                        index as f64 / fps
+                    };
+                    let at = Instant::now();
+                    let pos = match (looping, src_len) {
+                        (true, Some(n)) if n > 0 => index % n,
+                        _ => index,
+                    };
+                    if !source.read(pos, t, &mut bufs)? {
+                        return Ok(());
+                    }
+                    let decode = at.elapsed().as_secs_f64();
+                    if to_stitch
+                        .send(Captured {
+                            index,
+                            at,
+                            frames: bufs,
+                            decode,
+                        })
+                        .is_err()
+                    {
+                        return Ok(());
+                    }
+                    index += 1;
+                    if realtime {
+                        // A live source: skip the instants that passed while we waited.
+                        let behind = (start.elapsed().as_secs_f64() * fps) as u64;
+                        index = index.max(behind);
+                    }
                 }
-                let decode = at.elapsed().as_secs_f64();
-                if to_stitch
-                    .send(Captured {
-                        index,
-                        at,
-                        frames: bufs,
-                        decode,
+            });
+            let writer = s.spawn(move || -> Result<(u64, StageSeconds, String)> {
+                let mut t = StageSeconds::default();
+                let mut n = 0u64;
+                while let Ok(f) = from_stitcher.recv() {
+                    let e0 = Instant::now();
+                    if let Some(g) = &f.gains {
+                        sink.exposure(g);
+                    }
+                    if let Err(e) = sink.write(n, &f.pano, f.at) {
+                        failed.store(true, Ordering::SeqCst);
+                        return Err(e.context(format!("panorama {n} (source frame {})", f.index)));
+                    }
+                    t.encode += e0.elapsed().as_secs_f64();
+                    t.decode += f.decode;
+                    t.stitch += f.stitch;
+                    n += 1;
+                    if let Some(f) = on_frame {
+                        f(n);
+                    }
+                    let _ = free_out_tx.send(f.pano);
+                }
+                let output = sink.finish();
+                output.map(|o| (n, t, o))
+            });
+            // The stitcher runs here, on the rayon pool.
+            while let Ok(mut c) = from_reader.recv() {
+                let Ok(mut pano) = free_out.recv() else { break };
+                let s0 = Instant::now();
+                stitcher.stitch(&mut c.frames, &mut pano);
+                let stitch = s0.elapsed().as_secs_f64();
+                let _ = free_in_tx.send(c.frames);
+                if to_sink
+                    .send(Stitched {
+                        index: c.index,
+                        at: c.at,
+                        pano,
+                        decode: c.decode,
+                        stitch,
+                        gains: stitcher.tracked_gains(),
                     })
                     .is_err()
                 {
-                    return Ok(());
-                }
-                index += 1;
-                if realtime {
-                    // A live source: skip the instants that passed while we waited.
-                    let behind = (start.elapsed().as_secs_f64() * fps) as u64;
-                    index = index.max(behind);
+                    break;
                 }
             }
+            drop(to_sink);
+            drop(free_in_tx);
+            let r = reader
+                .join()
+                .unwrap_or_else(|_| Err(anyhow!("the reader panicked")));
+            if r.is_err() {
+                failed.store(true, Ordering::SeqCst);
+            }
+            let w = writer
+                .join()
+                .unwrap_or_else(|_| Err(anyhow!("the writer panicked")));
+            (r, w)
         });
-        let writer = s.spawn(move || -> Result<(u64, StageSeconds, String)> {
-            let mut t = StageSeconds::default();
-            let mut n = 0u64;
-            while let Ok(f) = from_stitcher.recv() {
-                let e0 = Instant::now();
-                if let Some(g) = &f.gains {
-                    sink.exposure(g);
-                }
-                if let Err(e) = sink.write(n, &f.pano, f.at) {
-                    failed.store(true, Ordering::SeqCst);
-                    return Err(e.context(format!("panorama {n} (source frame {})", f.index)));
-                }
-                t.encode += e0.elapsed().as_secs_f64();
-                t.decode += f.decode;
-                t.stitch += f.stitch;
-                n += 1;
-                if let Some(f) = on_frame {
-                    f(n);
-                }
-                let _ = free_out_tx.send(f.pano);
+        let (output, frames_done, times) = match (reader_result, sink_result) {
+            (Err(e), Ok((n, _, _))) => {
+                return Err(e.context(format!("after {n} panoramas (all of them kept)")));
             }
-            let output = sink.finish();
-            output.map(|o| (n, t, o))
-        });
-        // The stitcher runs here, on the rayon pool.
-        while let Ok(mut c) = from_reader.recv() {
-            let Ok(mut pano) = free_out.recv() else { break };
-            let s0 = Instant::now();
-            stitcher.stitch(&mut c.frames, &mut pano);
-            let stitch = s0.elapsed().as_secs_f64();
-            let _ = free_in_tx.send(c.frames);
-            if to_sink
-                .send(Stitched {
-                    index: c.index,
-                    at: c.at,
-                    pano,
-                    decode: c.decode,
-                    stitch,
-                    gains: stitcher.tracked_gains(),
-                })
-                .is_err()
-            {
-                break;
+            (_, Err(e)) => return Err(e),
+            (Ok(()), Ok((n, t, o))) => (o, n, t),
+        };
+        let seconds = start.elapsed().as_secs_f64();
+        let per = |x: f64| {
+            if frames_done > 0 {
+                1e3 * x / frames_done as f64
+            } else {
+                0.0
             }
-        }
-        drop(to_sink);
-        drop(free_in_tx);
-        let r = reader
-            .join()
-            .unwrap_or_else(|_| Err(anyhow!("the reader panicked")));
-        if r.is_err() {
-            failed.store(true, Ordering::SeqCst);
-        }
-        let w = writer
-            .join()
-            .unwrap_or_else(|_| Err(anyhow!("the writer panicked")));
-        (r, w)
-    });
-    let (output, frames_done, times) = match (reader_result, sink_result) {
-        (Err(e), Ok((n, _, _))) => {
-            return Err(e.context(format!("after {n} panoramas (all of them kept)")));
-        }
-        (_, Err(e)) => return Err(e),
-        (Ok(()), Ok((n, t, o))) => (o, n, t),
-    };
-    let seconds = start.elapsed().as_secs_f64();
-    let per = |x: f64| {
-        if frames_done > 0 {
-            1e3 * x / frames_done as f64
-        } else {
-            0.0
-        }
-    };
-    Ok(PipelineReport {
-        frames: frames_done,
-        seconds,
-        frames_per_s: frames_done as f64 / seconds.max(1e-9),
-        ms_per_frame: StageSeconds {
-            decode: per(times.decode),
-            stitch: per(times.stitch),
-            encode: per(times.encode),
-        },
-        interrupted: cancel.is_cancelled(),
-        output,
-    })
+        };
+        Ok(PipelineReport {
+            frames: frames_done,
+            seconds,
+            frames_per_s: frames_done as f64 / seconds.max(1e-9),
+            ms_per_frame: StageSeconds {
+                decode: per(times.decode),
+                stitch: per(times.stitch),
+                encode: per(times.encode),
+            },
+            interrupted: cancel.is_cancelled(),
+            output,
+        })
+    }
 }

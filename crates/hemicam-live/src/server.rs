@@ -144,7 +144,8 @@ impl Hub {
             .ok()?
             .ok()?
             .clone();
-        frame.filter(|f| f.seq > after && !self.is_closing())
+        // The wait ends on a newer frame or on closing; a closing hub sends nothing.
+        frame.filter(|_| !self.is_closing())
     }
 
     /// Published frames per second over the last two seconds.
@@ -456,7 +457,7 @@ impl Drop for StreamClient {
 /// The MJPEG body: every newer frame as one part, until the hub closes.
 fn mjpeg(hub: Arc<Hub>) -> Body {
     let state = (StreamClient::new(hub), 0u64, VecDeque::<Bytes>::new());
-    let parts = futures_util::stream::unfold(state, |(client, last, mut pending)| async move {
+    let parts = futures_util::stream::unfold(state, |(client, mut last, mut pending)| async move {
         loop {
             if let Some(chunk) = pending.pop_front() {
                 return Some((Ok(BodyFrame::data(chunk)), (client, last, pending)));
@@ -479,9 +480,7 @@ fn mjpeg(hub: Arc<Hub>) -> Body {
                 Bytes::from_static(b"\r\n"),
             ]);
             hub.frames_sent.fetch_add(1, Ordering::Relaxed);
-            let seq = f.seq;
-            let chunk = pending.pop_front().expect("a part");
-            return Some((Ok(BodyFrame::data(chunk)), (client, seq, pending)));
+            last = f.seq;
         }
     });
     StreamBody::new(parts).boxed_unsync()
