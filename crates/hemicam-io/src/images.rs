@@ -398,7 +398,7 @@ pub fn read_rgb8_into(path: &Path, expected: (u32, u32), buf: &mut Vec<u8>) -> R
                 .into_dimensions()
                 .map_err(|e| image_err(path, format!("cannot decode: {e}")))?,
         )?;
-        let img = read_rgb8_strict(path)?;
+        let img = rgb8_strict_from(path, &bytes)?;
         buf.clear();
         buf.extend(img.data.iter().flatten());
         return Ok(());
@@ -435,8 +435,12 @@ pub fn read_rgb8_into(path: &Path, expected: (u32, u32), buf: &mut Vec<u8>) -> R
 /// Reads an 8-bit RGB image, refusing other channel counts and depths (a grey or RGBA
 /// frame in an RGB pipeline is a mistake to report, not to convert silently).
 pub fn read_rgb8_strict(path: &Path) -> Result<Image<[u8; 3]>, IoError> {
-    let bytes = crate::atomic::read(path)?;
-    let img = image::load_from_memory(&bytes)
+    rgb8_strict_from(path, &crate::atomic::read(path)?)
+}
+
+/// [`read_rgb8_strict`] of the bytes already read from `path`.
+fn rgb8_strict_from(path: &Path, bytes: &[u8]) -> Result<Image<[u8; 3]>, IoError> {
+    let img = image::load_from_memory(bytes)
         .map_err(|e| image_err(path, format!("cannot decode: {e}")))?;
     match img {
         DynamicImage::ImageRgb8(rgb) => Ok(Image {
