@@ -26,16 +26,11 @@ use hemicam_stitch::{Projection, RemapTable, ViewAngles};
 use serde_json::json;
 use std::fmt::Write as _;
 
+use hemicam_io::atomic::write_rig;
 use hemicam_io::outdir::OutputDir;
 
 mod photometric;
 mod report;
-
-/// Writes a rig file (atomically).
-fn write_rig(path: &std::path::Path, rig: &Rig) -> Result<()> {
-    hemicam_io::atomic::write_atomic(path, hemicam_core::rig_file::rig_to_toml(rig).as_bytes())?;
-    Ok(())
-}
 
 /// What to run the demo on.
 #[derive(Clone, Debug)]

@@ -37,6 +37,11 @@ pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<(), IoError> {
     Ok(())
 }
 
+/// Writes a rig file ([`hemicam_core::rig_file`]) atomically.
+pub fn write_rig(path: &Path, rig: &hemicam_core::Rig) -> Result<(), IoError> {
+    write_atomic(path, hemicam_core::rig_file::rig_to_toml(rig).as_bytes())
+}
+
 /// As [`write_atomic`] without the flush to disk: for the frames of a video sequence,
 /// where a reader never sees a half-written file but a power cut may lose the latest.
 pub fn write_replace(path: &Path, bytes: &[u8]) -> Result<(), IoError> {

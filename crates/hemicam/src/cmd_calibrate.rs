@@ -142,7 +142,7 @@ fn photometric(a: PhotometricArgs) -> Result<()> {
     };
     let reports = calibrate_photometric(&mut rig, &inputs)?;
     rig.validate()?;
-    crate::files::write_rig(&a.out, &rig)?;
+    hemicam_io::atomic::write_rig(&a.out, &rig)?;
     if a.json {
         return print_json(&json!({"out": a.out, "cameras": reports}));
     }
@@ -578,7 +578,7 @@ fn rig_calibration(a: RigCalArgs) -> Result<()> {
             hemicam_io::images::write_exr_gray(&alpha_dir.join(format!("{name}.exr")), map)?;
         }
     }
-    crate::files::write_rig(&a.out, &calibrated)?;
+    hemicam_io::atomic::write_rig(&a.out, &calibrated)?;
     if a.json {
         return print_json(&json!({
             "out": a.out,

@@ -9,7 +9,9 @@ use hemicam_core::rig::{RigDesign, RigSpec};
 use hemicam_core::{rig_file, Rig};
 use serde_json::{json, Value};
 
-use crate::files::{print_json, read_rig, write_rig};
+use hemicam_io::atomic::write_rig;
+
+use crate::files::{print_json, read_rig};
 
 #[derive(Args)]
 #[command(args_conflicts_with_subcommands = true, allow_negative_numbers = true)]

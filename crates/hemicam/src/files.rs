@@ -12,12 +12,6 @@ pub fn read_rig(path: &Path) -> Result<Rig> {
     rig_file::rig_from_toml(&text).with_context(|| format!("{}", path.display()))
 }
 
-/// Writes a rig file atomically.
-pub fn write_rig(path: &Path, rig: &Rig) -> Result<()> {
-    hemicam_io::atomic::write_atomic(path, rig_file::rig_to_toml(rig).as_bytes())?;
-    Ok(())
-}
-
 /// Creates an output folder (and its parents), naming it on error.
 pub fn ensure_dir(dir: &Path) -> Result<()> {
     std::fs::create_dir_all(dir)
