@@ -313,7 +313,7 @@ fn chunk(kind: &[u8; 4], data: &[u8]) -> Vec<u8> {
 
 #[test]
 fn a_frame_whose_header_claims_a_huge_image_is_refused_before_any_allocation() {
-    let dir = tempfile_dir();
+    let dir = tempfile::tempdir().unwrap();
     // 8-bit RGB, 100 000 × 100 000 (30 GB of pixels), with an empty zlib stream for
     // pixel data: 73 bytes in all.
     let mut ihdr = Vec::new();
@@ -327,7 +327,7 @@ fn a_frame_whose_header_claims_a_huge_image_is_refused_before_any_allocation() {
         &[0x78, 0x9c, 0x03, 0x00, 0x00, 0x00, 0x00, 0x01],
     ));
     png.extend(chunk(b"IEND", &[]));
-    let path = dir.join("cam0.png");
+    let path = dir.path().join("cam0.png");
     std::fs::write(&path, &png).unwrap();
     let mut buf = Vec::new();
     let e =
@@ -342,11 +342,4 @@ fn a_frame_whose_header_claims_a_huge_image_is_refused_before_any_allocation() {
         "{} bytes allocated",
         buf.capacity()
     );
-    let _ = std::fs::remove_dir_all(dir);
-}
-
-fn tempfile_dir() -> std::path::PathBuf {
-    let d = std::env::temp_dir().join(format!("hemicam-live-test-{}", std::process::id()));
-    std::fs::create_dir_all(&d).unwrap();
-    d
 }
