@@ -14,10 +14,24 @@ pub fn temp_path(path: &Path) -> PathBuf {
     path.with_file_name(format!(".{name}.{}.tmp", std::process::id()))
 }
 
+/// Removes the temporaries of `path` that killed runs left ([`crate::stale`]).
+fn remove_dead_temporaries(path: &Path) {
+    let name = path
+        .file_name()
+        .map(|n| n.to_string_lossy().into_owned())
+        .unwrap_or_default();
+    let dir = match path.parent() {
+        Some(p) if !p.as_os_str().is_empty() => p,
+        _ => Path::new("."),
+    };
+    crate::stale::remove_dead(dir, &format!(".{name}."), ".tmp");
+}
+
 /// Writes `bytes` to `path` atomically: to a temporary file in the same folder, synced,
 /// then renamed into place. On error the temporary file is removed and `path` is left
 /// as it was.
 pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<(), IoError> {
+    remove_dead_temporaries(path);
     let tmp = temp_path(path);
     let err = |source| IoError::File {
         path: path.to_path_buf(),
@@ -42,8 +56,9 @@ pub fn write_rig(path: &Path, rig: &hemicam_core::Rig) -> Result<(), IoError> {
     write_atomic(path, hemicam_core::rig_file::rig_to_toml(rig).as_bytes())
 }
 
-/// As [`write_atomic`] without the flush to disk: for the frames of a video sequence,
-/// where a reader never sees a half-written file but a power cut may lose the latest.
+/// As [`write_atomic`] without the flush to disk and without looking for a dead run's
+/// temporaries: for the frames of a video sequence, written into a fresh staging folder
+/// ([`crate::outdir`]).
 pub fn write_replace(path: &Path, bytes: &[u8]) -> Result<(), IoError> {
     let tmp = temp_path(path);
     let result = std::fs::write(&tmp, bytes).and_then(|()| std::fs::rename(&tmp, path));

@@ -20,10 +20,103 @@ fn image_err(path: &Path, message: impl ToString) -> IoError {
     }
 }
 
+/// The most pixels any reader decodes: 2²⁶ ≈ 67 Mpixel (an 11584 × 5792 equirectangular
+/// map; 8192 × 8192). The decoded image and its linear copy then take at most about 2 GB.
+pub const MAX_IMAGE_PIXELS: u64 = 1 << 26;
+/// The largest image file any reader reads (bytes).
+pub const MAX_IMAGE_FILE_BYTES: u64 = 1 << 30;
+
+/// Reads an image file whole, refusing one over [`MAX_IMAGE_FILE_BYTES`] before reading.
+fn read_image_file(path: &Path) -> Result<Vec<u8>, IoError> {
+    let len = std::fs::metadata(path)
+        .map_err(|source| IoError::File {
+            path: path.to_path_buf(),
+            source,
+        })?
+        .len();
+    if len > MAX_IMAGE_FILE_BYTES {
+        return Err(image_err(
+            path,
+            format!(
+                "is {} MB; an image file may have at most {} MB",
+                len >> 20,
+                MAX_IMAGE_FILE_BYTES >> 20
+            ),
+        ));
+    }
+    crate::atomic::read(path)
+}
+
+/// The one decoding policy of every reader here: the size in the file's header is read
+/// first (no pixel memory yet) and checked against `expected` when the caller knows the
+/// size (a rig's sensor for frames), else against [`MAX_IMAGE_PIXELS`]; only then is the
+/// image decoded, with the decoder's own allocation limit set to that size.
+fn decode(
+    path: &Path,
+    bytes: &[u8],
+    format: Option<ImageFormat>,
+    expected: Option<(u32, u32)>,
+) -> Result<DynamicImage, IoError> {
+    let reader = || -> Result<image::ImageReader<Cursor<&[u8]>>, IoError> {
+        let mut r = image::ImageReader::new(Cursor::new(bytes));
+        match format {
+            Some(f) => {
+                r.set_format(f);
+                Ok(r)
+            }
+            None => r
+                .with_guessed_format()
+                .map_err(|e| image_err(path, format!("cannot read: {e}"))),
+        }
+    };
+    let found = reader()?
+        .into_dimensions()
+        .map_err(|e| image_err(path, format!("cannot decode: {e}")))?;
+    check_size(path, found, expected)?;
+    let mut limits = image::Limits::default();
+    limits.max_image_width = Some(found.0);
+    limits.max_image_height = Some(found.1);
+    // Four 32-bit channels a pixel (the widest decode), and room for the decoder's rows.
+    limits.max_alloc = Some(found.0 as u64 * found.1 as u64 * 16 + (64 << 20));
+    let mut r = reader()?;
+    r.limits(limits);
+    r.decode()
+        .map_err(|e| image_err(path, format!("cannot decode: {e}")))
+}
+
+/// Checks the size `found` in a header against what the caller expects or the limit.
+fn check_size(path: &Path, found: (u32, u32), expected: Option<(u32, u32)>) -> Result<(), IoError> {
+    match expected {
+        Some(expected) if found != expected => Err(IoError::Size {
+            path: path.to_path_buf(),
+            found,
+            expected,
+        }),
+        Some(_) => Ok(()),
+        None => {
+            let pixels = found.0 as u64 * found.1 as u64;
+            if pixels > MAX_IMAGE_PIXELS {
+                Err(image_err(
+                    path,
+                    format!(
+                        "is {}×{} ({:.0} Mpixel); an image may have at most {} Mpixel",
+                        found.0,
+                        found.1,
+                        pixels as f64 / 1e6,
+                        MAX_IMAGE_PIXELS / 1_000_000
+                    ),
+                ))
+            } else {
+                Ok(())
+            }
+        }
+    }
+}
+
 /// Reads an image file as linear RGB. EXR and HDR are linear already; PNG and JPEG
 /// are decoded from sRGB.
 pub fn read_linear(path: &Path) -> Result<Image<Rgb>, IoError> {
-    let bytes = crate::atomic::read(path)?;
+    let bytes = read_image_file(path)?;
     let format = ImageFormat::from_path(path)
         .or_else(|_| image::guess_format(&bytes))
         .map_err(|_| image_err(path, "unsupported image format (use EXR, HDR, PNG or JPEG)"))?;
@@ -36,9 +129,12 @@ pub fn read_linear(path: &Path) -> Result<Image<Rgb>, IoError> {
             format!("unsupported image format {format:?} (use EXR, HDR, PNG or JPEG)"),
         ));
     }
-    let img = image::load_from_memory_with_format(&bytes, format)
-        .map_err(|e| image_err(path, format!("cannot decode: {e}")))?;
-    Ok(linear_from_dynamic(img))
+    Ok(linear_from_dynamic(decode(
+        path,
+        &bytes,
+        Some(format),
+        None,
+    )?))
 }
 
 fn linear_from_dynamic(img: DynamicImage) -> Image<Rgb> {
@@ -93,9 +189,7 @@ fn linear_from_dynamic(img: DynamicImage) -> Image<Rgb> {
 
 /// Reads an 8-bit image as RGB bytes, as stored (no colour conversion).
 pub fn read_rgb8(path: &Path) -> Result<Image<[u8; 3]>, IoError> {
-    let bytes = crate::atomic::read(path)?;
-    let img = image::load_from_memory(&bytes)
-        .map_err(|e| image_err(path, format!("cannot decode: {e}")))?;
+    let img = decode(path, &read_image_file(path)?, None, None)?;
     let rgb = img.into_rgb8();
     Ok(Image {
         width: rgb.width(),
@@ -106,9 +200,7 @@ pub fn read_rgb8(path: &Path) -> Result<Image<[u8; 3]>, IoError> {
 
 /// Reads an image as 8-bit grey (luma of the stored values).
 pub fn read_gray8(path: &Path) -> Result<Image<u8>, IoError> {
-    let bytes = crate::atomic::read(path)?;
-    let img = image::load_from_memory(&bytes)
-        .map_err(|e| image_err(path, format!("cannot decode: {e}")))?;
+    let img = decode(path, &read_image_file(path)?, None, None)?;
     let g = img.into_luma8();
     Ok(Image {
         width: g.width(),
@@ -201,9 +293,62 @@ pub fn contact_sheet(images: &[&Image<Rgb>], cols: usize, shrink: u32) -> Image<
     out
 }
 
+/// An 8-bit RGB PNG whose header claims `width`×`height`, with an empty zlib stream for
+/// its pixels (73 bytes): the input of the tests and fuzz seeds of the size policy.
+#[doc(hidden)]
+pub fn png_claiming(width: u32, height: u32) -> Vec<u8> {
+    let chunk = |kind: &[u8; 4], data: &[u8]| {
+        let mut c = (data.len() as u32).to_be_bytes().to_vec();
+        let body: Vec<u8> = kind.iter().chain(data).copied().collect();
+        c.extend(&body);
+        c.extend(crc32fast::hash(&body).to_be_bytes());
+        c
+    };
+    let mut ihdr = width.to_be_bytes().to_vec();
+    ihdr.extend(height.to_be_bytes());
+    ihdr.extend([8, 2, 0, 0, 0]);
+    let mut png = b"\x89PNG\r\n\x1a\n".to_vec();
+    png.extend(chunk(b"IHDR", &ihdr));
+    png.extend(chunk(
+        b"IDAT",
+        &[0x78, 0x9c, 0x03, 0x00, 0x00, 0x00, 0x00, 0x01],
+    ));
+    png.extend(chunk(b"IEND", &[]));
+    png
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn every_reader_refuses_a_header_over_the_limit_before_decoding() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("huge.png");
+        std::fs::write(&path, png_claiming(100_000, 100_000)).unwrap();
+        let errors = [
+            read_linear(&path).err().map(|e| e.to_string()),
+            read_rgb8(&path).err().map(|e| e.to_string()),
+            read_gray8(&path).err().map(|e| e.to_string()),
+            read_rgb8_strict(&path).err().map(|e| e.to_string()),
+            read_exr_gray(&path).err().map(|e| e.to_string()),
+        ];
+        for e in errors {
+            let e = e.expect("a huge image was decoded");
+            assert!(
+                e.contains("huge.png") && e.contains("100000×100000") && e.contains("at most 67"),
+                "{e}"
+            );
+        }
+        // A frame of known size is checked against that size, whatever the limit.
+        let mut buf = Vec::new();
+        std::fs::write(&path, png_claiming(641, 480)).unwrap();
+        let e = read_rgb8_into(&path, (640, 480), &mut buf)
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("641×480") && e.contains("640×480"), "{e}");
+        assert_eq!(buf.capacity(), 0);
+    }
 
     #[test]
     fn exr_and_png_round_trip() {
@@ -377,28 +522,9 @@ pub fn write_rgb8_by_extension(
 /// frames of video sequences). The size in the file's header is checked before any
 /// pixel memory is allocated, so a header that claims a huge image costs nothing.
 pub fn read_rgb8_into(path: &Path, expected: (u32, u32), buf: &mut Vec<u8>) -> Result<(), IoError> {
-    let bytes = crate::atomic::read(path)?;
-    let check = |found: (u32, u32)| {
-        if found == expected {
-            Ok(())
-        } else {
-            Err(IoError::Size {
-                path: path.to_path_buf(),
-                found,
-                expected,
-            })
-        }
-    };
+    let bytes = read_image_file(path)?;
     if !bytes.starts_with(b"\x89PNG\r\n\x1a\n") {
-        let header = image::ImageReader::new(std::io::Cursor::new(&bytes[..]))
-            .with_guessed_format()
-            .map_err(|e| image_err(path, format!("cannot read: {e}")))?;
-        check(
-            header
-                .into_dimensions()
-                .map_err(|e| image_err(path, format!("cannot decode: {e}")))?,
-        )?;
-        let img = rgb8_strict_from(path, &bytes)?;
+        let img = rgb8_strict_from(path, &bytes, Some(expected))?;
         buf.clear();
         buf.extend(img.data.iter().flatten());
         return Ok(());
@@ -409,7 +535,7 @@ pub fn read_rgb8_into(path: &Path, expected: (u32, u32), buf: &mut Vec<u8>) -> R
         .read_info()
         .map_err(|e| image_err(path, format!("cannot decode: {e}")))?;
     let info = reader.info();
-    check((info.width, info.height))?;
+    check_size(path, (info.width, info.height), Some(expected))?;
     let (color, depth) = reader.output_color_type();
     if color != png::ColorType::Rgb || depth != png::BitDepth::Eight {
         return Err(image_err(
@@ -435,14 +561,16 @@ pub fn read_rgb8_into(path: &Path, expected: (u32, u32), buf: &mut Vec<u8>) -> R
 /// Reads an 8-bit RGB image, refusing other channel counts and depths (a grey or RGBA
 /// frame in an RGB pipeline is a mistake to report, not to convert silently).
 pub fn read_rgb8_strict(path: &Path) -> Result<Image<[u8; 3]>, IoError> {
-    rgb8_strict_from(path, &crate::atomic::read(path)?)
+    rgb8_strict_from(path, &read_image_file(path)?, None)
 }
 
 /// [`read_rgb8_strict`] of the bytes already read from `path`.
-fn rgb8_strict_from(path: &Path, bytes: &[u8]) -> Result<Image<[u8; 3]>, IoError> {
-    let img = image::load_from_memory(bytes)
-        .map_err(|e| image_err(path, format!("cannot decode: {e}")))?;
-    match img {
+fn rgb8_strict_from(
+    path: &Path,
+    bytes: &[u8],
+    expected: Option<(u32, u32)>,
+) -> Result<Image<[u8; 3]>, IoError> {
+    match decode(path, bytes, None, expected)? {
         DynamicImage::ImageRgb8(rgb) => Ok(Image {
             width: rgb.width(),
             height: rgb.height(),

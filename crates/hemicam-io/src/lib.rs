@@ -16,6 +16,7 @@ pub mod outdir;
 pub mod plot;
 pub mod rig_model;
 pub mod rig_summary;
+pub mod stale;
 pub mod stl;
 
 use std::path::PathBuf;

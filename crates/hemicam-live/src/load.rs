@@ -440,6 +440,11 @@ pub fn stitch(
 ) -> Result<Measured> {
     use hemicam_stitch::mixing::{Compensator, MixingSettings, Scratch};
     use hemicam_stitch::{Projection, RemapTable};
+    // The export folder is made first, so a path that cannot be one fails before the run.
+    if let Some(dir) = &export {
+        std::fs::create_dir_all(dir)
+            .with_context(|| format!("--export {}: cannot create the folder", dir.display()))?;
+    }
     let rig = RigSpec::prototype().build()?;
     // Inputs: the lobby through the prototype's f/2 lenses, and the true α maps.
     let world = World::Scene(hemicam_sim::scene::lobby());
@@ -560,7 +565,6 @@ pub fn stitch(
     let fps = frames as f64 / stitch_s;
     let per_frame_ms = |s: f64| 1e3 * s / frames as f64;
     if let Some(dir) = export {
-        std::fs::create_dir_all(&dir)?;
         // The seven frames side by side as one atlas (7·640 × 480), and float maps into it.
         let (sw, sh) = (640usize, 480usize);
         let mut atlas = vec![0u8; 7 * sw * sh * 3];

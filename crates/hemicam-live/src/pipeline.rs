@@ -325,6 +325,9 @@ impl<'a> Pipeline<'a> {
         });
         let (output, frames_done, times) = match (reader_result, sink_result) {
             (Err(e), Ok((n, _, _))) => {
+                if n == 0 {
+                    return Err(e);
+                }
                 return Err(e.context(format!("after {n} panoramas (all of them kept)")));
             }
             (_, Err(e)) => return Err(e),

@@ -17,11 +17,15 @@
 //! Limits: a request head of at most [`MAX_REQUEST_HEAD`] bytes, read within
 //! [`HEAD_TIMEOUT`] (a slow-loris client is dropped then, idle keep-alive connections
 //! too); a client whose socket accepts nothing for [`WRITE_TIMEOUT`] is dropped; at most
-//! [`MAX_CONNECTIONS`] connections, more are answered 503 at once. GET and HEAD only.
+//! [`MAX_CONNECTIONS`] connections and [`MAX_PER_ADDRESS`] from one address, more are
+//! answered 503 at once (each slot is held by a guard, so a connection that ends in any
+//! way gives its slot back); a request target over [`MAX_TARGET`] bytes is answered 414.
+//! Targets in absolute form (`GET http://host/api/stats`, as proxies send) are served as
+//! their path. GET and HEAD only.
 
-use std::collections::VecDeque;
+use std::collections::{HashMap, VecDeque};
 use std::convert::Infallible;
-use std::net::SocketAddr;
+use std::net::{IpAddr, SocketAddr};
 use std::sync::atomic::{AtomicBool, AtomicU64, AtomicUsize, Ordering};
 use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
@@ -50,6 +54,10 @@ pub const WRITE_TIMEOUT: Duration = Duration::from_secs(2);
 pub const HEAD_TIMEOUT: Duration = Duration::from_secs(5);
 /// Connections served at once; more are answered 503.
 pub const MAX_CONNECTIONS: usize = 256;
+/// Connections served at once from one address (a host cannot take every slot).
+pub const MAX_PER_ADDRESS: usize = MAX_CONNECTIONS / 2;
+/// The longest request target (path and query) answered; longer ones get 414.
+pub const MAX_TARGET: usize = 2048;
 /// The largest request head read (hyper's smallest buffer).
 pub const MAX_REQUEST_HEAD: usize = 8192;
 /// How long `/api/frame.jpg` waits for a newer frame before answering 503.
@@ -294,15 +302,66 @@ impl Drop for Server {
     }
 }
 
+/// The connections open from each address.
+type PerAddress = Arc<Mutex<HashMap<IpAddr, usize>>>;
+
+/// A connection's slot: its share of [`MAX_CONNECTIONS`] and of its address's
+/// [`MAX_PER_ADDRESS`], and its place in the hub's count, all given back when it drops.
+struct Slot {
+    _permit: tokio::sync::OwnedSemaphorePermit,
+    per_address: PerAddress,
+    ip: IpAddr,
+    hub: Arc<Hub>,
+}
+
+impl Slot {
+    /// A slot for a connection from `ip`, if both caps leave room.
+    fn take(
+        permits: &Arc<Semaphore>,
+        per_address: &PerAddress,
+        ip: IpAddr,
+        hub: &Arc<Hub>,
+    ) -> Option<Slot> {
+        let mut open = per_address.lock().unwrap_or_else(|e| e.into_inner());
+        let n = open.entry(ip).or_insert(0);
+        if *n >= MAX_PER_ADDRESS {
+            return None;
+        }
+        let permit = permits.clone().try_acquire_owned().ok()?;
+        *n += 1;
+        hub.connections.fetch_add(1, Ordering::SeqCst);
+        Some(Slot {
+            _permit: permit,
+            per_address: per_address.clone(),
+            ip,
+            hub: hub.clone(),
+        })
+    }
+}
+
+impl Drop for Slot {
+    fn drop(&mut self) {
+        self.hub.connections.fetch_sub(1, Ordering::SeqCst);
+        let mut open = self.per_address.lock().unwrap_or_else(|e| e.into_inner());
+        if let Some(n) = open.get_mut(&self.ip) {
+            *n -= 1;
+            if *n == 0 {
+                open.remove(&self.ip);
+            }
+        }
+    }
+}
+
 async fn accept_loop(listener: tokio::net::TcpListener, hub: Arc<Hub>) {
     let permits = Arc::new(Semaphore::new(MAX_CONNECTIONS));
+    let per_address = PerAddress::default();
     loop {
-        let Ok((tcp, _)) = listener.accept().await else {
+        let Ok((tcp, peer)) = listener.accept().await else {
             // Out of descriptors, or a connection reset before it was accepted.
             tokio::time::sleep(Duration::from_millis(10)).await;
             continue;
         };
-        let Ok(permit) = permits.clone().try_acquire_owned() else {
+        let Some(slot) = Slot::take(&permits, &per_address, peer.ip(), &hub) else {
             tokio::spawn(refuse(tcp));
             continue;
         };
@@ -310,25 +369,58 @@ async fn accept_loop(listener: tokio::net::TcpListener, hub: Arc<Hub>) {
         let _ = socket2::SockRef::from(&tcp).set_send_buffer_size(SEND_BUFFER);
         let mut io = tokio_io_timeout::TimeoutStream::new(tcp);
         io.set_write_timeout(Some(WRITE_TIMEOUT));
-        let io = TokioIo::new(Box::pin(io));
         let hub = hub.clone();
-        hub.connections.fetch_add(1, Ordering::SeqCst);
         tokio::spawn(async move {
-            let service = hyper::service::service_fn(|req| {
-                let hub = hub.clone();
-                async move { Ok::<_, Infallible>(route(&hub, &req).await) }
-            });
-            let _ = hyper::server::conn::http1::Builder::new()
-                .timer(TokioTimer::new())
-                .header_read_timeout(HEAD_TIMEOUT)
-                .max_buf_size(MAX_REQUEST_HEAD)
-                .title_case_headers(true)
-                .serve_connection(io, service)
-                .await;
-            hub.connections.fetch_sub(1, Ordering::SeqCst);
-            drop(permit);
+            serve_connection(Box::pin(io), hub).await;
+            drop(slot);
         });
     }
+}
+
+/// Serves HTTP/1 on one connection `io` until it closes, with the limits of the module.
+async fn serve_connection<I>(io: I, hub: Arc<Hub>)
+where
+    I: tokio::io::AsyncRead + tokio::io::AsyncWrite + Unpin + Send + 'static,
+{
+    let service = hyper::service::service_fn(|req| {
+        let hub = hub.clone();
+        async move { Ok::<_, Infallible>(route(&hub, &req).await) }
+    });
+    let _ = hyper::server::conn::http1::Builder::new()
+        .timer(TokioTimer::new())
+        .header_read_timeout(HEAD_TIMEOUT)
+        .max_buf_size(MAX_REQUEST_HEAD)
+        .title_case_headers(true)
+        // A client that closes its sending side after the request still gets the answer.
+        .half_close(true)
+        .serve_connection(TokioIo::new(io), service)
+        .await;
+}
+
+/// What the server answers to the bytes `request` sent on one connection that then
+/// closes its sending side: the request head's fuzz target (`fuzz/`) and tests. The hub
+/// is closed, so the frame endpoints answer at once instead of waiting for a frame.
+#[doc(hidden)]
+pub fn answer_raw(request: &[u8]) -> Vec<u8> {
+    let runtime = tokio::runtime::Builder::new_current_thread()
+        .enable_all()
+        .build()
+        .expect("a one-thread tokio runtime");
+    runtime.block_on(async {
+        let hub = Hub::new("{}".into());
+        hub.close();
+        let (mut client, server) = tokio::io::duplex(64 * 1024);
+        let served = tokio::spawn(serve_connection(server, hub));
+        let mut answer = Vec::new();
+        let talk = async {
+            client.write_all(request).await?;
+            client.shutdown().await?;
+            client.read_to_end(&mut answer).await
+        };
+        let _ = tokio::time::timeout(Duration::from_secs(2), talk).await;
+        served.abort();
+        answer
+    })
 }
 
 /// Answers 503 to a connection over the cap and closes it gracefully: what the client
@@ -379,7 +471,12 @@ async fn route<B>(hub: &Arc<Hub>, req: &Request<B>) -> Response<Body> {
             .insert(header::ALLOW, HeaderValue::from_static("GET, HEAD"));
         return r;
     }
+    let target = req.uri().path_and_query().map_or(0, |pq| pq.as_str().len());
+    if target > MAX_TARGET {
+        return text(StatusCode::URI_TOO_LONG, "request target too long\n");
+    }
     let json = "application/json";
+    // An absolute-form target's path is the same as an origin-form one's.
     match req.uri().path() {
         "/" | "/index.html" => respond(
             StatusCode::OK,

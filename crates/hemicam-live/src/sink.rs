@@ -21,9 +21,13 @@ pub trait Sink: Send {
     fn exposure(&mut self, _gains: &[[f64; 3]]) {}
 }
 
-/// A folder of numbered frames, each written whole (temporary name, then renamed).
+/// A folder of numbered frames, each written whole (temporary name, then renamed), that
+/// fills as the video runs: a run that fails or is interrupted keeps the complete frames
+/// before it. The folder must be new or empty, so a run's frames never mix with another's.
 pub struct ImageSequenceSink {
     dir: PathBuf,
+    /// Whether `create` made the folder (and so removes it if no frame ever came).
+    made: bool,
     jpeg: bool,
     width: u32,
     height: u32,
@@ -32,7 +36,8 @@ pub struct ImageSequenceSink {
 }
 
 impl ImageSequenceSink {
-    /// Creates `dir` (which must be missing or empty).
+    /// Creates `dir` (which must be missing or empty); a run that ends before its first
+    /// frame removes it again.
     pub fn create(
         dir: &Path,
         jpeg: bool,
@@ -53,16 +58,28 @@ impl ImageSequenceSink {
                 dir.display()
             );
         }
+        // Made now, so that a folder which cannot be made fails before the run.
+        let made = !dir.exists();
         std::fs::create_dir_all(dir)
             .with_context(|| format!("{}: cannot create the folder", dir.display()))?;
         Ok(ImageSequenceSink {
             dir: dir.to_path_buf(),
+            made,
             jpeg,
             width,
             height,
             gpano,
             written: 0,
         })
+    }
+}
+
+impl Drop for ImageSequenceSink {
+    fn drop(&mut self) {
+        if self.made && self.written == 0 {
+            // Only an empty folder is removed; anything else in it stays.
+            let _ = std::fs::remove_dir(&self.dir);
+        }
     }
 }
 
@@ -123,7 +140,15 @@ impl FfmpegSink {
             .file_name()
             .map(|n| n.to_string_lossy().into_owned())
             .unwrap_or_default();
-        let partial = target.with_file_name(format!(".{name}.partial.{ext}"));
+        // The name carries the process id so that a later run can tell a killed run's
+        // leftover ([`hemicam_io::stale`]).
+        let parent = match target.parent() {
+            Some(p) if !p.as_os_str().is_empty() => p,
+            _ => Path::new("."),
+        };
+        hemicam_io::stale::remove_dead(parent, &format!(".{name}.partial-"), &format!(".{ext}"));
+        let partial =
+            target.with_file_name(format!(".{name}.partial-{}.{ext}", std::process::id()));
         let mut child = Command::new("ffmpeg")
             .args(["-v", "error", "-y", "-f", "rawvideo", "-pix_fmt", "rgb24"])
             .args(["-s", &format!("{width}x{height}"), "-r", &format!("{fps}")])
@@ -158,8 +183,16 @@ impl FfmpegSink {
         if let Some(mut s) = self.child.stderr.take() {
             let _ = s.read_to_string(&mut err);
         }
-        let kept = if self.partial.exists() {
-            format!("; what it wrote is kept as {}", self.partial.display())
+        // What ffmpeg wrote is kept under a name no clean-up removes.
+        let kept = self.target.with_extension(format!(
+            "incomplete.{}",
+            self.target
+                .extension()
+                .and_then(|e| e.to_str())
+                .unwrap_or("mp4")
+        ));
+        let kept = if std::fs::rename(&self.partial, &kept).is_ok() {
+            format!("; what it wrote is kept as {}", kept.display())
         } else {
             String::new()
         };

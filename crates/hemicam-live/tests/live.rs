@@ -8,7 +8,9 @@ use std::time::{Duration, Instant};
 
 use anyhow::Result;
 use hemicam_core::{Rig, RigSpec};
-use hemicam_live::server::{start_live, Hub, Server, HEAD_TIMEOUT, MAX_CONNECTIONS};
+use hemicam_live::server::{
+    start_live, Hub, Server, HEAD_TIMEOUT, MAX_CONNECTIONS, MAX_PER_ADDRESS, MAX_TARGET,
+};
 use hemicam_live::{Cancel, Pipeline, Sink, Source, Stitcher};
 use hemicam_stitch::{Projection, RemapTable};
 
@@ -150,6 +152,16 @@ fn max_frames_stops_a_looping_source_and_cancel_stops_an_endless_one() {
     assert!(started.elapsed() < Duration::from_secs(10));
 }
 
+/// A connection to `addr` from the loopback address `from` (any of 127.0.0.0/8).
+fn connect_from(from: [u8; 4], addr: SocketAddr) -> TcpStream {
+    let s = socket2::Socket::new(socket2::Domain::IPV4, socket2::Type::STREAM, None).unwrap();
+    s.bind(&SocketAddr::from((from, 0)).into()).unwrap();
+    s.connect(&addr.into()).unwrap();
+    let s: TcpStream = s.into();
+    s.set_read_timeout(Some(Duration::from_secs(20))).unwrap();
+    s
+}
+
 /// One request on a fresh connection: (status, head, body).
 fn get(addr: SocketAddr, request: &str) -> (u16, String, Vec<u8>) {
     let mut s = TcpStream::connect(addr).unwrap();
@@ -232,6 +244,23 @@ fn the_server_answers_its_endpoints_head_and_errors() {
             &format!("GET /api/rig HTTP/1.1\r\nHost: t\r\nX-Big: {big}\r\n{close}\r\n"),
         );
         assert_eq!(status, 431);
+        // A target over its own limit (but within the head's) is 414.
+        let long = "a".repeat(MAX_TARGET);
+        let (status, _, _) = get(
+            addr,
+            &format!("GET /api/rig?{long} HTTP/1.1\r\nHost: t\r\n{close}\r\n"),
+        );
+        assert_eq!(status, 414);
+        // An absolute-form target, as a proxy sends it, is served as its path.
+        let (status, head, body) = get(
+            addr,
+            &format!("GET http://t/api/stats HTTP/1.1\r\nHost: t\r\n{close}\r\n"),
+        );
+        assert_eq!(status, 200, "{head}");
+        assert!(String::from_utf8_lossy(&body).contains("\"frames\""));
+        // A malformed request line is 400.
+        let (status, _, _) = get(addr, "GET /api/rig HTTP/9.x\r\n\r\n");
+        assert_eq!(status, 400);
         let stats = hub.stats();
         assert!(stats["frames"].as_u64().unwrap() > 3, "{stats}");
         cancel.cancel();
@@ -245,19 +274,50 @@ fn slow_clients_are_dropped_and_connections_are_capped() {
     let hub = Hub::new("{}".into());
     let server = Server::start("127.0.0.1:0", hub.clone()).unwrap();
     let addr = server.addr();
-    // As many connections as allowed, each sending half a request head and stalling
-    // (a slow-loris): one more is refused at once.
-    let mut idle: Vec<TcpStream> = (0..MAX_CONNECTIONS)
-        .map(|_| {
-            let mut s = TcpStream::connect(addr).unwrap();
-            s.write_all(b"GET /api/rig HTTP/1.1\r\nHost:").unwrap();
-            s
-        })
+    // A slow-loris from one address (each connection sends half a request head and
+    // stalls) takes only that address's share: another address is still served, and
+    // once every slot is held, one more connection is refused at once.
+    let stall = |from: [u8; 4]| {
+        let mut s = connect_from(from, addr);
+        s.write_all(b"GET /api/rig HTTP/1.1\r\nHost:").unwrap();
+        s
+    };
+    let mut idle: Vec<TcpStream> = (0..MAX_PER_ADDRESS)
+        .map(|_| stall([127, 0, 0, 1]))
         .collect();
     std::thread::sleep(Duration::from_millis(300));
-    let started = Instant::now();
     let (status, _, _) = get(addr, "GET /api/rig HTTP/1.1\r\nHost: t\r\n\r\n");
-    assert_eq!(status, 503);
+    assert_eq!(status, 503, "one address took more than its share");
+    let mut other = connect_from([127, 0, 0, 2], addr);
+    other
+        .write_all(b"GET /api/rig HTTP/1.1\r\nHost: t\r\nConnection: close\r\n\r\n")
+        .unwrap();
+    let mut answer = Vec::new();
+    other.read_to_end(&mut answer).unwrap();
+    assert!(
+        answer.starts_with(b"HTTP/1.1 200"),
+        "{}",
+        String::from_utf8_lossy(&answer)
+    );
+    let mut from = 2u8;
+    while idle.len() < MAX_CONNECTIONS {
+        for _ in 0..MAX_PER_ADDRESS.min(MAX_CONNECTIONS - idle.len()) {
+            idle.push(stall([127, 0, 0, from]));
+        }
+        from += 1;
+    }
+    std::thread::sleep(Duration::from_millis(300));
+    let started = Instant::now();
+    let mut late = connect_from([127, 0, 0, from], addr);
+    late.write_all(b"GET /api/rig HTTP/1.1\r\nHost: t\r\n\r\n")
+        .unwrap();
+    let mut answer = Vec::new();
+    late.read_to_end(&mut answer).unwrap();
+    assert!(
+        answer.starts_with(b"HTTP/1.1 503"),
+        "{}",
+        String::from_utf8_lossy(&answer)
+    );
     assert!(started.elapsed() < Duration::from_secs(2));
     // Past the head timeout the stalled ones are gone, and the server answers again.
     std::thread::sleep(HEAD_TIMEOUT + Duration::from_secs(1));
@@ -286,47 +346,43 @@ fn slow_clients_are_dropped_and_connections_are_capped() {
     assert!(TcpStream::connect_timeout(&addr, Duration::from_secs(1)).is_err());
 }
 
-/// CRC-32 (PNG's) of `data`.
-fn crc32(data: &[u8]) -> u32 {
-    let mut c = !0u32;
-    for &b in data {
-        c ^= b as u32;
-        for _ in 0..8 {
-            c = if c & 1 != 0 {
-                0xEDB8_8320 ^ (c >> 1)
-            } else {
-                c >> 1
-            };
-        }
+#[test]
+fn any_bytes_on_a_connection_get_http_answers_or_a_close() {
+    use hemicam_live::server::answer_raw;
+    let ok = answer_raw(b"GET /api/rig HTTP/1.1\r\nHost: t\r\n\r\n");
+    assert!(
+        ok.starts_with(b"HTTP/1.1 200"),
+        "{}",
+        String::from_utf8_lossy(&ok)
+    );
+    // Two requests kept alive, the second in absolute form.
+    let two = answer_raw(
+        b"GET /api/stats HTTP/1.1\r\nHost: t\r\n\r\nHEAD http://t/ HTTP/1.1\r\nHost: t\r\n\r\n",
+    );
+    assert_eq!(
+        String::from_utf8_lossy(&two)
+            .matches("HTTP/1.1 200")
+            .count(),
+        2
+    );
+    for garbage in [
+        &b"\x00\xff\xfe nonsense\r\n\r\n"[..],
+        b"GET / HTTP/1.1\r\nHost t\r\n\r\n",
+    ] {
+        let a = answer_raw(garbage);
+        assert!(
+            a.starts_with(b"HTTP/1.1 400"),
+            "{}",
+            String::from_utf8_lossy(&a)
+        );
     }
-    !c
-}
-
-/// A PNG chunk: length, type, data, CRC.
-fn chunk(kind: &[u8; 4], data: &[u8]) -> Vec<u8> {
-    let mut c = (data.len() as u32).to_be_bytes().to_vec();
-    let body: Vec<u8> = kind.iter().chain(data).copied().collect();
-    c.extend(&body);
-    c.extend(crc32(&body).to_be_bytes());
-    c
 }
 
 #[test]
 fn a_frame_whose_header_claims_a_huge_image_is_refused_before_any_allocation() {
     let dir = tempfile::tempdir().unwrap();
-    // 8-bit RGB, 100 000 × 100 000 (30 GB of pixels), with an empty zlib stream for
-    // pixel data: 73 bytes in all.
-    let mut ihdr = Vec::new();
-    ihdr.extend(100_000u32.to_be_bytes());
-    ihdr.extend(100_000u32.to_be_bytes());
-    ihdr.extend([8, 2, 0, 0, 0]);
-    let mut png = b"\x89PNG\r\n\x1a\n".to_vec();
-    png.extend(chunk(b"IHDR", &ihdr));
-    png.extend(chunk(
-        b"IDAT",
-        &[0x78, 0x9c, 0x03, 0x00, 0x00, 0x00, 0x00, 0x01],
-    ));
-    png.extend(chunk(b"IEND", &[]));
+    // 8-bit RGB, 100 000 × 100 000 (30 GB of pixels), in 73 bytes.
+    let png = hemicam_io::images::png_claiming(100_000, 100_000);
     let path = dir.path().join("cam0.png");
     std::fs::write(&path, &png).unwrap();
     let mut buf = Vec::new();

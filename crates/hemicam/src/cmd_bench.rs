@@ -1,5 +1,6 @@
 //! `hemicam bench`: throughput at the real sizes.
 
+use crate::check;
 use anyhow::{bail, Result};
 use clap::{Args, Subcommand};
 
@@ -15,10 +16,10 @@ enum BenchWhat {
     /// thin lenses.
     Simulate {
         /// Samples per pixel.
-        #[arg(long, default_value_t = 16)]
+        #[arg(long, default_value_t = 16, value_parser = clap::value_parser!(u32).range(1..=check::MAX_SAMPLES as i64))]
         samples: u32,
         /// Repetitions (the best is reported).
-        #[arg(long, default_value_t = 3)]
+        #[arg(long, default_value_t = 3, value_parser = clap::value_parser!(u32).range(1..=1000))]
         repeat: u32,
         /// Print JSON.
         #[arg(long)]
@@ -38,10 +39,10 @@ enum BenchWhat {
         #[arg(long, value_parser = ["on", "off"], default_value = "off")]
         photometric: String,
         /// Threads (default: all cores).
-        #[arg(long)]
+        #[arg(long, value_parser = clap::builder::RangedU64ValueParser::<usize>::new().range(1..=check::MAX_THREADS))]
         threads: Option<usize>,
         /// Frames to time.
-        #[arg(long, default_value_t = 100)]
+        #[arg(long, default_value_t = 100, value_parser = clap::value_parser!(u32).range(1..=check::MAX_FRAMES as i64))]
         frames: u32,
         /// The remap's inner loop (default: the fastest this CPU has); all give the same
         /// bytes.
@@ -62,10 +63,10 @@ enum BenchWhat {
     /// stage.
     Video {
         /// Length of the sequence (s).
-        #[arg(long, default_value_t = 10.0)]
+        #[arg(long, default_value_t = 10.0, value_parser = check::positive(check::MAX_SECONDS))]
         seconds: f64,
         /// Its frame rate.
-        #[arg(long, default_value_t = 30.0)]
+        #[arg(long, default_value_t = 30.0, value_parser = check::positive(check::MAX_FPS))]
         fps: f64,
         /// No sensor noise in the input frames (they compress, and decode, better).
         #[arg(long)]
@@ -84,14 +85,15 @@ enum BenchWhat {
     /// streamed at --stream-width, first alone, then with --clients MJPEG clients and
     /// one client that stops reading, on loopback.
     Serve {
-        /// MJPEG clients in the loaded phase.
-        #[arg(long, default_value_t = 50)]
+        /// MJPEG clients in the loaded phase (all from loopback, so within the server's
+        /// per-address cap).
+        #[arg(long, default_value_t = 50, value_parser = clap::builder::RangedU64ValueParser::<usize>::new().range(1..=hemicam_live::server::MAX_PER_ADDRESS as u64 - 8))]
         clients: usize,
         /// Length of each phase (s).
-        #[arg(long, default_value_t = 10.0)]
+        #[arg(long, default_value_t = 10.0, value_parser = check::positive(check::MAX_SECONDS))]
         seconds: f64,
         /// Width of the stream.
-        #[arg(long, default_value_t = 2048)]
+        #[arg(long, default_value_t = 2048, value_parser = clap::value_parser!(u32).range(0..=check::MAX_WIDTH as i64))]
         stream_width: u32,
         /// Print JSON.
         #[arg(long)]

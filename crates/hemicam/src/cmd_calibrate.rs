@@ -1,6 +1,7 @@
 //! `hemicam calibrate`: intrinsics from checkerboards (and, as they land, placement
 //! from mirror edges and mixing-ratio maps).
 
+use crate::check;
 use std::path::{Path, PathBuf};
 
 use anyhow::{bail, Context, Result};
@@ -49,14 +50,14 @@ struct PhotometricArgs {
     exposures: Option<PathBuf>,
     /// Radiance of the flat field at the reference exposure (builtin:uniform: 0.5),
     /// in units where 1 is a camera's full scale at exposure 1.
-    #[arg(long, default_value_t = hemicam_live::scenes::UNIFORM_RADIANCE)]
+    #[arg(long, default_value_t = hemicam_live::scenes::UNIFORM_RADIANCE, value_parser = check::positive(1e6))]
     flat_radiance: f64,
     /// Side of the pixel blocks averaged into one sample.
-    #[arg(long, default_value_t = 8)]
+    #[arg(long, default_value_t = 8, value_parser = clap::value_parser!(u32).range(2..=64))]
     block: u32,
     /// Keep this far (px) from the edges of each cell (default: the mirror edges'
     /// defocus blur at the camera's aperture, plus 3 px).
-    #[arg(long)]
+    #[arg(long, value_parser = check::real(0.0, 200.0))]
     margin_px: Option<f64>,
     /// The rig to write, with every camera's photometric model.
     #[arg(long)]
@@ -118,17 +119,6 @@ fn calibrate_photometric(
 }
 
 fn photometric(a: PhotometricArgs) -> Result<()> {
-    if !(a.flat_radiance.is_finite() && a.flat_radiance > 0.0) {
-        bail!("--flat-radiance must be positive, got {}", a.flat_radiance);
-    }
-    if !(2..=64).contains(&a.block) {
-        bail!("--block must be 2…64 px, got {}", a.block);
-    }
-    if let Some(m) = a.margin_px {
-        if !(m.is_finite() && (0.0..=200.0).contains(&m)) {
-            bail!("--margin-px must be 0…200, got {m}");
-        }
-    }
     let mut rig = crate::files::read_rig(&a.rig)?;
     let inputs = FlatInputs {
         flat: &a.flat,
@@ -188,7 +178,7 @@ struct PlacementArgs {
     #[arg(long)]
     rig: PathBuf,
     /// Camera index (0 = centre camera).
-    #[arg(long)]
+    #[arg(long, value_parser = clap::builder::RangedU64ValueParser::<usize>::new().range(0..64))]
     camera: usize,
     /// Image of the uniformly lit mirror face (builtin:mirror-light).
     #[arg(long)]
@@ -223,7 +213,7 @@ struct RigCalArgs {
     #[arg(long, requires = "flat")]
     exposures: Option<PathBuf>,
     /// With --flat: the flat field's radiance.
-    #[arg(long, default_value_t = hemicam_live::scenes::UNIFORM_RADIANCE)]
+    #[arg(long, default_value_t = hemicam_live::scenes::UNIFORM_RADIANCE, value_parser = check::positive(1e6))]
     flat_radiance: f64,
     /// The calibrated rig to write; α maps go to `<stem>-alpha/camK.exr` beside it.
     #[arg(long)]
@@ -239,7 +229,7 @@ struct MixingArgs {
     #[arg(long)]
     rig: PathBuf,
     /// Camera index (0 = centre camera).
-    #[arg(long)]
+    #[arg(long, value_parser = clap::builder::RangedU64ValueParser::<usize>::new().range(0..64))]
     camera: usize,
     /// Frame lit only via the camera's own mirror face (builtin:alpha-mirror).
     #[arg(long)]
@@ -271,7 +261,7 @@ struct IntrinsicsArgs {
     #[arg(long, default_value = "9x6")]
     board: String,
     /// Side of a square (mm).
-    #[arg(long, default_value_t = 25.0)]
+    #[arg(long, default_value_t = 25.0, value_parser = check::positive(1e4))]
     square_mm: f64,
     /// Print JSON.
     #[arg(long)]
@@ -523,9 +513,6 @@ fn rig_calibration(a: RigCalArgs) -> Result<()> {
         .unwrap_or_else(|| "rig".into());
     let alpha_dir_name = format!("{stem}-alpha");
     let alpha_dir = a.out.with_file_name(&alpha_dir_name);
-    if !(a.flat_radiance.is_finite() && a.flat_radiance > 0.0) {
-        bail!("--flat-radiance must be positive, got {}", a.flat_radiance);
-    }
     let mut reports = Vec::new();
     let mut alpha_maps = Vec::new();
     for (i, cam) in ideal.cameras.iter().enumerate() {

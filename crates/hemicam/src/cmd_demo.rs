@@ -1,6 +1,7 @@
 //! `hemicam demo`: the whole HEM system on a built-in scene, in one command (the work
 //! is `hemicam_demo::run`).
 
+use crate::check;
 use std::path::PathBuf;
 
 use anyhow::Result;
@@ -23,11 +24,11 @@ pub struct DemoArgs {
     /// Seed of the misplacement (and of every render).
     #[arg(long, default_value_t = 7)]
     seed: u64,
-    /// Largest misplacement rotation of a camera (degrees).
-    #[arg(long, default_value_t = 1.0)]
+    /// Largest misplacement rotation of a camera (degrees, 0…3).
+    #[arg(long, default_value_t = 1.0, value_parser = check::real(0.0, 3.0))]
     perturb_deg: f64,
-    /// Largest misplacement displacement of a camera (mm).
-    #[arg(long, default_value_t = 1.0)]
+    /// Largest misplacement displacement of a camera (mm, 0…3).
+    #[arg(long, default_value_t = 1.0, value_parser = check::real(0.0, 3.0))]
     perturb_mm: f64,
     /// Print the summary as JSON.
     #[arg(long)]

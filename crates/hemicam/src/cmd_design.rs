@@ -1,5 +1,6 @@
 //! `hemicam design`: the optical design of paper §2.
 
+use crate::check;
 use std::path::PathBuf;
 
 use anyhow::{bail, Result};
@@ -24,13 +25,13 @@ pub struct DesignArgs {
     #[arg(long, default_value_t = design::LANDSCAPE_4_3, value_parser = parse_aspect)]
     aspect: f64,
     /// Evaluate a general design at this tilt of the side cameras (degrees).
-    #[arg(long)]
+    #[arg(long, value_parser = check::real(-90.0, 90.0))]
     tilt_deg: Option<f64>,
     /// Side cameras' vertical FOV for a general design (degrees; default from eq. 1).
-    #[arg(long, requires = "tilt_deg")]
+    #[arg(long, requires = "tilt_deg", value_parser = check::positive(180.0))]
     side_vfov_deg: Option<f64>,
     /// Centre camera's vertical FOV for a general design (degrees; default from eq. 1).
-    #[arg(long, requires = "tilt_deg")]
+    #[arg(long, requires = "tilt_deg", value_parser = check::positive(180.0))]
     centre_vfov_deg: Option<f64>,
     /// Print JSON instead of a table.
     #[arg(long)]

@@ -1,5 +1,6 @@
 //! `hemicam rig`: build a rig from a design, show it, export it as glTF / STL.
 
+use crate::check;
 use std::path::PathBuf;
 
 use anyhow::{bail, Context, Result};
@@ -38,53 +39,53 @@ struct BuildArgs {
     #[arg(long, value_parser = clap::value_parser!(u32).range(3..=64))]
     faces: Option<u32>,
     /// Tilt θ of the side cameras (degrees).
-    #[arg(long, requires = "faces", conflicts_with = "optimal")]
+    #[arg(long, requires = "faces", conflicts_with = "optimal", value_parser = check::real(-90.0, 90.0))]
     tilt_deg: Option<f64>,
     /// Take the optimal tilt of paper §2 for the sensor's aspect ratio.
     #[arg(long, requires = "faces")]
     optimal: bool,
     /// Side cameras' vertical FOV φ (degrees; default from eq. 1 with φ_c = φ).
-    #[arg(long, requires = "faces")]
+    #[arg(long, requires = "faces", value_parser = check::positive(180.0))]
     side_vfov_deg: Option<f64>,
     /// Centre camera's vertical FOV φ_c (degrees; default from eq. 1).
-    #[arg(long, requires = "faces")]
+    #[arg(long, requires = "faces", value_parser = check::positive(180.0))]
     centre_vfov_deg: Option<f64>,
     /// Mirror slope ψ (degrees; default 90, a prism, where eq. 2 allows it).
-    #[arg(long)]
+    #[arg(long, value_parser = check::positive(180.0))]
     slope_deg: Option<f64>,
     /// Distance from the axis to each face at O's height (mm).
-    #[arg(long, conflicts_with = "width_mm")]
+    #[arg(long, conflicts_with = "width_mm", value_parser = check::positive(1e4))]
     apothem_mm: Option<f64>,
     /// Width across flats at O's height (mm), twice the apothem.
-    #[arg(long)]
+    #[arg(long, value_parser = check::positive(2e4))]
     width_mm: Option<f64>,
     /// Sensor size in pixels, WIDTHxHEIGHT.
     #[arg(long, value_parser = parse_size)]
     sensor: Option<(u32, u32)>,
     /// Pixel pitch (µm).
-    #[arg(long)]
+    #[arg(long, value_parser = check::positive(1e3))]
     pixel_pitch_um: Option<f64>,
     /// Side lens focal length (mm; default: the sensor's height spans φ).
-    #[arg(long)]
+    #[arg(long, value_parser = check::positive(1e4))]
     side_focal_mm: Option<f64>,
     /// Centre lens focal length (mm; default: the sensor's height spans φ_c).
-    #[arg(long)]
+    #[arg(long, value_parser = check::positive(1e4))]
     centre_focal_mm: Option<f64>,
     /// f-number of every lens.
-    #[arg(long)]
+    #[arg(long, value_parser = check::positive(1e3))]
     f_number: Option<f64>,
     /// Focus distance (mm).
-    #[arg(long)]
+    #[arg(long, value_parser = check::positive(1e9))]
     focus_mm: Option<f64>,
     /// Width of the flat transitions at the top edges (mm).
-    #[arg(long)]
+    #[arg(long, value_parser = check::real(0.0, 1e3))]
     transition_mm: Option<f64>,
     /// Wall thickness of the hollow body (mm).
-    #[arg(long)]
+    #[arg(long, value_parser = check::positive(1e3))]
     wall_mm: Option<f64>,
     /// Elevation of the mirrors' bottom edges (degrees; default θ − φ/2, the side cells'
     /// lower boundary).
-    #[arg(long)]
+    #[arg(long, value_parser = check::real(-90.0, 90.0))]
     mirror_bottom_elevation_deg: Option<f64>,
     /// Name written into the rig file.
     #[arg(long)]
@@ -158,15 +159,6 @@ pub fn run(args: RigArgs) -> Result<()> {
     }
 }
 
-fn positive(name: &str, v: Option<f64>) -> Result<Option<f64>> {
-    match v {
-        Some(x) if !(x.is_finite() && x > 0.0) => {
-            bail!("{name} must be a positive number, got {x}")
-        }
-        other => Ok(other),
-    }
-}
-
 fn build(a: BuildArgs) -> Result<()> {
     let mut spec = match a.faces {
         None => RigSpec::prototype(),
@@ -224,34 +216,31 @@ fn build(a: BuildArgs) -> Result<()> {
             spec.height = h;
         }
     }
-    if let Some(r) = positive("--apothem-mm", a.apothem_mm)? {
+    if let Some(r) = a.apothem_mm {
         spec.apothem_mm = r;
     }
-    if let Some(w) = positive("--width-mm", a.width_mm)? {
+    if let Some(w) = a.width_mm {
         spec.apothem_mm = 0.5 * w;
     }
-    if let Some(p) = positive("--pixel-pitch-um", a.pixel_pitch_um)? {
+    if let Some(p) = a.pixel_pitch_um {
         spec.pixel_pitch_mm = p * 1e-3;
     }
-    if let Some(f) = positive("--side-focal-mm", a.side_focal_mm)? {
+    if let Some(f) = a.side_focal_mm {
         spec.side_focal_mm = Some(f);
     }
-    if let Some(f) = positive("--centre-focal-mm", a.centre_focal_mm)? {
+    if let Some(f) = a.centre_focal_mm {
         spec.centre_focal_mm = Some(f);
     }
-    if let Some(n) = positive("--f-number", a.f_number)? {
+    if let Some(n) = a.f_number {
         spec.f_number = n;
     }
-    if let Some(f) = positive("--focus-mm", a.focus_mm)? {
+    if let Some(f) = a.focus_mm {
         spec.focus_mm = f;
     }
     if let Some(t) = a.transition_mm {
-        if !(t.is_finite() && t >= 0.0) {
-            bail!("--transition-mm must be zero or positive, got {t}");
-        }
         spec.transition_mm = t;
     }
-    if let Some(w) = positive("--wall-mm", a.wall_mm)? {
+    if let Some(w) = a.wall_mm {
         spec.wall_mm = w;
     }
     if let Some(e) = a.mirror_bottom_elevation_deg {

@@ -1,8 +1,9 @@
 //! `hemicam serve`: the live hemispherical view in a browser.
 
+use crate::check;
 use std::path::PathBuf;
 
-use anyhow::{bail, Result};
+use anyhow::Result;
 use clap::Args;
 use hemicam_stitch::{Projection, RemapTable};
 
@@ -23,14 +24,14 @@ pub struct ServeArgs {
     #[arg(long, default_value = "127.0.0.1:8080")]
     addr: String,
     /// Frames per second of the source.
-    #[arg(long, default_value_t = 30.0)]
+    #[arg(long, default_value_t = 30.0, value_parser = check::positive(240.0))]
     fps: f64,
     /// Width of the streamed panorama (the stitching runs at the native size; 0 streams
     /// that).
-    #[arg(long, default_value_t = 2048)]
+    #[arg(long, default_value_t = 2048, value_parser = clap::value_parser!(u32).range(0..=check::MAX_WIDTH as i64))]
     stream_width: u32,
     /// JPEG quality of the stream.
-    #[arg(long, default_value_t = 80)]
+    #[arg(long, default_value_t = 80, value_parser = clap::value_parser!(u8).range(1..=100))]
     quality: u8,
     /// Mixing compensation near the mirror edges: `paper` (eq. 15) or `unmix` (the
     /// rig's geometry; needs α and direct maps), as for `stitch`.
@@ -38,14 +39,14 @@ pub struct ServeArgs {
     mixing: Mixing,
     /// `--mixing unmix`: the scene's distance (mm) for the parallax of the light a
     /// camera sees past its mirror (default: far).
-    #[arg(long)]
+    #[arg(long, value_parser = check::positive(1e12))]
     unmix_depth_mm: Option<f64>,
     /// Track each camera's exposure and white balance from the seams, frame by frame
     /// (cameras with auto-exposure); the gains show in /api/stats.
     #[arg(long)]
     track_exposure: bool,
     /// Stop after this many frames (default: until Ctrl-C).
-    #[arg(long)]
+    #[arg(long, value_parser = clap::value_parser!(u64).range(1..))]
     max_frames: Option<u64>,
 }
 
@@ -61,12 +62,6 @@ pub fn rig_or_prototype(path: Option<&PathBuf>) -> Result<(hemicam_core::Rig, Pa
 }
 
 pub fn run(a: ServeArgs) -> Result<()> {
-    if !(a.fps.is_finite() && a.fps > 0.0 && a.fps <= 240.0) {
-        bail!("--fps {}: must be in (0, 240]", a.fps);
-    }
-    if !(1..=100).contains(&a.quality) {
-        bail!("--quality {}: must be 1…100", a.quality);
-    }
     let (rig, rig_path) = rig_or_prototype(a.rig.as_ref())?;
     let projection = Projection::rig_equirect(&rig, Projection::native_equirect_width(&rig));
     let Projection::Equirect { min_elevation, .. } = projection else {

@@ -1,5 +1,6 @@
 //! `hemicam simulate`: ray-traced images of every camera of a rig, with ground truth.
 
+use crate::check;
 use std::path::PathBuf;
 use std::time::Instant;
 
@@ -40,7 +41,7 @@ pub struct SimulateArgs {
     #[arg(long)]
     out: PathBuf,
     /// Samples per pixel (aperture × pixel area).
-    #[arg(long, default_value_t = 64)]
+    #[arg(long, default_value_t = 64, value_parser = clap::value_parser!(u32).range(1..=check::MAX_SAMPLES as i64))]
     samples: u32,
     /// Seed of every random number (aperture samples, noise, perturbation).
     #[arg(long, default_value_t = 0)]
@@ -49,7 +50,7 @@ pub struct SimulateArgs {
     #[arg(long)]
     pinhole: bool,
     /// Radiance multiplier before the sensor.
-    #[arg(long, default_value_t = 1.0)]
+    #[arg(long, default_value_t = 1.0, value_parser = check::positive32(1e6))]
     exposure: f32,
     /// Natural cos⁴ vignetting (recorded in each camera's photometric model).
     #[arg(long)]
@@ -66,37 +67,38 @@ pub struct SimulateArgs {
     /// Sequences: auto-exposure that swings each camera's exposure by this fraction
     /// (0.2 = ±20 %) over --auto-exposure-period frames, independently per camera;
     /// the factors are written to exposures.json.
-    #[arg(long)]
+    #[arg(long, value_parser = check::real(0.0, 0.9))]
     auto_exposure: Option<f64>,
     /// Frames of one auto-exposure swing.
-    #[arg(long, default_value_t = 60.0)]
+    #[arg(long, default_value_t = 60.0, value_parser = check::real(1.0, 1e6))]
     auto_exposure_period: f64,
     /// Sensor noise (shot + read), seeded.
     #[arg(long)]
     noise: bool,
     /// Full-scale signal in electrons for --noise.
-    #[arg(long, default_value_t = 10_000.0)]
+    #[arg(long, default_value_t = 10_000.0, value_parser = check::positive32(1e9))]
     full_well_e: f32,
     /// Read noise in electrons for --noise.
-    #[arg(long, default_value_t = 12.0)]
+    #[arg(long, default_value_t = 12.0, value_parser = check::real32(0.0, 1e6))]
     read_noise_e: f32,
-    /// Misplace every camera by a random rotation up to this angle (degrees).
-    #[arg(long, default_value_t = 0.0)]
+    /// Misplace every camera by a random rotation up to this angle (degrees; at most 30,
+    /// beyond which it is another design rather than a misplaced camera).
+    #[arg(long, default_value_t = 0.0, value_parser = check::real(0.0, 30.0))]
     perturb_rot_deg: f64,
-    /// Misplace every camera by a random displacement up to this length (mm).
-    #[arg(long, default_value_t = 0.0)]
+    /// Misplace every camera by a random displacement up to this length (mm; at most 100).
+    #[arg(long, default_value_t = 0.0, value_parser = check::real(0.0, 100.0))]
     perturb_mm: f64,
     /// Render a sequence of this many frames: camK/000000.png …
-    #[arg(long)]
+    #[arg(long, value_parser = clap::value_parser!(u32).range(1..=check::MAX_FRAMES as i64))]
     frames: Option<u32>,
     /// Frames per second of a sequence.
-    #[arg(long, default_value_t = 30.0)]
+    #[arg(long, default_value_t = 30.0, value_parser = check::positive(check::MAX_FPS))]
     fps: f64,
     /// Only these cameras (comma-separated indices; default all).
     #[arg(long, value_delimiter = ',')]
     cameras: Option<Vec<usize>>,
     /// Width of the truth panorama (its height is half).
-    #[arg(long, default_value_t = 2048)]
+    #[arg(long, default_value_t = 2048, value_parser = clap::value_parser!(u32).range(8..=16384))]
     truth_width: u32,
     /// Skip the truth panorama.
     #[arg(long)]
@@ -105,16 +107,16 @@ pub struct SimulateArgs {
     #[arg(long)]
     exr: bool,
     /// builtin:checkerboard: the camera whose intrinsics render the board.
-    #[arg(long, default_value_t = 1)]
+    #[arg(long, default_value_t = 1, value_parser = clap::builder::RangedU64ValueParser::<usize>::new().range(0..64))]
     camera: usize,
     /// builtin:checkerboard: inner corners, COLSxROWS.
     #[arg(long, default_value = "9x6")]
     board: String,
     /// builtin:checkerboard: square size (mm).
-    #[arg(long, default_value_t = 25.0)]
+    #[arg(long, default_value_t = 25.0, value_parser = check::positive(1e4))]
     square_mm: f64,
     /// builtin:checkerboard: number of views (random poses).
-    #[arg(long, default_value_t = 12)]
+    #[arg(long, default_value_t = 12, value_parser = clap::builder::RangedU64ValueParser::<usize>::new().range(1..=1000))]
     views: usize,
     /// builtin:checkerboard: given poses instead of random ones, a JSON file with
     /// `{"views": [{"cam_from_board": {"rotation": [[…]…], "translation_mm": […]}}…]}`
@@ -134,49 +136,9 @@ pub fn parse_response(s: &str) -> Result<Response> {
 
 pub fn run(a: SimulateArgs) -> Result<()> {
     // Everything is checked before any rendering starts.
-    if a.samples == 0 {
-        bail!("--samples must be at least 1");
-    }
-    if !(a.exposure.is_finite() && a.exposure > 0.0) {
-        bail!("--exposure must be positive, got {}", a.exposure);
-    }
-    for (name, v) in [
-        ("--perturb-rot-deg", a.perturb_rot_deg),
-        ("--perturb-mm", a.perturb_mm),
-    ] {
-        if !(v.is_finite() && v >= 0.0) {
-            bail!("{name} must be zero or positive, got {v}");
-        }
-    }
-    if a.perturb_rot_deg > 30.0 {
-        bail!(
-            "--perturb-rot-deg {}: more than 30° is not a misplaced camera but another design",
-            a.perturb_rot_deg
-        );
-    }
-    if a.frames == Some(0) {
-        bail!("--frames must be at least 1");
-    }
-    if !(a.fps.is_finite() && a.fps > 0.0) {
-        bail!("--fps must be positive");
-    }
-    if !a.no_truth && (a.truth_width < 8 || a.truth_width > 16384) {
-        bail!("--truth-width must be 8…16384, got {}", a.truth_width);
-    }
     let response = a.response.as_deref().map(parse_response).transpose()?;
-    if let Some(ae) = a.auto_exposure {
-        if !(ae.is_finite() && (0.0..0.9).contains(&ae)) {
-            bail!("--auto-exposure must be 0…0.9 (a fraction of the exposure), got {ae}");
-        }
-        if a.frames.is_none() {
-            bail!("--auto-exposure needs a sequence (--frames N)");
-        }
-    }
-    if !(a.auto_exposure_period.is_finite() && a.auto_exposure_period >= 1.0) {
-        bail!(
-            "--auto-exposure-period must be at least 1 frame, got {}",
-            a.auto_exposure_period
-        );
+    if a.auto_exposure.is_some() && a.frames.is_none() {
+        bail!("--auto-exposure needs a sequence (--frames N)");
     }
     let ideal = read_rig(&a.rig)?;
     let scene = scenes::load(&a.scene)?;

@@ -1,5 +1,6 @@
 //! `hemicam stitch`: seven frames in, one panorama out.
 
+use crate::check;
 use std::path::PathBuf;
 
 use anyhow::{bail, Result};
@@ -47,10 +48,10 @@ pub struct StitchArgs {
     #[arg(long, value_name = "SOURCE")]
     video: Option<String>,
     /// Video: frames per second of the source (frame folders and sim:) and the output.
-    #[arg(long, default_value_t = 30.0)]
+    #[arg(long, default_value_t = 30.0, value_parser = check::positive(check::MAX_FPS))]
     fps: f64,
     /// Video: stop after this many frames (sim: sources never end by themselves).
-    #[arg(long)]
+    #[arg(long, value_parser = clap::value_parser!(u64).range(1..))]
     max_frames: Option<u64>,
     /// Video: the format of numbered output frames.
     #[arg(long, value_enum, default_value = "png")]
@@ -59,26 +60,26 @@ pub struct StitchArgs {
     #[arg(long)]
     realtime: bool,
     /// Video to http://…: width of the streamed panorama (0: the stitched width).
-    #[arg(long, default_value_t = 2048)]
+    #[arg(long, default_value_t = 2048, value_parser = clap::value_parser!(u32).range(0..=check::MAX_WIDTH as i64))]
     stream_width: u32,
     /// Output projection.
     #[arg(long, value_enum, default_value = "equirect")]
     projection: ProjectionKind,
     /// Output width (default: native, from the side cameras' angular resolution).
-    #[arg(long)]
+    #[arg(long, value_parser = clap::value_parser!(u32).range(1..=check::MAX_WIDTH as i64))]
     width: Option<u32>,
     /// View azimuth (degrees).
-    #[arg(long, default_value_t = 0.0)]
+    #[arg(long, default_value_t = 0.0, value_parser = check::real(-360.0, 360.0))]
     yaw: f64,
     /// View elevation (degrees; 90 looks straight up the axis, the default).
-    #[arg(long, default_value_t = 90.0)]
+    #[arg(long, default_value_t = 90.0, value_parser = check::real(-90.0, 90.0))]
     pitch: f64,
     /// Roll about the view direction (degrees).
-    #[arg(long, default_value_t = 0.0)]
+    #[arg(long, default_value_t = 0.0, value_parser = check::real(-360.0, 360.0))]
     roll: f64,
     /// Field of view: horizontal for perspective (default 90), top to bottom for
     /// fisheye (default: the rig's overall vertical FOV, 140° for the prototype).
-    #[arg(long)]
+    #[arg(long, value_parser = check::positive(360.0))]
     fov_deg: Option<f64>,
     /// Equirectangular: the whole sphere (2:1, as 360° viewers expect), the part no
     /// camera sees transparent in a PNG (black in a JPEG).
@@ -90,11 +91,11 @@ pub struct StitchArgs {
     #[arg(long, value_enum, default_value = "off")]
     mixing: Mixing,
     /// Window side for `--mixing paper` (odd).
-    #[arg(long, default_value_t = 3)]
+    #[arg(long, default_value_t = 3, value_parser = clap::value_parser!(u32).range(1..=63))]
     window: u32,
     /// `--mixing unmix`: the scene's distance (mm) for the parallax of the light a
     /// camera sees past its mirror (default: far, as an environment).
-    #[arg(long)]
+    #[arg(long, value_parser = check::positive(1e12))]
     unmix_depth_mm: Option<f64>,
     /// Video: track each camera's exposure and white balance from frame to frame by
     /// the seams (cameras with auto-exposure), on top of the rig's photometric model.
@@ -142,6 +143,11 @@ pub fn mixing_choice(mode: Mixing, window: u32, depth_mm: Option<f64>) -> Result
 
 /// Refuse outputs whose buffers would not fit in a sane amount of memory.
 const MAX_OUTPUT_PIXELS: u64 = 100_000_000;
+/// Peak memory of a stitch per output pixel: the tap table, its blocked copy, the image and
+/// the encoder's buffers. Measured peak RSS over pixels is 57–58 B for equirectangular
+/// outputs 8000 and 12000 px wide of the default rig (`/usr/bin/time -v`, with and without
+/// `--mixing paper`, PNG and JPEG); 64 B bounds it.
+const BYTES_PER_OUTPUT_PIXEL: u64 = 64;
 
 pub fn run(a: StitchArgs) -> Result<()> {
     let rig = read_rig(&a.rig)?;
@@ -301,9 +307,6 @@ fn projection_of(a: &StitchArgs, rig: &hemicam_core::Rig) -> Result<Projection> 
         }
         ProjectionKind::Fisheye => {
             let fov = a.fov_deg.unwrap_or(rig.design.total_vfov_deg());
-            if !(fov > 0.0 && fov <= 360.0) {
-                bail!("--fov-deg {fov}: must be in 0…360°");
-            }
             let size = a
                 .width
                 .unwrap_or_else(|| (fs * fov.to_radians()).round() as u32);
@@ -323,11 +326,20 @@ fn projection_of(a: &StitchArgs, rig: &hemicam_core::Rig) -> Result<Projection> 
         bail!("--width must be at least 1");
     }
     let pixels = w as u64 * h as u64;
-    if pixels > MAX_OUTPUT_PIXELS {
+    let need = pixels * BYTES_PER_OUTPUT_PIXEL;
+    let available = check::available_memory().unwrap_or(u64::MAX);
+    if pixels > MAX_OUTPUT_PIXELS || need > available {
+        let limit = if pixels > MAX_OUTPUT_PIXELS {
+            format!("the limit is {} Mpixel", MAX_OUTPUT_PIXELS / 1_000_000)
+        } else {
+            format!(
+                "this machine has {:.1} GB available",
+                available as f64 / 1e9
+            )
+        };
         bail!(
-            "an output of {w}×{h} would need about {:.1} GB for the table and image; the limit is {} Mpixel",
-            pixels as f64 * 15.0 / 1e9,
-            MAX_OUTPUT_PIXELS / 1_000_000
+            "an output of {w}×{h} would need about {:.1} GB for the table and image; {limit}",
+            need as f64 / 1e9
         );
     }
     Ok(projection)
@@ -368,12 +380,6 @@ fn run_video(
     projection: Projection,
     source: &str,
 ) -> Result<()> {
-    if !(a.fps.is_finite() && a.fps > 0.0 && a.fps <= 1000.0) {
-        bail!("--fps {}: must be in (0, 1000]", a.fps);
-    }
-    if a.max_frames == Some(0) {
-        bail!("--max-frames must be at least 1");
-    }
     let kind = sink_kind(&a.out)?;
     let src = hemicam_live::open_source(source, rig, a.fps)?;
     if let Some(note) = src.note() {

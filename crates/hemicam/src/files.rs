@@ -30,7 +30,7 @@ pub fn print_json(value: &serde_json::Value) -> Result<()> {
 /// simulator's board scene and the detector's buffers grow with the square of it).
 pub const MAX_BOARD_CORNERS: u32 = 100;
 
-/// Parses `--board COLSxROWS` and `--square-mm` into a board of at least
+/// Parses `--board COLSxROWS` and `--square-mm` (checked by its flag) into a board of at least
 /// `min × min` and at most [`MAX_BOARD_CORNERS`] inner corners a side.
 pub fn parse_board(s: &str, square_mm: f64, min: u32) -> Result<hemicam_core::board::Board> {
     let (c, r) = s
@@ -49,9 +49,6 @@ pub fn parse_board(s: &str, square_mm: f64, min: u32) -> Result<hemicam_core::bo
         anyhow::bail!(
             "--board {s}: at most {MAX_BOARD_CORNERS} × {MAX_BOARD_CORNERS} inner corners"
         );
-    }
-    if !(square_mm.is_finite() && square_mm > 0.0) {
-        anyhow::bail!("--square-mm must be positive, got {square_mm}");
     }
     Ok(hemicam_core::board::Board {
         cols,

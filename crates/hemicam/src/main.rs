@@ -1,5 +1,6 @@
 //! `hemicam`: the command-line tool of the HEM hemispherical camera.
 
+mod check;
 mod cmd_bench;
 mod cmd_calibrate;
 mod cmd_demo;

@@ -61,7 +61,7 @@ fn stitches_projections_and_refuses_bad_frames() {
         ],
     ));
     fails(
-        &stitch(d, &["--width", "200000", "--out", "huge.png"]),
+        &stitch(d, &["--width", "60000", "--out", "huge.png"]),
         &["GB"],
     );
     image::RgbImage::new(320, 240)

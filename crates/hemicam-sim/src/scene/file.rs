@@ -253,6 +253,21 @@ pub fn scene_from_toml(
         }
         objects.push(obj);
     }
+    let non_negative = |field: &str, v: &[f32]| -> Result<(), SimError> {
+        if v.iter().all(|x| x.is_finite() && *x >= 0.0) {
+            Ok(())
+        } else {
+            Err(bad(format!(
+                "{field}: must be finite and non-negative, got {v:?}"
+            )))
+        }
+    };
+    if let Some(b) = &file.background {
+        non_negative("background", b)?;
+    }
+    if let Some(env) = &file.environment {
+        non_negative("environment.intensity", &[env.intensity])?;
+    }
     let environment = match file.environment {
         Some(env) => Some(Environment {
             image: Arc::new(

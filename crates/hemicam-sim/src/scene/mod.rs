@@ -461,5 +461,24 @@ mod tests {
             .unwrap_err()
             .to_string();
         assert!(e.contains("centre_mm"), "{e}");
+        // Non-finite and negative radiances are refused with the field named.
+        for (extra, field) in [
+            ("background = [nan, 0, 0]\n", "background"),
+            ("background = [0, inf, 0]\n", "background"),
+            ("background = [0, 0, -1]\n", "background"),
+            (
+                "[environment]\npath = \"x.hdr\"\nintensity = nan\n",
+                "environment.intensity",
+            ),
+            (
+                "[environment]\npath = \"x.hdr\"\nintensity = -1\n",
+                "environment.intensity",
+            ),
+        ] {
+            let e = scene_from_toml(&format!("{extra}{ok}"), |_| Err("no images".into()))
+                .unwrap_err()
+                .to_string();
+            assert!(e.contains(field) && e.contains("finite"), "{extra}: {e}");
+        }
     }
 }

@@ -2,7 +2,8 @@
 //! how it succeeded or failed.
 #![allow(dead_code)] // each test file uses its own subset
 
-use std::path::Path;
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
 
 /// Runs `hemicam ARGS` in `dir`.
@@ -411,4 +412,40 @@ pub fn base64_decode(s: &str) -> Vec<u8> {
         out.extend_from_slice(&bytes[..v.len() - 1]);
     }
     out
+}
+
+/// Every file under `path` (relative path → bytes; a file is itself under the empty
+/// path), or an empty map if it is missing: a folder's whole state, to compare.
+pub fn snapshot(path: &Path) -> BTreeMap<PathBuf, Vec<u8>> {
+    fn walk(root: &Path, dir: &Path, out: &mut BTreeMap<PathBuf, Vec<u8>>) {
+        let Ok(entries) = std::fs::read_dir(dir) else {
+            return;
+        };
+        for e in entries {
+            let p = e.unwrap().path();
+            if p.is_dir() {
+                walk(root, &p, out);
+            } else {
+                let rel = p.strip_prefix(root).unwrap().to_path_buf();
+                out.insert(rel, std::fs::read(&p).unwrap());
+            }
+        }
+    }
+    let mut out = BTreeMap::new();
+    if path.is_file() {
+        out.insert(PathBuf::new(), std::fs::read(path).unwrap());
+    } else {
+        walk(path, path, &mut out);
+    }
+    out
+}
+
+/// The names at the top of `dir`, sorted.
+pub fn names(dir: &Path) -> Vec<String> {
+    let mut v: Vec<String> = std::fs::read_dir(dir)
+        .unwrap()
+        .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
+        .collect();
+    v.sort();
+    v
 }
