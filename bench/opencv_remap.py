@@ -10,7 +10,11 @@ Usage: python3 bench/opencv_remap.py   (creates bench/.venv with opencv-python-h
        FRAMES=300 ROUNDS=5 python3 bench/opencv_remap.py
        PHOTOMETRIC=on python3 bench/opencv_remap.py   (hemicam also undoes seven mismatched,
                                                       vignetted cameras' photometry)
+       python3 bench/opencv_remap.py --kernel avx2    (hemicam's inner loop forced: scalar,
+                                                      avx2 or avx512; default the fastest)
+It prints the CPU it ran on (model and SIMD flags) first.
 """
+import argparse
 import json
 import os
 import subprocess
@@ -42,10 +46,33 @@ def hemicam(*args):
     return json.loads(out) if out.strip().startswith(b"{") else None
 
 
+def cpu():
+    """The CPU's model name and the SIMD flags that choose hemicam's kernel."""
+    model, flags = "unknown", set()
+    try:
+        for line in open("/proc/cpuinfo"):
+            key, _, value = line.partition(":")
+            if key.strip() == "model name" and model == "unknown":
+                model = value.strip()
+            elif key.strip() in ("flags", "Features") and not flags:
+                flags = set(value.split())
+    except OSError:
+        pass
+    simd = [f for f in ("avx2", "fma", "avx512f", "avx512bw", "avx512vl", "avx512vbmi", "asimd") if f in flags]
+    return model, simd
+
+
 def main():
+    parser = argparse.ArgumentParser(description="cv2.remap beside hemicam's stitch, in one run")
+    parser.add_argument("--kernel", choices=["scalar", "avx2", "avx512"], help="hemicam's inner loop (default: the fastest this CPU has)")
+    args = parser.parse_args()
     ensure_venv()
     import cv2
     import numpy as np
+
+    model, simd = cpu()
+    print(f"CPU: {model} ({os.cpu_count()} logical CPUs), SIMD: {' '.join(simd) or 'none'}")
+    kernel = ["--kernel", args.kernel] if args.kernel else []
 
     frames = int(os.environ.get("FRAMES", "100"))
     with tempfile.TemporaryDirectory() as tmp:
@@ -77,7 +104,8 @@ def main():
         return frames / total, 1.0 / best
 
     def ours(threads, mixing):
-        r = hemicam("bench", "stitch", "--mixing", mixing, "--photometric", photometric, "--threads", str(threads), "--frames", str(frames), "--json")
+        r = hemicam("bench", "stitch", "--mixing", mixing, "--photometric", photometric, "--threads", str(threads), "--frames", str(frames), "--json", *kernel)
+        ours.kernel = r["kernel"]
         return r["frames_per_s"], 1e3 / r["best_frame_ms"]
 
     # Rounds of (cv2, hemicam mixing off, hemicam mixing on), interleaved so that a
@@ -91,7 +119,7 @@ def main():
         fastest.append((threads, *[max(r[k][1] for r in runs) for k in range(3)]))
     med = lambda v: v[len(v) // 2]
     span = lambda v: f"{v[0]:.0f}-{v[-1]:.0f}"
-    print(f"7 x 640 x 480 RGB8 -> {w} x {h} equirect, {frames} frames, {rounds} interleaved rounds (median, range), OpenCV {cv2.__version__}"
+    print(f"7 x 640 x 480 RGB8 -> {w} x {h} equirect, {frames} frames, {rounds} interleaved rounds (median, range), OpenCV {cv2.__version__}, hemicam kernel {ours.kernel}"
           + (", hemicam's photometric correction on (seven mismatched, vignetted cameras)" if photometric == "on" else ""))
     print(f"{'threads':>7}  {'cv2.remap':>16}  {'hemicam':>16}  {'ratio':>6}  {'hemicam+mixing':>16}  {'ratio':>6}")
     for threads, cv, off, on in rows:

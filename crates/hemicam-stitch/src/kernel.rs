@@ -1,8 +1,9 @@
 //! The inner loops a CPU can run, shared by the remap, the mixing compensation and the
 //! photometric correction; all give the same bytes.
 
-/// The inner loop that applies smooth blocks: plain Rust, AVX2 gathers, or AVX-512
-/// byte permutes (which also need VBMI). All give the same bytes.
+/// The inner loop that applies the blocked table: plain Rust, AVX2 (byte shuffles of
+/// each pixel's 2 × 2 block, no gathers), or AVX-512 byte permutes (which also need
+/// VBMI). All give the same bytes.
 #[doc(hidden)]
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum Kernel {

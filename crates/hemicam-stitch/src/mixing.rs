@@ -875,6 +875,12 @@ mod tests {
             let mut reference = Scratch::default();
             comp.apply_rgb8_kernel(Kernel::Scalar, &mut scalar, &mut reference);
             assert!(scalar != frame);
+            let skipped: Vec<&str> = Kernel::ALL
+                .into_iter()
+                .filter(|k| !k.is_available())
+                .map(Kernel::name)
+                .collect();
+            println!("window {window}: skipped, not on this CPU: {skipped:?}");
             for kernel in Kernel::available() {
                 let mut out = frame.clone();
                 let mut scratch = Scratch::default();

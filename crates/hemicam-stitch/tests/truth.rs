@@ -253,6 +253,14 @@ fn blocked_table_stays_within_its_bound_of_the_exact_table() {
                 "{proj:?}: the blocked loop differs from its taps"
             );
             // Every inner loop this CPU has (what other CPUs run) gives the same bytes.
+            let skipped: Vec<&str> = Kernel::ALL
+                .into_iter()
+                .filter(|k| !k.is_available())
+                .map(Kernel::name)
+                .collect();
+            if !skipped.is_empty() {
+                println!("skipped, not on this CPU: {}", skipped.join(", "));
+            }
             for kernel in Kernel::available() {
                 let mut other = vec![0u8; fast.len()];
                 table.apply_into_kernel(kernel, &refs, [7, 8, 9], &mut other);

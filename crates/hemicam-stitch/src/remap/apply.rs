@@ -149,6 +149,31 @@ impl RemapTable {
                                     };
                                 }
                             }
+                            #[cfg(target_arch = "x86_64")]
+                            if kernel == Kernel::Avx2 && cols == BLOCK as usize {
+                                let rows = &blocks.packed[first as usize..][..packed as usize];
+                                for group in rows.chunk_by(|a, b| a.camera == b.camera) {
+                                    let cam = group[0].camera as usize;
+                                    for r in group {
+                                        left[r.row as usize] &= !r.pixels;
+                                    }
+                                    let lut = (!identity[cam]).then_some(&luts[cam]);
+                                    // SAFETY: AVX2 is present (`Kernel::available`); the
+                                    // build checked each packed row's window to lie in its
+                                    // camera's image; orows holds the block's eight
+                                    // columns from x0 in each row.
+                                    unsafe {
+                                        simd::packed_rows_avx2(
+                                            frames[cam],
+                                            self.sources[cam].0 as usize * 3,
+                                            group,
+                                            lut,
+                                            &mut orows[x0 * 3..],
+                                            width * 3,
+                                        )
+                                    };
+                                }
+                            }
                             for (j, &left) in left.iter().enumerate().take(rows) {
                                 if left == 0 {
                                     continue;
@@ -167,6 +192,8 @@ impl RemapTable {
                             let src = frames[cam];
                             let stride = self.sources[cam].0 as usize * 3;
                             let lut = &luts[cam];
+                            #[cfg(target_arch = "x86_64")]
+                            let gain = (!identity[cam]).then_some(lut);
                             let mut todo = (1u32 << rows) - 1;
                             #[cfg(target_arch = "x86_64")]
                             if kernel == Kernel::Avx512 && cols == BLOCK as usize {
@@ -194,7 +221,7 @@ impl RemapTable {
                                 if kernel != Kernel::Scalar && cols == BLOCK as usize {
                                     // SAFETY: AVX2 is present; the build checked every
                                     // 2 × 2 block this row reads to lie in the image.
-                                    unsafe { simd::smooth_row8(src, stride, start, step, lut, o) };
+                                    unsafe { simd::smooth_row8(src, stride, start, step, gain, o) };
                                     continue;
                                 }
                                 let (mut px, mut py) = (start[0], start[1]);

@@ -46,16 +46,196 @@ pub(super) fn fixed_tap(px: i32, py: i32) -> ((usize, usize), [u32; 4]) {
     )
 }
 
-/// The interpolated rows of smooth blocks, eight pixels at once with AVX2 gathers:
-/// the same integer arithmetic as [`fixed_tap`], [`blend`] and [`put`], so the same
-/// bytes (the blocked table's test compares the two bit for bit).
+/// The rows of smooth blocks and the packed rows of exact ones, eight pixels at once:
+/// with AVX2 (8-byte loads of each pixel's 2 × 2 block, byte shuffles and `vpmaddwd`,
+/// no gathers) or AVX-512 VBMI (byte permutes of the source rows under a row's span).
+/// The same integer arithmetic as [`fixed_tap`], [`blend`] and [`put`], so the same
+/// bytes (the blocked table's test compares every kernel with the taps bit for bit).
 #[cfg(target_arch = "x86_64")]
 pub(super) mod simd {
     use super::Layout;
     use std::arch::x86_64::*;
 
+    /// Per-lane constants of [`blend8`]. A row's 24 values (channel v % 3 of pixel
+    /// v / 3) are blended in three registers of eight 32-bit lanes, `8r..8r + 8` in
+    /// register r; each 128-bit half holds four values, of at most two pixels, and is
+    /// loaded with those two pixels' eight source bytes from the top and the bottom
+    /// row of their 2 × 2 blocks (the bottom ones from two bytes earlier).
+    struct Avx2Lanes {
+        /// The `vpshufb` that spreads a half's top bytes into (left, right) 16-bit
+        /// pairs, one pair per 32-bit lane, for `vpmaddwd`.
+        top: [[u8; 32]; 3],
+        /// The same for the bottom bytes.
+        bottom: [[u8; 32]; 3],
+        /// The pixel of each value, to spread the pixels' weights with `vpermd`.
+        pixel: [[u32; 8]; 3],
+    }
+
+    static AVX2_LANES: Avx2Lanes = {
+        let mut l = Avx2Lanes {
+            top: [[0; 32]; 3],
+            bottom: [[0; 32]; 3],
+            pixel: [[0; 8]; 3],
+        };
+        let mut r = 0;
+        while r < 3 {
+            let mut half = 0;
+            while half < 2 {
+                let first = (8 * r + 4 * half) / 3;
+                let mut i = 0;
+                while i < 4 {
+                    let v = 8 * r + 4 * half + i;
+                    let (p, c) = (v / 3, v % 3);
+                    // Which of the half's two pixels (8 bytes each), then the channel.
+                    let at = (8 * (p - first) + c) as u8;
+                    let b = 16 * half + 4 * i;
+                    l.top[r][b] = at;
+                    l.top[r][b + 1] = 0x80;
+                    l.top[r][b + 2] = at + 3;
+                    l.top[r][b + 3] = 0x80;
+                    l.bottom[r][b] = at + 2;
+                    l.bottom[r][b + 1] = 0x80;
+                    l.bottom[r][b + 2] = at + 5;
+                    l.bottom[r][b + 3] = 0x80;
+                    l.pixel[r][4 * half + i] = p as u32;
+                    i += 1;
+                }
+                half += 1;
+            }
+            r += 1;
+        }
+        l
+    };
+
+    /// Register `r` of [`blend8`]'s three: its eight values blended, from the pixels at
+    /// byte offsets `o` (two per half).
+    ///
+    /// # Safety
+    /// AVX2; each `o[k] + stride + 6 <= ` the frame's length, the frame at `p`.
+    #[target_feature(enable = "avx2")]
+    #[inline]
+    unsafe fn blend_values(
+        p: *const u8,
+        stride: usize,
+        o: [usize; 4],
+        top: __m256i,
+        bottom: __m256i,
+        lanes: &Avx2Lanes,
+        r: usize,
+    ) -> __m256i {
+        // SAFETY: the caller's contract.
+        unsafe {
+            let t = _mm256_setr_m128i(load_pair(p, o[0], o[1]), load_pair(p, o[2], o[3]));
+            let u = _mm256_setr_m128i(
+                load_pair(p, o[0] + stride - 2, o[1] + stride - 2),
+                load_pair(p, o[2] + stride - 2, o[3] + stride - 2),
+            );
+            let t = _mm256_shuffle_epi8(t, _mm256_loadu_si256(lanes.top[r].as_ptr().cast()));
+            let u = _mm256_shuffle_epi8(u, _mm256_loadu_si256(lanes.bottom[r].as_ptr().cast()));
+            let pixel = _mm256_loadu_si256(lanes.pixel[r].as_ptr().cast());
+            let sum = _mm256_add_epi32(
+                _mm256_madd_epi16(t, _mm256_permutevar8x32_epi32(top, pixel)),
+                _mm256_madd_epi16(u, _mm256_permutevar8x32_epi32(bottom, pixel)),
+            );
+            _mm256_srli_epi32::<8>(_mm256_add_epi32(sum, _mm256_set1_epi32(128)))
+        }
+    }
+
+    /// Eight bytes at `p + a` and eight at `p + b`, as one register.
+    ///
+    /// # Safety
+    /// SSE2; both ranges readable.
+    #[target_feature(enable = "avx2")]
+    #[inline]
+    unsafe fn load_pair(p: *const u8, a: usize, b: usize) -> __m128i {
+        // SAFETY: the caller's contract.
+        unsafe {
+            let lo = _mm_loadl_epi64(p.add(a).cast());
+            _mm_castpd_si128(_mm_loadh_pd(_mm_castsi128_pd(lo), p.add(b).cast()))
+        }
+    }
+
+    /// Eight output pixels blended from their 2 × 2 blocks without gathers: pixel i's
+    /// top-left sample at byte `offs[i]` of `src`, its weights (w00, w01) as the two
+    /// 16-bit halves of lane i of `top` and (w10, w11) of `bottom` — the same integer
+    /// arithmetic as [`super::blend`] (each weighted sum is the same integer, rounded
+    /// the same way). Returns the 24 bytes in the low 24 bytes, for [`store24`] (which
+    /// also applies the camera's gain table).
+    ///
+    /// Each pixel's six top bytes (its sample and the one to the right) and six bottom
+    /// ones are read with two 8-byte loads, the bottom one ending where the block's
+    /// last byte does, so no load passes `offs[i] + stride + 6`.
+    ///
+    /// # Safety
+    /// AVX2; `stride >= 2`; for every i, `offs[i] >= 0` and
+    /// `offs[i] + stride + 6 <= src.len()`.
+    #[target_feature(enable = "avx2")]
+    #[inline]
+    unsafe fn blend8(
+        src: &[u8],
+        stride: usize,
+        offs: &[i32; 8],
+        top: __m256i,
+        bottom: __m256i,
+    ) -> __m256i {
+        debug_assert!(offs
+            .iter()
+            .all(|&o| o >= 0 && o as usize + stride + 6 <= src.len()));
+        let p = src.as_ptr();
+        let o = offs.map(|o| o as usize);
+        let lanes = &AVX2_LANES;
+        // SAFETY: offs[i] + 8 <= offs[i] + stride + 6 and offs[i] + stride − 2 + 8 =
+        // offs[i] + stride + 6 lie in `src` (the caller's contract); the constants
+        // are 32-byte arrays.
+        let values = unsafe {
+            [
+                blend_values(p, stride, [o[0], o[1], o[1], o[2]], top, bottom, lanes, 0),
+                blend_values(p, stride, [o[2], o[3], o[4], o[5]], top, bottom, lanes, 1),
+                blend_values(p, stride, [o[5], o[6], o[6], o[7]], top, bottom, lanes, 2),
+            ]
+        };
+        // To bytes: each half's four values of the three registers, then in order.
+        let words = _mm256_packus_epi32(values[0], values[1]);
+        let last = _mm256_packus_epi32(values[2], values[2]);
+        let bytes = _mm256_packus_epi16(words, last);
+        _mm256_permutevar8x32_epi32(bytes, _mm256_setr_epi32(0, 4, 1, 5, 2, 6, 3, 7))
+    }
+
+    /// The low 24 bytes of `v` through the gain table `lut` where there is one (a
+    /// scalar lookup: AVX2 has no 256-entry byte table, and its gathers are slower
+    /// than these 24 loads on the CPUs measured).
+    ///
+    /// # Safety
+    /// AVX2.
+    #[target_feature(enable = "avx2")]
+    #[inline]
+    unsafe fn gain24(v: __m256i, lut: Option<&[u8; 256]>) -> __m256i {
+        let Some(lut) = lut else { return v };
+        let mut bytes = [0u8; 32];
+        // SAFETY: a 32-byte store into a 32-byte array.
+        unsafe { _mm256_storeu_si256(bytes.as_mut_ptr().cast(), v) };
+        let word =
+            |k: usize| i64::from_le_bytes(std::array::from_fn(|i| lut[bytes[8 * k + i] as usize]));
+        _mm256_setr_epi64x(word(0), word(1), word(2), 0)
+    }
+
+    /// Stores the low 24 bytes of `v` at `out`.
+    ///
+    /// # Safety
+    /// AVX2; `out` holds 24 bytes.
+    #[target_feature(enable = "avx2")]
+    #[inline]
+    unsafe fn store24(out: *mut u8, v: __m256i) {
+        // SAFETY: the caller's contract.
+        unsafe {
+            _mm_storeu_si128(out.cast(), _mm256_castsi256_si128(v));
+            _mm_storel_epi64(out.add(16).cast(), _mm256_extracti128_si256::<1>(v));
+        }
+    }
+
     /// Eight output pixels of a smooth block's row from 16.16 positions `start` +
-    /// k·`step`.
+    /// k·`step`: the positions, weights and offsets as [`super::fixed_tap`] makes
+    /// them, eight at once, then [`blend8`].
     ///
     /// # Safety
     /// AVX2 must be available, `out` hold 24 bytes, and every pixel's 2 × 2 block lie
@@ -66,7 +246,7 @@ pub(super) mod simd {
         stride: usize,
         start: [i32; 2],
         step: [i32; 2],
-        lut: &[u8; 256],
+        lut: Option<&[u8; 256]>,
         out: &mut [u8],
     ) {
         debug_assert!(out.len() == 24);
@@ -92,54 +272,84 @@ pub(super) mod simd {
         );
         let w01 = _mm256_sub_epi32(fx, w11);
         let w10 = _mm256_sub_epi32(fy, w11);
+        let top = _mm256_or_si256(w00, _mm256_slli_epi32::<16>(w01));
+        let bottom = _mm256_or_si256(w10, _mm256_slli_epi32::<16>(w11));
         let sx = _mm256_srai_epi32::<16>(px);
         let sy = _mm256_srai_epi32::<16>(py);
         let b = _mm256_add_epi32(
             _mm256_mullo_epi32(sy, _mm256_set1_epi32(stride as i32)),
             _mm256_mullo_epi32(sx, _mm256_set1_epi32(3)),
         );
-        let base = src.as_ptr() as *const i32;
-        let two = _mm256_set1_epi32(2);
-        let down = _mm256_set1_epi32(stride as i32);
-        // Four bytes at each pixel's offset: the left pixels as they are, the right ones
-        // loaded from one byte earlier and shifted (never past the image's last byte).
-        // SAFETY: the caller guarantees every offset + 5 lies in `src`.
-        let (p00, p01, p10, p11) = unsafe {
-            (
-                _mm256_i32gather_epi32::<1>(base, b),
-                _mm256_srli_epi32::<8>(_mm256_i32gather_epi32::<1>(base, _mm256_add_epi32(b, two))),
-                _mm256_i32gather_epi32::<1>(base, _mm256_add_epi32(b, down)),
-                _mm256_srli_epi32::<8>(_mm256_i32gather_epi32::<1>(
-                    base,
-                    _mm256_add_epi32(_mm256_add_epi32(b, down), two),
-                )),
-            )
-        };
-        let mrb = _mm256_set1_epi32(0x00ff_00ff);
-        let mut rb = _mm256_setzero_si256();
-        let mut g = _mm256_setzero_si256();
-        for (p, w) in [(p00, w00), (p01, w01), (p10, w10), (p11, w11)] {
-            rb = _mm256_add_epi32(rb, _mm256_mullo_epi32(_mm256_and_si256(p, mrb), w));
-            g = _mm256_add_epi32(
-                g,
-                _mm256_mullo_epi32(_mm256_and_si256(_mm256_srli_epi32::<8>(p), m255), w),
+        let mut offs = [0i32; 8];
+        // SAFETY: a 32-byte store into a 32-byte array; the caller's contract covers
+        // blend8's and store24's.
+        unsafe {
+            _mm256_storeu_si256(offs.as_mut_ptr().cast(), b);
+            store24(
+                out.as_mut_ptr(),
+                gain24(blend8(src, stride, &offs, top, bottom), lut),
             );
         }
-        let rb = _mm256_and_si256(
-            _mm256_srli_epi32::<8>(_mm256_add_epi32(rb, _mm256_set1_epi32(0x0080_0080))),
-            mrb,
+    }
+
+    /// Packed rows of exact blocks, all of one camera (see [`super::PackedRow`]), with
+    /// [`blend8`]: each pixel's offset and weights read from the row. Only the row's
+    /// own pixels are written (the others keep their bytes). Row j of the block goes to
+    /// `out[j * row_bytes..]`, three bytes each.
+    ///
+    /// # Safety
+    /// AVX2; every row's window lies in `src` (the build checked them against the
+    /// camera's image size) and `out` holds each row's eight pixels.
+    #[target_feature(enable = "avx2")]
+    pub(in crate::remap) unsafe fn packed_rows_avx2(
+        src: &[u8],
+        stride: usize,
+        rows: &[super::PackedRow],
+        lut: Option<&[u8; 256]>,
+        out: &mut [u8],
+        row_bytes: usize,
+    ) {
+        // Byte k of a row's 24 takes bit k of its store mask.
+        let spread = _mm256_setr_epi8(
+            0, 0, 0, 0, 0, 0, 0, 0, 1, 1, 1, 1, 1, 1, 1, 1, //
+            2, 2, 2, 2, 2, 2, 2, 2, 3, 3, 3, 3, 3, 3, 3, 3,
         );
-        let g = _mm256_srli_epi32::<8>(_mm256_add_epi32(g, _mm256_set1_epi32(0x80)));
-        let (mut rbs, mut gs) = ([0u32; 8], [0u32; 8]);
-        // SAFETY: two 32-byte stores into 32-byte arrays.
-        unsafe {
-            _mm256_storeu_si256(rbs.as_mut_ptr().cast(), rb);
-            _mm256_storeu_si256(gs.as_mut_ptr().cast(), g);
-        }
-        for ((o, &rb), &g) in out.chunks_exact_mut(3).zip(&rbs).zip(&gs) {
-            o[0] = lut[(rb & 0xff) as usize];
-            o[1] = lut[g as usize];
-            o[2] = lut[(rb >> 16) as usize];
+        let bits = _mm256_set1_epi64x(0x8040_2010_0804_0201u64 as i64);
+        for r in rows {
+            let j = r.row as usize;
+            let down = 1u32 << r.layout.shift();
+            let mut offs = [0i32; 8];
+            let (mut top, mut bottom) = ([0u32; 8], [0u32; 8]);
+            for i in 0..8 {
+                let rel = r.rel[i] as u32;
+                offs[i] = (r.base + (rel >> r.layout.shift()) * stride as u32 + (rel & (down - 1)))
+                    as i32;
+                let w = &r.weights[4 * i..4 * i + 4];
+                top[i] = w[0] as u32 | (w[1] as u32) << 16;
+                bottom[i] = w[2] as u32 | (w[3] as u32) << 16;
+            }
+            debug_assert!(j * row_bytes + 24 <= out.len());
+            // SAFETY: 32-byte loads of 32-byte arrays; the window (and so every pixel's
+            // 2 × 2 block, pixels off the row reading the window's first) lies in
+            // `src`; out holds the row's 24 bytes (the caller's contract).
+            unsafe {
+                let v = blend8(
+                    src,
+                    stride,
+                    &offs,
+                    _mm256_loadu_si256(top.as_ptr().cast()),
+                    _mm256_loadu_si256(bottom.as_ptr().cast()),
+                );
+                let v = gain24(v, lut);
+                let o = out.as_mut_ptr().add(j * row_bytes);
+                let old = _mm256_inserti128_si256::<1>(
+                    _mm256_castsi128_si256(_mm_loadu_si128(o.cast())),
+                    _mm_loadl_epi64(o.add(16).cast()),
+                );
+                let mask = _mm256_shuffle_epi8(_mm256_set1_epi32(r.store as i32), spread);
+                let mask = _mm256_cmpeq_epi8(_mm256_and_si256(mask, bits), bits);
+                store24(o, _mm256_blendv_epi8(old, v, mask));
+            }
         }
     }
 
