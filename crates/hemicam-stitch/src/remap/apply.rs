@@ -192,8 +192,6 @@ impl RemapTable {
                             let src = frames[cam];
                             let stride = self.sources[cam].0 as usize * 3;
                             let lut = &luts[cam];
-                            #[cfg(target_arch = "x86_64")]
-                            let gain = (!identity[cam]).then_some(lut);
                             let mut todo = (1u32 << rows) - 1;
                             #[cfg(target_arch = "x86_64")]
                             if kernel == Kernel::Avx512 && cols == BLOCK as usize {
@@ -212,18 +210,32 @@ impl RemapTable {
                                     )
                                 };
                             }
+                            // The AVX2 loop: every row, or those the AVX-512 one left.
+                            #[cfg(target_arch = "x86_64")]
+                            if kernel != Kernel::Scalar && cols == BLOCK as usize && todo != 0 {
+                                let lut = (!identity[cam]).then_some(lut);
+                                // SAFETY: AVX2 is present (`Kernel::available`: both
+                                // SIMD kernels need it); the build checked every 2 × 2
+                                // block the block reads to lie in the image; orows holds
+                                // the block's rows from x0.
+                                unsafe {
+                                    simd::smooth_block_avx2(
+                                        src,
+                                        stride,
+                                        &corners,
+                                        todo,
+                                        lut,
+                                        &mut orows[x0 * 3..],
+                                        width * 3,
+                                    )
+                                };
+                                todo = 0;
+                            }
                             while todo != 0 {
                                 let j = todo.trailing_zeros() as usize;
                                 todo &= todo - 1;
                                 let o = &mut orows[row(j)];
                                 let (start, step) = row_start_step(&corners, j as u32);
-                                #[cfg(target_arch = "x86_64")]
-                                if kernel != Kernel::Scalar && cols == BLOCK as usize {
-                                    // SAFETY: AVX2 is present; the build checked every
-                                    // 2 × 2 block this row reads to lie in the image.
-                                    unsafe { simd::smooth_row8(src, stride, start, step, gain, o) };
-                                    continue;
-                                }
                                 let (mut px, mut py) = (start[0], start[1]);
                                 for out_px in o.chunks_exact_mut(3) {
                                     let ((sx, sy), w) = fixed_tap(px, py);

@@ -201,24 +201,6 @@ pub(super) mod simd {
         _mm256_permutevar8x32_epi32(bytes, _mm256_setr_epi32(0, 4, 1, 5, 2, 6, 3, 7))
     }
 
-    /// The low 24 bytes of `v` through the gain table `lut` where there is one (a
-    /// scalar lookup: AVX2 has no 256-entry byte table, and its gathers are slower
-    /// than these 24 loads on the CPUs measured).
-    ///
-    /// # Safety
-    /// AVX2.
-    #[target_feature(enable = "avx2")]
-    #[inline]
-    unsafe fn gain24(v: __m256i, lut: Option<&[u8; 256]>) -> __m256i {
-        let Some(lut) = lut else { return v };
-        let mut bytes = [0u8; 32];
-        // SAFETY: a 32-byte store into a 32-byte array.
-        unsafe { _mm256_storeu_si256(bytes.as_mut_ptr().cast(), v) };
-        let word =
-            |k: usize| i64::from_le_bytes(std::array::from_fn(|i| lut[bytes[8 * k + i] as usize]));
-        _mm256_setr_epi64x(word(0), word(1), word(2), 0)
-    }
-
     /// Stores the low 24 bytes of `v` at `out`.
     ///
     /// # Safety
@@ -233,23 +215,64 @@ pub(super) mod simd {
         }
     }
 
-    /// Eight output pixels of a smooth block's row from 16.16 positions `start` +
-    /// k·`step`: the positions, weights and offsets as [`super::fixed_tap`] makes
-    /// them, eight at once, then [`blend8`].
+    /// Every byte of `v` through the 256-entry table `lut`, 32 at a time: the table's
+    /// sixteen rows of 16 bytes each looked up by the low nibble (`vpshufb`), then
+    /// chosen by the high nibble's four bits, one `vpblendvb` level per bit (which
+    /// reads a byte's top bit: the bits are shifted there).
     ///
     /// # Safety
-    /// AVX2 must be available, `out` hold 24 bytes, and every pixel's 2 × 2 block lie
-    /// in `src` with `b + stride + 6 <= src.len()` as for [`super::blend`].
+    /// AVX2.
     #[target_feature(enable = "avx2")]
-    pub(in crate::remap) unsafe fn smooth_row8(
-        src: &[u8],
-        stride: usize,
-        start: [i32; 2],
-        step: [i32; 2],
-        lut: Option<&[u8; 256]>,
-        out: &mut [u8],
-    ) {
-        debug_assert!(out.len() == 24);
+    #[inline]
+    unsafe fn lut256(v: __m256i, lut: &[u8; 256]) -> __m256i {
+        let low = _mm256_and_si256(v, _mm256_set1_epi8(0x0f));
+        macro_rules! row {
+            ($h:expr) => {
+                // SAFETY: 16 bytes at 16h, inside the 256-byte table (h < 16).
+                _mm256_shuffle_epi8(
+                    _mm256_broadcastsi128_si256(unsafe {
+                        _mm_loadu_si128(lut.as_ptr().add(16 * $h).cast())
+                    }),
+                    low,
+                )
+            };
+        }
+        let pick = |a, b, bit| _mm256_blendv_epi8(a, b, bit);
+        let (b4, b5, b6) = (
+            _mm256_slli_epi16::<3>(v),
+            _mm256_slli_epi16::<2>(v),
+            _mm256_slli_epi16::<1>(v),
+        );
+        let q0 = pick(pick(row!(0), row!(1), b4), pick(row!(2), row!(3), b4), b5);
+        let q1 = pick(pick(row!(4), row!(5), b4), pick(row!(6), row!(7), b4), b5);
+        let q2 = pick(pick(row!(8), row!(9), b4), pick(row!(10), row!(11), b4), b5);
+        let q3 = pick(
+            pick(row!(12), row!(13), b4),
+            pick(row!(14), row!(15), b4),
+            b5,
+        );
+        pick(pick(q0, q1, b6), pick(q2, q3, b6), v)
+    }
+
+    /// `v` through the gain table where there is one.
+    ///
+    /// # Safety
+    /// AVX2.
+    #[target_feature(enable = "avx2")]
+    #[inline]
+    unsafe fn gain8(v: __m256i, lut: Option<&[u8; 256]>) -> __m256i {
+        match lut {
+            // SAFETY: the caller's contract.
+            Some(l) => unsafe { lut256(v, l) },
+            None => v,
+        }
+    }
+
+    /// The offsets and weights [`blend8`] takes for the eight pixels at 16.16
+    /// positions `start` + k·`step`, as [`super::fixed_tap`] makes them.
+    #[target_feature(enable = "avx2")]
+    #[inline]
+    fn taps8(start: [i32; 2], step: [i32; 2], stride: usize) -> (__m256i, __m256i, __m256i) {
         let k = _mm256_setr_epi32(0, 1, 2, 3, 4, 5, 6, 7);
         let px = _mm256_add_epi32(
             _mm256_set1_epi32(start[0]),
@@ -276,19 +299,56 @@ pub(super) mod simd {
         let bottom = _mm256_or_si256(w10, _mm256_slli_epi32::<16>(w11));
         let sx = _mm256_srai_epi32::<16>(px);
         let sy = _mm256_srai_epi32::<16>(py);
-        let b = _mm256_add_epi32(
+        let offs = _mm256_add_epi32(
             _mm256_mullo_epi32(sy, _mm256_set1_epi32(stride as i32)),
             _mm256_mullo_epi32(sx, _mm256_set1_epi32(3)),
         );
-        let mut offs = [0i32; 8];
-        // SAFETY: a 32-byte store into a 32-byte array; the caller's contract covers
-        // blend8's and store24's.
-        unsafe {
-            _mm256_storeu_si256(offs.as_mut_ptr().cast(), b);
-            store24(
-                out.as_mut_ptr(),
-                gain24(blend8(src, stride, &offs, top, bottom), lut),
-            );
+        (offs, top, bottom)
+    }
+
+    /// The rows `todo` (bit j: row j) of a smooth block (row j's source positions from
+    /// [`super::row_start_step`]), eight pixels each through [`blend8`]. Every row's
+    /// offsets and weights are worked out first, so that each row's loads wait on
+    /// nothing but its own: a row's blend is a long chain of latencies (loads,
+    /// shuffles, multiplies, the gain table), and the core then overlaps the rows'
+    /// chains instead of running them one after another. Row j goes to
+    /// `out[j * row_bytes..][..24]`.
+    ///
+    /// # Safety
+    /// AVX2; every pixel's 2 × 2 block lies in `src` with `b + stride + 6 <=
+    /// src.len()` as for [`super::blend`] (the build checked it); `todo < 256`, and
+    /// `out` holds the 24 bytes of each row in `todo`.
+    #[target_feature(enable = "avx2")]
+    pub(in crate::remap) unsafe fn smooth_block_avx2(
+        src: &[u8],
+        stride: usize,
+        corners: &[[i32; 2]; 4],
+        todo: u32,
+        lut: Option<&[u8; 256]>,
+        out: &mut [u8],
+        row_bytes: usize,
+    ) {
+        debug_assert!(
+            todo < 256 && out.len() >= (31 - todo.leading_zeros() as usize) * row_bytes + 24
+        );
+        let mut offs = [[0i32; 8]; 8];
+        let mut top = [_mm256_setzero_si256(); 8];
+        let mut bottom = [_mm256_setzero_si256(); 8];
+        let rows = || (0..8).filter(move |j| todo & (1 << j) != 0);
+        for j in rows() {
+            let (start, step) = super::row_start_step(corners, j as u32);
+            let (o, t, b) = taps8(start, step, stride);
+            // SAFETY: a 32-byte store into a 32-byte array.
+            unsafe { _mm256_storeu_si256(offs[j].as_mut_ptr().cast(), o) };
+            (top[j], bottom[j]) = (t, b);
+        }
+        let out = out.as_mut_ptr();
+        for j in rows() {
+            // SAFETY: the caller's contract (blend8's, and out holds row j).
+            unsafe {
+                let v = blend8(src, stride, &offs[j], top[j], bottom[j]);
+                store24(out.add(j * row_bytes), gain8(v, lut));
+            }
         }
     }
 
@@ -340,7 +400,7 @@ pub(super) mod simd {
                     _mm256_loadu_si256(top.as_ptr().cast()),
                     _mm256_loadu_si256(bottom.as_ptr().cast()),
                 );
-                let v = gain24(v, lut);
+                let v = gain8(v, lut);
                 let o = out.as_mut_ptr().add(j * row_bytes);
                 let old = _mm256_inserti128_si256::<1>(
                     _mm256_castsi128_si256(_mm_loadu_si128(o.cast())),
