@@ -724,6 +724,9 @@ mod simd {
         }
     }
 
+    /// Runs ahead whose frame bytes [`compensate_avx2`] asks the cache for.
+    const PREFETCH_RUNS: usize = 24;
+
     /// [`compensate`] for AVX2 CPUs: the table looked up one value at a time, the sums
     /// and windows in vectors; the scalar loop's operations in its order.
     ///
@@ -738,9 +741,22 @@ mod simd {
         let [sums, alpha_sums, lin, alin] = sums.pointers();
         let lanes = _mm256_setr_epi32(0, 1, 2, 3, 4, 5, 6, 7);
         for (runs, windows_above) in c.rows() {
-            for run in &c.runs[runs] {
+            let first = runs.start;
+            for (g, run) in c.runs[runs].iter().enumerate() {
                 let len = run.len as usize;
                 let dst = run.dst as usize;
+                // The frame's bytes are fresh from the decoder, in no cache of this core:
+                // the bytes of a run some rows ahead are asked for now, so that its loads
+                // do not wait for memory one short run at a time.
+                if let Some(ahead) = c.runs.get(first + g + PREFETCH_RUNS) {
+                    let (a, b) = (ahead.src as usize, (ahead.src + ahead.len) as usize);
+                    // SAFETY: a prefetch is only a hint; both ends lie inside the frame
+                    // (the compensator's build).
+                    unsafe {
+                        _mm_prefetch::<_MM_HINT_T0>(src.add(a).cast());
+                        _mm_prefetch::<_MM_HINT_T0>(src.add(b - 1).cast());
+                    }
+                }
                 // SAFETY: a run's bytes lie inside the frame and its α values inside
                 // `run_alpha` (the compensator's build); the run buffers hold at least
                 // `len` values ([`Sums::size_for`]).

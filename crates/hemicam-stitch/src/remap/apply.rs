@@ -106,6 +106,17 @@ impl RemapTable {
                 let row_blocks = &blocks.blocks
                     [band * blocks.across as usize..(band + 1) * blocks.across as usize];
                 for (bx, block) in row_blocks.iter().enumerate() {
+                    // The frames are fresh from the decoder, in no cache of this core:
+                    // the AVX2 loop asks for a smooth block's source rows a few blocks
+                    // ahead (the AVX-512 one, whose loads are whole rows, does not).
+                    #[cfg(target_arch = "x86_64")]
+                    if kernel == Kernel::Avx2 {
+                        if let Some(&Block::Smooth { camera, corners }) = row_blocks.get(bx + AHEAD)
+                        {
+                            let cam = camera as usize;
+                            prefetch_block(frames[cam], self.sources[cam].0 as usize * 3, &corners);
+                        }
+                    }
                     let x0 = bx * BLOCK as usize;
                     let cols = (width - x0).min(BLOCK as usize);
                     let row = |j: usize| (j * width + x0) * 3..(j * width + x0 + cols) * 3;
@@ -379,5 +390,33 @@ impl RemapTable {
             }
         }
         taps
+    }
+}
+
+/// Blocks ahead whose source rows the AVX2 loop asks the cache for.
+#[cfg(target_arch = "x86_64")]
+const AHEAD: usize = 2;
+
+/// Asks the cache for the source rows a smooth block reads (a hint: nothing is read).
+#[cfg(target_arch = "x86_64")]
+#[inline(always)]
+fn prefetch_block(src: &[u8], stride: usize, corners: &[[i32; 2]; 4]) {
+    use std::arch::x86_64::{_mm_prefetch, _MM_HINT_T0};
+    let (xs, ys) = (corners.map(|c| c[0] >> FRAC), corners.map(|c| c[1] >> FRAC));
+    let span = |v: [i32; 4]| {
+        let (lo, hi) = v
+            .iter()
+            .fold((i32::MAX, i32::MIN), |(l, h), &x| (l.min(x), h.max(x)));
+        (lo.max(0) as usize, hi.max(0) as usize)
+    };
+    let ((x0, x1), (y0, y1)) = (span(xs), span(ys));
+    for y in y0..=y1 + 1 {
+        let row = y * stride;
+        let (mut b, end) = (row + 3 * x0, (row + 3 * x1 + 6).min(src.len()));
+        while b < end {
+            // SAFETY: a prefetch is a hint; the address lies inside `src`.
+            unsafe { _mm_prefetch::<_MM_HINT_T0>(src.as_ptr().add(b).cast()) };
+            b += 64;
+        }
     }
 }
