@@ -187,6 +187,8 @@ impl Hub {
             "stream_clients": self.streams.load(Ordering::SeqCst),
             "dropped_clients": self.dropped.load(Ordering::SeqCst),
             "frames_sent": self.frames_sent.load(Ordering::SeqCst),
+            // The remap's inner loop, chosen for this CPU at run time.
+            "kernel": hemicam_stitch::Kernel::best().name(),
         })
     }
 

@@ -263,6 +263,14 @@ fn the_server_answers_its_endpoints_head_and_errors() {
         assert_eq!(status, 400);
         let stats = hub.stats();
         assert!(stats["frames"].as_u64().unwrap() > 3, "{stats}");
+        // The kernel chosen at run time, one this CPU has.
+        let kernel = stats["kernel"].as_str().expect("kernel");
+        assert!(
+            hemicam_stitch::Kernel::available()
+                .iter()
+                .any(|k| k.name() == kernel),
+            "{stats}"
+        );
         cancel.cancel();
         let report = pipe.join().unwrap().unwrap();
         assert!(report.interrupted);

@@ -89,10 +89,11 @@ pub fn run(a: ServeArgs) -> Result<()> {
         eprintln!("hemicam: note: listening on {bound}, reachable from other machines");
     }
     eprintln!(
-        "serving {} at http://{bound}/ — panorama {}×{} stitched, streamed {}×{} (Ctrl-C stops)",
+        "serving {} at http://{bound}/ — panorama {}×{} stitched ({} kernel), streamed {}×{} (Ctrl-C stops)",
         source.describe(),
         pano.0,
         pano.1,
+        hemicam_stitch::Kernel::best().name(),
         stream.0,
         stream.1
     );
