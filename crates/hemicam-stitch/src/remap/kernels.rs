@@ -227,15 +227,11 @@ pub(super) mod simd {
     unsafe fn lut256(v: __m256i, lut: &[u8; 256]) -> __m256i {
         let low = _mm256_and_si256(v, _mm256_set1_epi8(0x0f));
         macro_rules! row {
-            ($h:expr) => {
+            ($h:expr) => {{
                 // SAFETY: 16 bytes at 16h, inside the 256-byte table (h < 16).
-                _mm256_shuffle_epi8(
-                    _mm256_broadcastsi128_si256(unsafe {
-                        _mm_loadu_si128(lut.as_ptr().add(16 * $h).cast())
-                    }),
-                    low,
-                )
-            };
+                let r = unsafe { _mm_loadu_si128(lut.as_ptr().add(16 * $h).cast()) };
+                _mm256_shuffle_epi8(_mm256_broadcastsi128_si256(r), low)
+            }};
         }
         let pick = |a, b, bit| _mm256_blendv_epi8(a, b, bit);
         let (b4, b5, b6) = (
