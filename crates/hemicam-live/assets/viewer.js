@@ -251,7 +251,8 @@ function draw() {
     gl.vertexAttribPointer(loc, 2, gl.FLOAT, false, 0, 0);
     gl.drawArrays(gl.TRIANGLES, 0, 3);
   }
-  state.framesDrawn++;
+  // Draws that showed a panorama (none is drawn before the first frame's texture).
+  if (state.framesReceived > 0) state.framesDrawn++;
   const now = performance.now();
   drawFps = 0.9 * drawFps + 0.1 * (1000 / Math.max(1, now - lastDraw));
   lastDraw = now;
