@@ -135,8 +135,14 @@ impl RemapTable {
                         } => {
                             // The pixels of each row left to the scalar loop.
                             let mut left = [((1u32 << cols) - 1) as u8; BLOCK as usize];
+                            // The packed rows, one kernel call per camera: AVX-512
+                            // stores them masked; AVX2 writes a row's 24 bytes (its own
+                            // pixels' new, the others' as they were), so it needs the
+                            // block's eight columns.
                             #[cfg(target_arch = "x86_64")]
-                            if kernel == Kernel::Avx512 {
+                            if kernel == Kernel::Avx512
+                                || (kernel == Kernel::Avx2 && cols == BLOCK as usize)
+                            {
                                 let rows = &blocks.packed[first as usize..][..packed as usize];
                                 for group in rows.chunk_by(|a, b| a.camera == b.camera) {
                                     let cam = group[0].camera as usize;
@@ -144,44 +150,33 @@ impl RemapTable {
                                         left[r.row as usize] &= !r.pixels;
                                     }
                                     let lut = (!identity[cam]).then_some(&luts[cam]);
-                                    // SAFETY: AVX-512 VBMI is present (`Kernel::available`);
+                                    let (src, stride) =
+                                        (frames[cam], self.sources[cam].0 as usize * 3);
+                                    let out = &mut orows[x0 * 3..];
+                                    // SAFETY: the kernel is available (`Kernel::available`);
                                     // the build checked each packed row's window to lie in
-                                    // its camera's image; orows holds the block's rows
-                                    // from x0.
+                                    // its camera's image; orows holds the block's rows from
+                                    // x0 (all eight columns of each for AVX2).
                                     unsafe {
-                                        simd::packed_rows_vbmi(
-                                            frames[cam],
-                                            self.sources[cam].0 as usize * 3,
-                                            group,
-                                            lut,
-                                            &mut orows[x0 * 3..],
-                                            width * 3,
-                                        )
-                                    };
-                                }
-                            }
-                            #[cfg(target_arch = "x86_64")]
-                            if kernel == Kernel::Avx2 && cols == BLOCK as usize {
-                                let rows = &blocks.packed[first as usize..][..packed as usize];
-                                for group in rows.chunk_by(|a, b| a.camera == b.camera) {
-                                    let cam = group[0].camera as usize;
-                                    for r in group {
-                                        left[r.row as usize] &= !r.pixels;
-                                    }
-                                    let lut = (!identity[cam]).then_some(&luts[cam]);
-                                    // SAFETY: AVX2 is present (`Kernel::available`); the
-                                    // build checked each packed row's window to lie in its
-                                    // camera's image; orows holds the block's eight
-                                    // columns from x0 in each row.
-                                    unsafe {
-                                        simd::packed_rows_avx2(
-                                            frames[cam],
-                                            self.sources[cam].0 as usize * 3,
-                                            group,
-                                            lut,
-                                            &mut orows[x0 * 3..],
-                                            width * 3,
-                                        )
+                                        if kernel == Kernel::Avx512 {
+                                            simd::packed_rows_vbmi(
+                                                src,
+                                                stride,
+                                                group,
+                                                lut,
+                                                out,
+                                                width * 3,
+                                            )
+                                        } else {
+                                            simd::packed_rows_avx2(
+                                                src,
+                                                stride,
+                                                group,
+                                                lut,
+                                                out,
+                                                width * 3,
+                                            )
+                                        }
                                     };
                                 }
                             }
