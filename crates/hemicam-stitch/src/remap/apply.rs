@@ -158,25 +158,12 @@ impl RemapTable {
                                     // its camera's image; orows holds the block's rows from
                                     // x0 (all eight columns of each for AVX2).
                                     unsafe {
-                                        if kernel == Kernel::Avx512 {
-                                            simd::packed_rows_vbmi(
-                                                src,
-                                                stride,
-                                                group,
-                                                lut,
-                                                out,
-                                                width * 3,
-                                            )
+                                        let rows_kernel = if kernel == Kernel::Avx512 {
+                                            simd::packed_rows_vbmi
                                         } else {
-                                            simd::packed_rows_avx2(
-                                                src,
-                                                stride,
-                                                group,
-                                                lut,
-                                                out,
-                                                width * 3,
-                                            )
-                                        }
+                                            simd::packed_rows_avx2
+                                        };
+                                        rows_kernel(src, stride, group, lut, out, width * 3)
                                     };
                                 }
                             }
