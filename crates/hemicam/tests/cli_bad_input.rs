@@ -485,22 +485,7 @@ fn setup(d: &Path) {
     )
     .unwrap();
     // An earlier run's output, which a refused run must leave as it is.
-    common::ok(&hemicam(
-        &[
-            "simulate",
-            "--rig",
-            "rig.toml",
-            "--samples",
-            "1",
-            "--pinhole",
-            "--no-truth",
-            "--cameras",
-            "0",
-            "--out",
-            "old",
-        ],
-        d,
-    ));
+    common::quick_renders(d, "old", &["--cameras", "0"]);
     std::fs::create_dir(d.join("photos")).unwrap();
     std::fs::write(d.join("photos/holiday.jpg"), b"not hemicam's").unwrap();
     std::fs::write(d.join("a-file"), b"x").unwrap();

@@ -122,22 +122,8 @@ fn killed_runs_leave_the_old_output_or_the_new_one_never_a_mix() {
     let mut rng = Lcg(2026);
 
     // simulate over an earlier run's folder: old = one camera, new = all seven with truth.
-    let old_sim = |out: &'static str| {
-        [
-            "simulate",
-            "--rig",
-            "rig.toml",
-            "--samples",
-            "1",
-            "--pinhole",
-            "--no-truth",
-            "--cameras",
-            "0",
-            "--out",
-            out,
-        ]
-    };
-    ok(&hemicam(&old_sim("ref-old"), d));
+    let old_sim = |out: &str| common::quick_renders(d, out, &["--cameras", "0"]);
+    old_sim("ref-old");
     let sim = |out: &'static str| {
         [
             "simulate",
@@ -157,7 +143,7 @@ fn killed_runs_leave_the_old_output_or_the_new_one_never_a_mix() {
     let restore_sim = || {
         if snapshot(&d.join("s")) != old {
             let _ = std::fs::remove_dir_all(d.join("s"));
-            ok(&hemicam(&old_sim("s"), d));
+            old_sim("s");
         }
     };
     let hit = kill_many(

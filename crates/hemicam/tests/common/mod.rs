@@ -20,6 +20,12 @@ pub fn hemicam(args: &[&str], dir: &Path) -> Output {
 /// options (`--frames 4` for a sequence).
 pub fn rig_and_renders(dir: &Path, out: &str, extra: &[&str]) {
     ok(&hemicam(&["rig", "--out", "rig.toml"], dir));
+    quick_renders(dir, out, extra);
+}
+
+/// Quick pinhole renders of the lobby (one sample, no truth) through `dir/rig.toml`
+/// into `dir/out`; `extra` adds `simulate` options.
+pub fn quick_renders(dir: &Path, out: &str, extra: &[&str]) {
     let mut args = vec![
         "simulate",
         "--rig",
