@@ -161,10 +161,30 @@ pub mod equirect {
     /// in the `u, v` passed here divided by the width and height).
     #[inline]
     pub fn dir_from_uv(u: f64, v: f64) -> Vector3<f64> {
-        // u, v in 0…1 over the whole image.
+        dir_from_trig(azimuth_trig(u), elevation_trig(v))
+    }
+
+    /// (cos, sin) of the azimuth of column position `u` (0…1 over the width): the
+    /// part of [`dir_from_uv`] that depends on `u` only, for callers that sweep a
+    /// grid and keep it per column.
+    #[inline]
+    pub fn azimuth_trig(u: f64) -> (f64, f64) {
         let az = PI - TAU * u;
+        (az.cos(), az.sin())
+    }
+
+    /// (cos, sin) of the elevation of row position `v` (0…1 over the height).
+    #[inline]
+    pub fn elevation_trig(v: f64) -> (f64, f64) {
         let el = 0.5 * PI - PI * v;
-        Vector3::new(el.cos() * az.cos(), el.cos() * az.sin(), el.sin())
+        (el.cos(), el.sin())
+    }
+
+    /// The direction of [`azimuth_trig`] and [`elevation_trig`]: the same bits as
+    /// [`dir_from_uv`] of their `u` and `v`.
+    #[inline]
+    pub fn dir_from_trig(az: (f64, f64), el: (f64, f64)) -> Vector3<f64> {
+        Vector3::new(el.0 * az.0, el.0 * az.1, el.1)
     }
 
     /// The inverse of [`dir_from_uv`]: (u, v) in 0…1 of a direction.

@@ -554,17 +554,30 @@ pub fn truth_panorama_rows(
     let n = samples_per_axis.max(1);
     let o = Point3::origin();
     let scene = scene.prepare();
+    // The azimuths' sines and cosines, per column and sample: the same for every row.
+    let columns: Vec<(f64, f64)> = (0..width as usize)
+        .flat_map(|x| {
+            (0..n).map(move |i| {
+                equirect::azimuth_trig((x as f64 + (i as f64 + 0.5) / n as f64) / width as f64)
+            })
+        })
+        .collect();
     let mut data = vec![[0.0f32; 3]; (width * rows) as usize];
     data.par_chunks_mut(width as usize)
         .enumerate()
         .for_each(|(y, row)| {
+            let elevations: Vec<(f64, f64)> = (0..n)
+                .map(|j| {
+                    equirect::elevation_trig(
+                        (y as f64 + (j as f64 + 0.5) / n as f64) / height as f64,
+                    )
+                })
+                .collect();
             for (x, px) in row.iter_mut().enumerate() {
                 let mut sum = [0.0f64; 3];
-                for j in 0..n {
-                    for i in 0..n {
-                        let u = (x as f64 + (i as f64 + 0.5) / n as f64) / width as f64;
-                        let v = (y as f64 + (j as f64 + 0.5) / n as f64) / height as f64;
-                        let d = equirect::dir_from_uv(u, v);
+                for &el in &elevations {
+                    for &az in &columns[x * n as usize..(x + 1) * n as usize] {
+                        let d = equirect::dir_from_trig(az, el);
                         let c = scene.radiance(&o, &d);
                         for k in 0..3 {
                             sum[k] += c[k] as f64;

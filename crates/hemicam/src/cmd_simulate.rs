@@ -6,6 +6,7 @@ use std::time::Instant;
 
 use anyhow::{bail, Result};
 use clap::Args;
+use hemicam_core::image::{Image, Rgb};
 use hemicam_core::photometric::Response;
 use hemicam_core::rig_file;
 use hemicam_core::Rig;
@@ -13,8 +14,9 @@ use hemicam_sim::board::{Board, BoardScene};
 use hemicam_sim::perturb::{perturb, Perturbation};
 use hemicam_sim::photometric::{jitter, AutoExposure, Jitter};
 use hemicam_sim::render::{
-    encode_camera, render_bare, render_camera_with_progress, truth_panorama,
+    encode_camera, render_bare, render_camera_with_progress, truth_panorama, CameraImage,
 };
+use rayon::prelude::*;
 
 use hemicam_sim::{Noise, RenderSettings, World};
 use serde_json::json;
@@ -307,14 +309,27 @@ fn render_world(
             seed: settings.seed.wrapping_add(frame as u64 * 0x1000_0000),
             ..settings.clone()
         };
+        // Render every camera (each in parallel over its rows), then encode and write
+        // the frame's files in parallel: the encoders are single-threaded.
+        let images: Vec<_> = cameras
+            .iter()
+            .map(|&k| {
+                render_camera_with_progress(rig, k, &world_t, &frame_settings, &|n| {
+                    progress.inc(n as u64)
+                })
+            })
+            .collect();
         for &k in cameras {
+            let k = &rig.cameras[k].intrinsics;
+            rays += k.width as u64 * k.height as u64 * settings.samples as u64;
+        }
+        let truth = match (&world_t, a.no_truth) {
+            (World::Scene(s), false) => Some(truth_panorama(s, a.truth_width, 2)),
+            _ => None,
+        };
+        let write_camera = |(&k, img): (&usize, &CameraImage)| -> Result<_> {
             let cam = &rig.cameras[k];
-            let img = render_camera_with_progress(rig, k, &world_t, &frame_settings, &|n| {
-                progress.inc(n as u64)
-            });
-            rays += cam.intrinsics.width as u64
-                * cam.intrinsics.height as u64
-                * settings.samples as u64;
+            let mut written = Vec::new();
             let stem = if sequence {
                 format!("{}/{frame:06}", cam.name)
             } else {
@@ -323,39 +338,54 @@ fn render_world(
             let png = format!("{stem}.png");
             let recorded = encode_camera(cam, &img.image);
             hemicam_io::images::write_png_rgb8(&out.path(&png)?, &recorded)?;
-            files.push(png);
+            written.push(png);
             if a.exr {
                 let exr = format!("{stem}.exr");
                 hemicam_io::images::write_exr(&out.path(&exr)?, &img.image)?;
-                files.push(exr);
+                written.push(exr);
             }
-            if frame == 0 {
-                let alpha = format!("alpha/{}.exr", cam.name);
-                hemicam_io::images::write_exr_gray(&out.path(&alpha)?, &img.alpha)?;
-                files.push(alpha);
-                // A preview to look at: α = 1 white, 0 black (linear, not sRGB).
-                let preview = format!("alpha/{}.png", cam.name);
-                let grey = img.alpha.map(|a| {
-                    let v = (a.clamp(0.0, 1.0) * 255.0 + 0.5) as u8;
-                    [v; 3]
-                });
-                hemicam_io::images::write_png_rgb8(&out.path(&preview)?, &grey)?;
-                files.push(preview);
-                // The sheet shows what the cameras recorded (their responses included).
-                let lin = hemicam_core::image::linear_from_srgb8_table();
-                first_frame.push(recorded.map(|c| c.map(|v| lin[v as usize])));
+            if frame != 0 {
+                return Ok((written, None));
             }
-        }
-        if let (World::Scene(s), false) = (&world_t, a.no_truth) {
-            let truth = truth_panorama(s, a.truth_width, 2);
+            let alpha = format!("alpha/{}.exr", cam.name);
+            hemicam_io::images::write_exr_gray(&out.path(&alpha)?, &img.alpha)?;
+            written.push(alpha);
+            // A preview to look at: α = 1 white, 0 black (linear, not sRGB).
+            let preview = format!("alpha/{}.png", cam.name);
+            let grey = img.alpha.map(|a| {
+                let v = (a.clamp(0.0, 1.0) * 255.0 + 0.5) as u8;
+                [v; 3]
+            });
+            hemicam_io::images::write_png_rgb8(&out.path(&preview)?, &grey)?;
+            written.push(preview);
+            // The sheet shows what the cameras recorded (their responses included).
+            let lin = hemicam_core::image::linear_from_srgb8_table();
+            Ok((written, Some(recorded.map(|c| c.map(|v| lin[v as usize])))))
+        };
+        let write_truth = |truth: &Image<Rgb>| -> Result<String> {
             let name = if sequence {
                 format!("truth/{frame:06}.exr")
             } else {
                 "truth.exr".to_string()
             };
-            hemicam_io::images::write_exr(&out.path(&name)?, &truth)?;
-            files.push(name);
+            hemicam_io::images::write_exr(&out.path(&name)?, truth)?;
+            Ok(name)
+        };
+        let (written, truth_name) = rayon::join(
+            || {
+                cameras
+                    .par_iter()
+                    .zip(&images)
+                    .map(write_camera)
+                    .collect::<Result<Vec<_>>>()
+            },
+            || truth.as_ref().map(write_truth).transpose(),
+        );
+        for (names, sheet) in written? {
+            files.extend(names);
+            first_frame.extend(sheet);
         }
+        files.extend(truth_name?);
     }
     progress.finish();
     if !exposures.is_empty() {
