@@ -229,6 +229,15 @@ impl RemapTable {
                                 todo &= todo - 1;
                                 let o = &mut orows[row(j)];
                                 let (start, step) = row_start_step(&corners, j as u32);
+                                if cols == BLOCK as usize {
+                                    let lut = (!identity[cam]).then_some(lut);
+                                    // SAFETY: the build checked every 2 × 2 block of a
+                                    // smooth block to lie in the image; stride ≥ 3.
+                                    unsafe {
+                                        smooth_row_portable(src, stride, start, step, lut, o)
+                                    };
+                                    continue;
+                                }
                                 let (mut px, mut py) = (start[0], start[1]);
                                 for out_px in o.chunks_exact_mut(3) {
                                     let ((sx, sy), w) = fixed_tap(px, py);

@@ -935,3 +935,93 @@ pub(super) fn put(o: &mut [u8], lut: &[u8; 256], v: [u8; 3]) {
     o[1] = lut[v[1] as usize];
     o[2] = lut[v[2] as usize];
 }
+
+/// Eight pixels of a smooth block's row, written for the compiler's vectoriser: the
+/// portable kernel (SSE2 on any x86-64, NEON on ARM), with no `std::arch`.
+///
+/// Each pixel's 2 × 2 block is read as two 8-byte words (the top row's six bytes from
+/// the block's corner, the bottom row's from two bytes earlier so that the word ends
+/// at the block's last byte, as [`blend`]'s reads do), spread into 16-bit planes of
+/// eight lanes, one plane per channel and corner, and blended lane by lane. Every
+/// weighted sum stays under 2¹⁶ (the weights sum to [`WEIGHT_ONE`]), so the planes are
+/// `u16` and one SSE2 or NEON register holds a whole plane. The arithmetic is
+/// [`fixed_tap`] and [`blend`]'s, so the bytes are theirs.
+///
+/// # Safety
+/// Every pixel's 2 × 2 block along the row (`start + i·step`, i < 8, 16.16 fixed
+/// point) lies in the image: `b + stride + 6 <= src.len()` at each block's byte offset
+/// `b`, as the table's build checks for a smooth block's every pixel; and `stride ≥ 2`.
+#[inline(always)]
+pub(super) unsafe fn smooth_row_portable(
+    src: &[u8],
+    stride: usize,
+    start: [i32; 2],
+    step: [i32; 2],
+    lut: Option<&[u8; 256]>,
+    out: &mut [u8],
+) {
+    const N: usize = BLOCK as usize;
+    let (mut top, mut bottom) = ([0u64; N], [0u64; N]);
+    let (mut fx, mut fy) = ([0u16; N], [0u16; N]);
+    for i in 0..N {
+        let (px, py) = (start[0] + step[0] * i as i32, start[1] + step[1] * i as i32);
+        fx[i] = ((px >> (FRAC - 8)) & 255) as u16;
+        fy[i] = ((py >> (FRAC - 8)) & 255) as u16;
+        let b = (py >> FRAC) as usize * stride + (px >> FRAC) as usize * 3;
+        debug_assert!(b + stride + 6 <= src.len());
+        // SAFETY: b + 8 ≤ b + stride + 6 (stride ≥ 2) and b + stride + 6 ≤ src.len()
+        // (the caller's contract), so both 8-byte reads lie in `src`.
+        unsafe {
+            let p = src.as_ptr().add(b);
+            top[i] = u64::from_le_bytes(p.cast::<[u8; 8]>().read_unaligned());
+            bottom[i] =
+                u64::from_le_bytes(p.add(stride - 2).cast::<[u8; 8]>().read_unaligned()) >> 16;
+        }
+    }
+    // The weights of `fixed_tap`, in 16 bits (fx·fy + 128 < 2¹⁶).
+    let mut w = [[0u16; N]; 4];
+    for i in 0..N {
+        let w11 = (fx[i] * fy[i] + 128) >> 8;
+        w[0][i] = 256 + w11 - fx[i] - fy[i];
+        w[1][i] = fx[i] - w11;
+        w[2][i] = fy[i] - w11;
+        w[3][i] = w11;
+    }
+    // Channel c of the four corners: top left and right, bottom left and right.
+    let mut v = [[0u8; N]; 3];
+    for (c, v) in v.iter_mut().enumerate() {
+        let plane = |words: &[u64; N], shift: usize| -> [u16; N] {
+            std::array::from_fn(|i| ((words[i] >> shift) & 255) as u16)
+        };
+        let corners = [
+            plane(&top, 8 * c),
+            plane(&top, 8 * (c + 3)),
+            plane(&bottom, 8 * c),
+            plane(&bottom, 8 * (c + 3)),
+        ];
+        for i in 0..N {
+            let sum = corners[0][i] * w[0][i]
+                + corners[1][i] * w[1][i]
+                + corners[2][i] * w[2][i]
+                + corners[3][i] * w[3][i];
+            v[i] = ((sum + 128) >> 8) as u8;
+        }
+    }
+    let out = &mut out[..3 * N];
+    match lut {
+        Some(lut) => {
+            for i in 0..N {
+                for c in 0..3 {
+                    out[3 * i + c] = lut[v[c][i] as usize];
+                }
+            }
+        }
+        None => {
+            for i in 0..N {
+                for c in 0..3 {
+                    out[3 * i + c] = v[c][i];
+                }
+            }
+        }
+    }
+}
