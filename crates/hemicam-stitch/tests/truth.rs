@@ -1,5 +1,7 @@
 //! Stitched panoramas against the simulator's ground truth.
 
+mod common;
+
 use std::path::PathBuf;
 
 use hemicam_core::image::{Image, Rgb};
@@ -163,22 +165,9 @@ fn fast_apply_matches_the_scalar_oracle() {
 #[test]
 fn blocked_table_stays_within_its_bound_of_the_exact_table() {
     use hemicam_stitch::remap::{MAX_INTERPOLATION_ERROR, NO_CAMERA};
-    use hemicam_stitch::Kernel;
     use hemicam_stitch::ViewAngles;
     let ideal = RigSpec::prototype().build().unwrap();
-    let mut distorted = perturb(
-        &ideal,
-        &Perturbation {
-            rot_deg: 0.5,
-            mm: 0.1,
-            seed: 9,
-        },
-    );
-    for cam in &mut distorted.cameras {
-        cam.intrinsics.dist.k1 = -0.12;
-        cam.intrinsics.dist.k2 = 0.03;
-        cam.intrinsics.dist.p1 = 0.001;
-    }
+    let distorted = common::misplaced_and_distorted(&ideal);
     let view = ViewAngles {
         yaw: 0.3,
         pitch: 0.5,
@@ -205,21 +194,9 @@ fn blocked_table_stays_within_its_bound_of_the_exact_table() {
         Projection::Cubemap { size: 256 },
         Projection::pyramid(&ideal),
     ];
-    // Noise frames: every sub-pixel difference shows.
-    let mut state = 12345u64;
-    let frames: Vec<Vec<u8>> = (0..7)
-        .map(|_| {
-            (0..640 * 480 * 3)
-                .map(|_| {
-                    state = state
-                        .wrapping_mul(6364136223846793005)
-                        .wrapping_add(1442695040888963407);
-                    (state >> 56) as u8
-                })
-                .collect()
-        })
-        .collect();
+    let frames = common::noise_frames(640, 480);
     let refs: Vec<&[u8]> = frames.iter().map(|f| f.as_slice()).collect();
+    common::report_kernels();
     for rig in [&ideal, &distorted] {
         for proj in &projections {
             let table = RemapTable::build(rig, proj);
@@ -253,22 +230,7 @@ fn blocked_table_stays_within_its_bound_of_the_exact_table() {
                 "{proj:?}: the blocked loop differs from its taps"
             );
             // Every inner loop this CPU has (what other CPUs run) gives the same bytes.
-            let skipped: Vec<&str> = Kernel::ALL
-                .into_iter()
-                .filter(|k| !k.is_available())
-                .map(Kernel::name)
-                .collect();
-            if !skipped.is_empty() {
-                println!("skipped, not on this CPU: {}", skipped.join(", "));
-            }
-            for kernel in Kernel::available() {
-                let mut other = vec![0u8; fast.len()];
-                table.apply_into_kernel(kernel, &refs, [7, 8, 9], &mut other);
-                assert!(
-                    other == slow,
-                    "{proj:?}: the {kernel:?} loop differs from its taps"
-                );
-            }
+            common::assert_every_kernel_gives(&table, &refs, &slow, &format!("{proj:?}"));
             println!(
                 "{:?}…: {:.1} % interpolated, worst position {worst:.4} px",
                 format!("{proj:?}").chars().take(20).collect::<String>(),
