@@ -94,6 +94,7 @@ impl RemapTable {
         self.apply_blocked(frames, background, out, kernel);
     }
 
+    #[cfg_attr(not(target_arch = "x86_64"), allow(unused_variables))]
     fn apply_blocks(&self, frames: &[&[u8]], background: [u8; 3], out: &mut [u8], kernel: Kernel) {
         self.check_frames(frames, out);
         let width = self.width as usize;
@@ -128,12 +129,17 @@ impl RemapTable {
                                 }
                             }
                         }
+                        #[cfg_attr(
+                            not(target_arch = "x86_64"),
+                            allow(unused_variables, unused_mut)
+                        )]
                         Block::Exact {
                             start,
                             packed,
                             first,
                         } => {
-                            // The pixels of each row left to the scalar loop.
+                            // The pixels of each row left to the scalar loop (all of
+                            // them where there is no SIMD kernel for packed rows).
                             let mut left = [((1u32 << cols) - 1) as u8; BLOCK as usize];
                             // The packed rows, one kernel call per camera: AVX-512
                             // stores them masked; AVX2 writes a row's 24 bytes (its own

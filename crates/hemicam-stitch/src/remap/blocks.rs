@@ -90,6 +90,9 @@ impl Layout {
 /// window, packed for the AVX-512 kernel: the same taps, as the byte offset of the
 /// window in the camera's frame and each pixel's offset and weights inside it.
 #[derive(Clone, Copy, Debug)]
+// The packed rows feed the x86 SIMD kernels; elsewhere an exact block's pixels go one
+// at a time through their taps, and the rows are built but not read.
+#[cfg_attr(not(target_arch = "x86_64"), allow(dead_code))]
 pub(super) struct PackedRow {
     /// Pixel i's (w00, w01, w10, w11) at 4i.
     pub(super) weights: [u16; 32],
@@ -166,6 +169,7 @@ pub(super) struct Blocks {
     pub(super) across: u32,
     pub(super) blocks: Vec<Block>,
     pub(super) taps: Vec<Tap>,
+    #[cfg_attr(not(target_arch = "x86_64"), allow(dead_code))]
     pub(super) packed: Vec<PackedRow>,
 }
 
