@@ -191,10 +191,11 @@ impl RemapTable {
                             let src = frames[cam];
                             let stride = self.sources[cam].0 as usize * 3;
                             let lut = &luts[cam];
+                            // The gain table, or none where it is the identity.
+                            let gain = (!identity[cam]).then_some(lut);
                             let mut todo = (1u32 << rows) - 1;
                             #[cfg(target_arch = "x86_64")]
                             if kernel == Kernel::Avx512 && cols == BLOCK as usize {
-                                let lut = (!identity[cam]).then_some(lut);
                                 // SAFETY: AVX-512 VBMI is present (`Kernel::available`);
                                 // orows holds the block's rows from x0.
                                 todo = unsafe {
@@ -203,7 +204,7 @@ impl RemapTable {
                                         stride,
                                         &corners,
                                         rows,
-                                        lut,
+                                        gain,
                                         &mut orows[x0 * 3..],
                                         width * 3,
                                     )
@@ -212,7 +213,6 @@ impl RemapTable {
                             // The AVX2 loop: every row, or those the AVX-512 one left.
                             #[cfg(target_arch = "x86_64")]
                             if kernel != Kernel::Scalar && cols == BLOCK as usize && todo != 0 {
-                                let lut = (!identity[cam]).then_some(lut);
                                 // SAFETY: AVX2 is present (`Kernel::available`: both
                                 // SIMD kernels need it); the build checked every 2 × 2
                                 // block the block reads to lie in the image; orows holds
@@ -223,7 +223,7 @@ impl RemapTable {
                                         stride,
                                         &corners,
                                         todo,
-                                        lut,
+                                        gain,
                                         &mut orows[x0 * 3..],
                                         width * 3,
                                     )
@@ -236,11 +236,10 @@ impl RemapTable {
                                 let o = &mut orows[row(j)];
                                 let (start, step) = row_start_step(&corners, j as u32);
                                 if cols == BLOCK as usize {
-                                    let lut = (!identity[cam]).then_some(lut);
                                     // SAFETY: the build checked every 2 × 2 block of a
                                     // smooth block to lie in the image; stride ≥ 3.
                                     unsafe {
-                                        smooth_row_portable(src, stride, start, step, lut, o)
+                                        smooth_row_portable(src, stride, start, step, gain, o)
                                     };
                                     continue;
                                 }
