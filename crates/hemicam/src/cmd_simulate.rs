@@ -319,10 +319,10 @@ fn render_world(
                 })
             })
             .collect();
-        for &k in cameras {
-            let k = &rig.cameras[k].intrinsics;
-            rays += k.width as u64 * k.height as u64 * settings.samples as u64;
-        }
+        rays += images
+            .iter()
+            .map(|img| img.image.width as u64 * img.image.height as u64 * settings.samples as u64)
+            .sum::<u64>();
         let truth = match (&world_t, a.no_truth) {
             (World::Scene(s), false) => Some(truth_panorama(s, a.truth_width, 2)),
             _ => None,
