@@ -450,6 +450,22 @@ impl Rig {
         }
     }
 
+    /// The intrinsics of the image a virtual camera ([`Rig::virtual_pose`]) sees: for a
+    /// side camera its frame mirrored left–right (pixel x ↦ width − 1 − x), whose
+    /// principal point is mirrored too and whose tangential coefficient p2 changes sign
+    /// (the mirror of x is −x in the Brown–Conrady model); the centre camera's own. With
+    /// these, a pixel of the mirrored frame is an ordinary pinhole camera at the virtual
+    /// pose: what OpenCV, COLMAP and Hugin expect.
+    pub fn virtual_intrinsics(&self, index: usize) -> Intrinsics {
+        let cam = &self.cameras[index];
+        let mut k = cam.intrinsics;
+        if let CameraRole::Side { .. } = cam.role {
+            k.cx = k.width as f64 - 1.0 - k.cx;
+            k.dist.p2 = -k.dist.p2;
+        }
+        k
+    }
+
     /// The cell a direction from O belongs to by the rig's geometry, named by the role of
     /// the camera that provides it; `None` outside the field of view (below the mirrors'
     /// bottom edges).
@@ -815,6 +831,42 @@ mod tests {
         // A prism's side camera sits at radius 2r at O's height.
         let c = rig.cameras[1].rig_from_cam.origin();
         assert!((c.coords.norm() - 69.54).abs() < 1e-9 && c.z.abs() < 1e-12);
+    }
+
+    #[test]
+    fn a_mirrored_side_frame_is_a_pinhole_at_the_virtual_pose() {
+        // A misplaced side camera with tangential distortion: a scene point seen in the
+        // mirror (the camera images its reflection) must land, in the mirrored frame, where
+        // the virtual camera with the virtual intrinsics projects the point itself.
+        let mut rig = RigSpec::prototype().build().unwrap();
+        let cam = &mut rig.cameras[2];
+        cam.intrinsics.cx += 7.3;
+        cam.intrinsics.dist =
+            crate::camera::Distortion::from_array([-0.21, 0.08, 0.003, -0.002, 0.01]);
+        cam.rig_from_cam.translation += Vector3::new(0.8, -0.5, 0.3);
+        let w = cam.intrinsics.width as f64;
+        let plane = rig.prism.face_plane(1);
+        let virt = rig.virtual_pose(2).inverse();
+        let k = rig.virtual_intrinsics(2);
+        let mut seen = 0;
+        for (az, el) in [(55.0f64, 30.0f64), (60.0, 42.0), (68.0, 55.0), (52.0, 25.0)] {
+            let (az, el) = (az.to_radians(), el.to_radians());
+            let q = Point3::new(el.cos() * az.cos(), el.cos() * az.sin(), el.sin()) * 5000.0;
+            let physical = rig.project(2, &plane.reflect_point(&q)).unwrap();
+            let virtual_px = k.project(&virt.transform_point(&q).coords).unwrap();
+            assert!(
+                (virtual_px.x - (w - 1.0 - physical.x)).abs() < 1e-6,
+                "{virtual_px} vs {physical}"
+            );
+            assert!(
+                (virtual_px.y - physical.y).abs() < 1e-6,
+                "{virtual_px} vs {physical}"
+            );
+            seen += 1;
+        }
+        assert_eq!(seen, 4);
+        // The centre camera is its own virtual camera.
+        assert_eq!(rig.virtual_intrinsics(0), rig.cameras[0].intrinsics);
     }
 
     #[test]

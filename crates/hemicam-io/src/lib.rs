@@ -1,5 +1,6 @@
 //! File formats for hemicam: atomic writes, plots of the design (paper Figs. 6–7),
-//! glTF 2.0 (`.glb`) and STL export of the rig.
+//! glTF 2.0 (`.glb`) and STL export of the rig, and the formats of OpenCV, COLMAP and
+//! Hugin ([`exchange`]).
 //!
 //! # Conventions
 //! Everything written goes to a temporary file beside its destination and is renamed
@@ -10,6 +11,7 @@
 pub mod atomic;
 pub mod board_poses;
 pub mod design_json;
+pub mod exchange;
 pub mod glb;
 pub mod images;
 pub mod outdir;

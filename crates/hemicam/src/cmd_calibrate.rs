@@ -255,8 +255,23 @@ struct MixingArgs {
 #[derive(Args)]
 struct IntrinsicsArgs {
     /// The photos: a glob such as 'DIR/*.jpg' (quote it), or a folder.
-    #[arg(long)]
-    images: String,
+    #[arg(
+        long,
+        required_unless_present = "from_opencv",
+        conflicts_with = "from_opencv"
+    )]
+    images: Option<String>,
+    /// Take the intrinsics from an OpenCV calibration instead (FileStorage YAML with
+    /// camera_matrix and distortion_coefficients, as `cv2.calibrateCamera`'s users save
+    /// them, or a camK.yml of `hemicam rig export --opencv`).
+    #[arg(long, value_name = "FILE.yml")]
+    from_opencv: Option<PathBuf>,
+    /// Put the intrinsics into this rig's --camera and write the rig to --out.
+    #[arg(long, requires_all = ["camera", "out"])]
+    rig: Option<PathBuf>,
+    /// With --rig: the camera (cam0 … camN) whose intrinsics these are.
+    #[arg(long, requires = "rig")]
+    camera: Option<String>,
     /// Inner corners of the board, COLSxROWS.
     #[arg(long, default_value = "9x6")]
     board: String,
@@ -266,7 +281,7 @@ struct IntrinsicsArgs {
     /// Print JSON.
     #[arg(long)]
     json: bool,
-    /// Write the intrinsics to this file (TOML).
+    /// Write the intrinsics to this file (TOML), or with --rig the rig.
     #[arg(long)]
     out: Option<PathBuf>,
 }
@@ -654,11 +669,128 @@ fn mixing(a: MixingArgs) -> Result<()> {
     Ok(())
 }
 
+/// The rig of `--rig` and the index of its `--camera`, checked.
+fn rig_camera(a: &IntrinsicsArgs) -> Result<Option<(hemicam_core::Rig, usize)>> {
+    let (Some(path), Some(name)) = (&a.rig, &a.camera) else {
+        return Ok(None);
+    };
+    let rig = crate::files::read_rig(path)?;
+    let index = rig
+        .cameras
+        .iter()
+        .position(|c| &c.name == name)
+        .with_context(|| {
+            format!(
+                "--camera {name}: {} has cameras cam0 … cam{}",
+                path.display(),
+                rig.cameras.len() - 1
+            )
+        })?;
+    Ok(Some((rig, index)))
+}
+
+/// Writes intrinsics `k` into the rig's camera (to --out), as `--rig` asks.
+fn write_into_rig(
+    a: &IntrinsicsArgs,
+    (mut rig, index): (hemicam_core::Rig, usize),
+    k: hemicam_core::Intrinsics,
+) -> Result<()> {
+    let cam = &mut rig.cameras[index];
+    let old = cam.intrinsics;
+    if (k.width, k.height) != (old.width, old.height) {
+        bail!(
+            "--camera {}: the intrinsics are for a {}×{} image, the camera's sensor is {}×{}",
+            cam.name,
+            k.width,
+            k.height,
+            old.width,
+            old.height
+        );
+    }
+    cam.intrinsics = k;
+    rig.validate()?;
+    let out = a.out.as_ref().expect("clap requires --out with --rig");
+    hemicam_io::atomic::write_rig(out, &rig)?;
+    eprintln!(
+        "wrote {} ({}'s intrinsics replaced)",
+        out.display(),
+        rig.cameras[index].name
+    );
+    Ok(())
+}
+
+/// `calibrate intrinsics --from-opencv`: intrinsics made elsewhere, checked and used.
+fn intrinsics_from_opencv(a: &IntrinsicsArgs, path: &Path) -> Result<()> {
+    let target = rig_camera(a)?;
+    let size = target.as_ref().map(|(rig, i)| {
+        let k = rig.cameras[*i].intrinsics;
+        (k.width, k.height)
+    });
+    let k = hemicam_io::exchange::opencv::read_intrinsics(path, size)?;
+    if a.json {
+        print_json(&json!({
+            "from": path, "width": k.width, "height": k.height,
+            "fx": k.fx, "fy": k.fy, "cx": k.cx, "cy": k.cy, "dist": k.dist.to_array(),
+        }))?;
+    } else {
+        let d = k.dist.to_array();
+        println!("{}: {}×{}", path.display(), k.width, k.height);
+        println!(
+            "  fx {:>10.3}   fy {:>10.3}   cx {:>10.3}   cy {:>10.3}",
+            k.fx, k.fy, k.cx, k.cy
+        );
+        println!(
+            "  k1 {:.5}  k2 {:.5}  p1 {:.5}  p2 {:.5}  k3 {:.5}",
+            d[0], d[1], d[2], d[3], d[4]
+        );
+    }
+    match target {
+        Some(t) => write_into_rig(a, t, k),
+        None => {
+            if let Some(out) = &a.out {
+                hemicam_io::atomic::write_atomic(out, intrinsics_toml(&k, None).as_bytes())?;
+            }
+            Ok(())
+        }
+    }
+}
+
+/// The `hemicam-intrinsics/1` file of a calibration (with its RMS and view count where it
+/// came from images).
+fn intrinsics_toml(k: &hemicam_core::Intrinsics, fit: Option<(f64, usize)>) -> String {
+    let head = match fit {
+        Some((rms, views)) => format!("# hemicam intrinsics, {views} views, RMS {rms:.4} px\n"),
+        None => "# hemicam intrinsics, imported from OpenCV\n".to_string(),
+    };
+    let tail = match fit {
+        Some((rms, views)) => format!("rms_px = {rms}\nviews_used = {views}\n"),
+        None => String::new(),
+    };
+    format!(
+        "{head}format = \"hemicam-intrinsics/1\"\nwidth = {}\nheight = {}\nfx = {}\nfy = {}\ncx = {}\ncy = {}\ndist = [{}]\n{tail}",
+        k.width,
+        k.height,
+        k.fx,
+        k.fy,
+        k.cx,
+        k.cy,
+        k.dist.to_array().map(|v| v.to_string()).join(", "),
+    )
+}
+
 fn intrinsics(a: IntrinsicsArgs) -> Result<()> {
+    if let Some(path) = &a.from_opencv {
+        return intrinsics_from_opencv(&a, path);
+    }
+    let target = rig_camera(&a)?;
+    let pattern = a
+        .images
+        .clone()
+        .expect("clap requires --images or --from-opencv");
     let board = crate::files::parse_board(&a.board, a.square_mm, 3)?;
-    let paths = expand_glob(&a.images)?;
+    let paths = expand_glob(&pattern)?;
     if paths.is_empty() {
-        bail!("--images {}: no file matches", a.images);
+        bail!("--images {pattern}: no file matches");
     }
     let mut size = None;
     let mut views = Vec::new();
@@ -709,21 +841,12 @@ fn intrinsics(a: IntrinsicsArgs) -> Result<()> {
         .zip(&cal.per_view_rms_px)
         .map(|(&i, e)| json!({"image": names[i], "rms_px": e}))
         .collect();
-    if let Some(out) = &a.out {
-        let text = format!(
-            "# hemicam intrinsics, {} views, RMS {:.4} px\nformat = \"hemicam-intrinsics/1\"\nwidth = {}\nheight = {}\nfx = {}\nfy = {}\ncx = {}\ncy = {}\ndist = [{}]\nrms_px = {}\nviews_used = {}\n",
-            cal.views_used.len(),
-            cal.rms_px,
-            k.width,
-            k.height,
-            k.fx,
-            k.fy,
-            k.cx,
-            k.cy,
-            k.dist.to_array().map(|v| v.to_string()).join(", "),
-            cal.rms_px,
-            cal.views_used.len()
-        );
+    let report_only = target.is_none();
+    if let Some(t) = target {
+        write_into_rig(&a, t, k)?;
+    }
+    if let (true, Some(out)) = (report_only, &a.out) {
+        let text = intrinsics_toml(&k, Some((cal.rms_px, cal.views_used.len())));
         hemicam_io::atomic::write_atomic(out, text.as_bytes())?;
     }
     if a.json {

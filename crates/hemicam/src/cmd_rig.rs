@@ -105,17 +105,41 @@ enum RigCommand {
         #[arg(long)]
         json: bool,
     },
-    /// Export a rig as a 3-D model: glTF of prism and camera frusta, STL of the prism.
-    Export {
-        /// The rig file.
-        file: PathBuf,
-        /// glTF binary output (.glb): prism, physical and virtual camera frusta.
-        #[arg(long)]
-        gltf: Option<PathBuf>,
-        /// STL output of the prism body alone (mm).
-        #[arg(long)]
-        stl: Option<PathBuf>,
-    },
+    /// Export a rig: as a 3-D model (glTF, STL), or for OpenCV, COLMAP and Hugin as its
+    /// seven virtual cameras at O (docs/exchange.md).
+    Export(ExportArgs),
+}
+
+#[derive(Args)]
+struct ExportArgs {
+    /// The rig file.
+    file: PathBuf,
+    /// glTF binary output (.glb): prism, physical and virtual camera frusta.
+    #[arg(long)]
+    gltf: Option<PathBuf>,
+    /// STL output of the prism body alone (mm).
+    #[arg(long)]
+    stl: Option<PathBuf>,
+    /// A folder of OpenCV FileStorage files, camK.yml: camera_matrix,
+    /// distortion_coefficients, image size, rig_from_cam, and the virtual camera's.
+    #[arg(long, value_name = "DIR")]
+    opencv: Option<PathBuf>,
+    /// A COLMAP text model (cameras.txt, images.txt, points3D.txt) of the virtual
+    /// cameras; with --frames, their mirrored frames in DIR/images/.
+    #[arg(long, value_name = "DIR")]
+    colmap: Option<PathBuf>,
+    /// A Hugin project of the virtual cameras, their pinhole images (mirrored,
+    /// undistorted, masked to their cells) written beside it from --frames.
+    #[arg(long, value_name = "FILE.pto", requires = "frames")]
+    pto: Option<PathBuf>,
+    /// Width of the equirectangular panorama the Hugin project renders (default: the
+    /// rig's native width).
+    #[arg(long, requires = "pto", value_parser = clap::value_parser!(u32).range(2..=check::MAX_WIDTH as i64))]
+    pto_width: Option<u32>,
+    /// Folder with cam0.png … camN.png: the frames --colmap and --pto write as the
+    /// virtual cameras see them.
+    #[arg(long)]
+    frames: Option<PathBuf>,
 }
 
 fn parse_size(s: &str) -> Result<(u32, u32), String> {
@@ -137,26 +161,148 @@ fn parse_size(s: &str) -> Result<(u32, u32), String> {
 pub fn run(args: RigArgs) -> Result<()> {
     match args.command {
         Some(RigCommand::Show { file, json }) => show(&read_rig(&file)?, json),
-        Some(RigCommand::Export { file, gltf, stl }) => {
-            if gltf.is_none() && stl.is_none() {
-                bail!("rig export: give --gltf FILE.glb and/or --stl FILE.stl");
-            }
-            let rig = read_rig(&file)?;
-            if let Some(path) = gltf {
-                hemicam_io::atomic::write_atomic(&path, &hemicam_io::rig_model::rig_glb(&rig))?;
-                println!(
-                    "wrote {} (prism, 7 camera frusta and their virtual cameras at O)",
-                    path.display()
-                );
-            }
-            if let Some(path) = stl {
-                hemicam_io::atomic::write_atomic(&path, &hemicam_io::rig_model::prism_stl(&rig))?;
-                println!("wrote {} (prism body, mm)", path.display());
-            }
-            Ok(())
-        }
+        Some(RigCommand::Export(a)) => export(a),
         None => build(args.build),
     }
+}
+
+fn export(a: ExportArgs) -> Result<()> {
+    if a.gltf.is_none()
+        && a.stl.is_none()
+        && a.opencv.is_none()
+        && a.colmap.is_none()
+        && a.pto.is_none()
+    {
+        bail!("rig export: give at least one of --gltf FILE.glb, --stl FILE.stl, --opencv DIR, --colmap DIR, --pto FILE.pto");
+    }
+    let rig = read_rig(&a.file)?;
+    // Every frame is read and checked before anything is written.
+    let frames = match &a.frames {
+        Some(dir) => Some(
+            rig.cameras
+                .iter()
+                .map(|cam| {
+                    let path = dir.join(format!("{}.png", cam.name));
+                    let k = cam.intrinsics;
+                    let mut buf = Vec::new();
+                    hemicam_live::read_frame_into(
+                        &path,
+                        &format!("frame of {}", cam.name),
+                        (k.width, k.height),
+                        &mut buf,
+                    )?;
+                    Ok(hemicam_core::image::Image {
+                        width: k.width,
+                        height: k.height,
+                        data: buf.chunks_exact(3).map(|c| [c[0], c[1], c[2]]).collect(),
+                    })
+                })
+                .collect::<Result<Vec<_>>>()?,
+        ),
+        None => None,
+    };
+    if let Some(path) = &a.gltf {
+        hemicam_io::atomic::write_atomic(path, &hemicam_io::rig_model::rig_glb(&rig))?;
+        println!(
+            "wrote {} (prism, 7 camera frusta and their virtual cameras at O)",
+            path.display()
+        );
+    }
+    if let Some(path) = &a.stl {
+        hemicam_io::atomic::write_atomic(path, &hemicam_io::rig_model::prism_stl(&rig))?;
+        println!("wrote {} (prism body, mm)", path.display());
+    }
+    use hemicam_io::exchange::{colmap, hugin, opencv};
+    if let Some(dir) = &a.opencv {
+        let out = hemicam_io::outdir::OutputDir::create(dir)?;
+        for (i, cam) in rig.cameras.iter().enumerate() {
+            std::fs::write(
+                out.path(format!("{}.yml", cam.name))?,
+                opencv::camera_yaml(&rig, i),
+            )
+            .with_context(|| format!("{}: cannot write {}.yml", dir.display(), cam.name))?;
+        }
+        out.commit()?;
+        println!(
+            "wrote {} (OpenCV FileStorage: {} cameras)",
+            dir.display(),
+            rig.cameras.len()
+        );
+    }
+    if let Some(dir) = &a.colmap {
+        let out = hemicam_io::outdir::OutputDir::create(dir)?;
+        for (name, text) in colmap::model(&rig) {
+            std::fs::write(out.path(name)?, text)
+                .with_context(|| format!("{}: cannot write {name}", dir.display()))?;
+        }
+        if let Some(frames) = &frames {
+            for (i, f) in frames.iter().enumerate() {
+                let img = hemicam_io::exchange::mirrored_frame(&rig, i, f);
+                hemicam_io::images::write_png_rgb8(
+                    &out.path(format!("images/{}.png", rig.cameras[i].name))?,
+                    &img,
+                )?;
+            }
+        }
+        out.commit()?;
+        println!(
+            "wrote {} (COLMAP text model of the virtual cameras{})",
+            dir.display(),
+            if frames.is_some() {
+                ", with their frames"
+            } else {
+                ""
+            }
+        );
+    }
+    if let (Some(pto), Some(frames)) = (&a.pto, &frames) {
+        let folder = match pto.parent() {
+            Some(p) if !p.as_os_str().is_empty() => p.to_path_buf(),
+            _ => PathBuf::from("."),
+        };
+        std::fs::create_dir_all(&folder)
+            .with_context(|| format!("{}: cannot create the folder", folder.display()))?;
+        let stem = pto
+            .file_stem()
+            .map(|s| s.to_string_lossy().into_owned())
+            .unwrap_or_else(|| "hugin".into());
+        let mut names = Vec::new();
+        for (i, f) in frames.iter().enumerate() {
+            let cam = &rig.cameras[i];
+            let name = format!("{stem}-{}.png", cam.name);
+            // Hugin gets the ideal camera's codes, as the stitcher works in them.
+            let ideal = match hemicam_stitch::photometric::CameraCorrection::new(cam) {
+                None => f.clone(),
+                Some(c) => {
+                    let bytes: Vec<u8> = f.data.iter().flatten().copied().collect();
+                    let fixed = c.apply_exact(&bytes);
+                    hemicam_core::image::Image {
+                        width: f.width,
+                        height: f.height,
+                        data: fixed.chunks_exact(3).map(|c| [c[0], c[1], c[2]]).collect(),
+                    }
+                }
+            };
+            let img = hemicam_io::exchange::pinhole_frame(&rig, i, &ideal);
+            hemicam_io::images::write_png_rgba8(&folder.join(&name), &img)?;
+            names.push(name);
+        }
+        let width = a
+            .pto_width
+            .unwrap_or_else(|| hemicam_stitch::Projection::native_equirect_width(&rig));
+        hemicam_io::atomic::write_atomic(pto, hugin::project(&rig, &names, width).as_bytes())?;
+        println!("wrote {} (Hugin project of the virtual cameras, {width}×{} equirectangular) and its {} images beside it", pto.display(), width / 2, names.len());
+    }
+    let not_ideal: Vec<&str> = rig
+        .cameras
+        .iter()
+        .filter(|c| !c.photometric.is_identity())
+        .map(|c| c.name.as_str())
+        .collect();
+    if a.colmap.is_some() && frames.is_some() && !not_ideal.is_empty() {
+        eprintln!("note: COLMAP's images are the frames as recorded; {} have photometric models that hemicam's stitcher undoes", not_ideal.join(", "));
+    }
+    Ok(())
 }
 
 fn build(a: BuildArgs) -> Result<()> {

@@ -107,12 +107,18 @@ fn clap_error(e: clap::Error) -> ExitCode {
             ExitCode::from(2)
         }
         _ => {
+            // clap's first paragraph, on one line: the message and, for missing
+            // arguments, the indented list of them.
             let text = e.to_string();
-            let first = text
+            let first: Vec<&str> = text
                 .lines()
-                .next()
-                .unwrap_or("invalid arguments")
-                .trim_start_matches("error: ");
+                .take_while(|l| !l.trim().is_empty())
+                .map(str::trim)
+                .collect();
+            let first = match first.join(" ") {
+                s if s.is_empty() => "invalid arguments".to_string(),
+                s => s.trim_start_matches("error: ").to_string(),
+            };
             eprintln!("hemicam: error: {first} (see --help)");
             ExitCode::from(2)
         }
