@@ -699,6 +699,25 @@ pub struct RigSpec {
     pub reflectance: f64,
 }
 
+/// A new design as the user states it (`hemicam rig --faces …`, `Rig.ideal` in Python):
+/// what is not given follows from paper §2.
+#[derive(Clone, Debug, PartialEq)]
+pub struct DesignAngles {
+    /// N, the number of faces.
+    pub faces: u32,
+    /// θ (degrees); `None` takes the optimum for the sensor's aspect ratio.
+    pub tilt_deg: Option<f64>,
+    /// φ (degrees); by default from eq. (1) with the centre's, or 90° − θ.
+    pub side_vfov_deg: Option<f64>,
+    /// φ_c (degrees); by default from eq. (1).
+    pub centre_vfov_deg: Option<f64>,
+    /// ψ (degrees); by default 90 (a prism) where eq. (2) allows it, else the middle of
+    /// its interval.
+    pub slope_deg: Option<f64>,
+    /// Sensor size in pixels.
+    pub sensor: (u32, u32),
+}
+
 impl RigSpec {
     /// The paper's prototype (§6.1): a hexagonal prism 69.54 mm across flats, side
     /// cameras with 4 mm lenses at a tilt of 42.5° covering 45°, a centre camera with a
@@ -729,6 +748,56 @@ impl RigSpec {
             mirror_bottom_elevation_deg: None,
             reflectance: 0.95,
         }
+    }
+
+    /// The spec of a new design from its angles, checked against eq. (1) and (2); errors
+    /// say which condition fails.
+    pub fn for_angles(a: &DesignAngles) -> Result<Self, String> {
+        let (w, h) = a.sensor;
+        let faces = a.faces;
+        let tilt = match a.tilt_deg {
+            Some(t) => t,
+            None => design::optimal(faces, h as f64 / w as f64)
+                .map_err(|why| {
+                    format!("no optimal {faces}-face design for a {w}x{h} sensor: {why}")
+                })?
+                .tilt
+                .to_degrees(),
+        };
+        let (side, centre) = match (a.side_vfov_deg, a.centre_vfov_deg) {
+            (Some(s), Some(c)) => (s, c),
+            (Some(s), None) => (s, 180.0 - 2.0 * tilt - s),
+            (None, Some(c)) => (180.0 - 2.0 * tilt - c, c),
+            (None, None) => (90.0 - tilt, 90.0 - tilt),
+        };
+        if !(side > 0.0 && side < 180.0 && centre > 0.0 && centre < 180.0) {
+            return Err(format!("tilt {tilt}° leaves a side FOV of {side:.2}° and a centre FOV of {centre:.2}°: both must lie in 0…180°"));
+        }
+        let (lo, hi) = design::slope_interval(tilt.to_radians(), side.to_radians());
+        let (lo, hi) = (lo.to_degrees(), hi.to_degrees());
+        if lo >= hi {
+            return Err(format!("tilt {tilt}° with a side FOV of {side:.2}° has no feasible mirror slope: eq. (2) needs {lo:.2}° < ψ < {hi:.2}°"));
+        }
+        let slope = a.slope_deg.unwrap_or(if lo < 90.0 && 90.0 < hi {
+            90.0
+        } else {
+            0.5 * (lo + hi)
+        });
+        if !(slope > lo && slope < hi) {
+            return Err(format!(
+                "slope {slope}°: eq. (2) allows only {lo:.2}° < ψ < {hi:.2}° for this design"
+            ));
+        }
+        let mut spec = RigSpec::for_design(RigDesign {
+            faces,
+            tilt_deg: tilt,
+            side_vfov_deg: side,
+            centre_vfov_deg: centre,
+        });
+        spec.slope_deg = slope;
+        spec.width = w;
+        spec.height = h;
+        Ok(spec)
     }
 
     /// A spec for a design's angles with the prototype's physical choices otherwise, and

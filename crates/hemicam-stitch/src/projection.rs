@@ -294,9 +294,204 @@ impl Projection {
     }
 }
 
+impl Projection {
+    /// The pixel position (centres at integers) that shows the direction `dir` (any
+    /// length), the inverse of [`Projection::dir`]; `None` where the projection does not
+    /// show it (outside a view, behind a perspective camera, below an equirect's or a
+    /// cylinder's lower edge). For the pyramid, the first tile whose face contains it.
+    pub fn pixel(&self, dir: &Vector3<f64>) -> Option<(f64, f64)> {
+        let d = dir.try_normalize(0.0)?;
+        let az_el = |d: &Vector3<f64>| (d.y.atan2(d.x), d.z.clamp(-1.0, 1.0).asin());
+        let inside = |x: f64, y: f64, w: u32, h: u32| {
+            (x >= -0.5 && y >= -0.5 && x <= w as f64 - 0.5 && y <= h as f64 - 0.5).then_some((x, y))
+        };
+        match *self {
+            Projection::Equirect {
+                width,
+                height,
+                min_elevation,
+            } => {
+                let (az, el) = az_el(&d);
+                let u = ((PI - az) / TAU).rem_euclid(1.0);
+                let y = (FRAC_PI_2 - el) / (FRAC_PI_2 - min_elevation) * height as f64 - 0.5;
+                inside(u * width as f64 - 0.5, y, width, height)
+            }
+            Projection::Perspective {
+                width,
+                height,
+                hfov,
+                view,
+            } => {
+                let v = view.world_from_view().inverse() * d;
+                if v.z <= 0.0 {
+                    return None;
+                }
+                let f = 0.5 * width as f64 / (0.5 * hfov).tan();
+                let x = f * v.x / v.z + 0.5 * (width as f64 - 1.0);
+                let y = f * v.y / v.z + 0.5 * (height as f64 - 1.0);
+                inside(x, y, width, height)
+            }
+            Projection::Cylindrical {
+                width,
+                height,
+                max_elevation,
+                min_elevation,
+            } => {
+                let (az, el) = az_el(&d);
+                let u = ((PI - az) / TAU).rem_euclid(1.0);
+                let (t0, t1) = (max_elevation.tan(), min_elevation.tan());
+                let y = (el.tan() - t0) / (t1 - t0) * height as f64 - 0.5;
+                inside(u * width as f64 - 0.5, y, width, height)
+            }
+            Projection::Cubemap { size } => {
+                // Back to glTF's Y-up frame, then the major axis picks the face.
+                let gl = Vector3::new(d.x, d.z, -d.y);
+                let a = gl.abs();
+                let (face, s, t, m) = if a.x >= a.y && a.x >= a.z {
+                    if gl.x > 0.0 {
+                        (0, -gl.z, -gl.y, a.x)
+                    } else {
+                        (1, gl.z, -gl.y, a.x)
+                    }
+                } else if a.y >= a.z {
+                    if gl.y > 0.0 {
+                        (2, gl.x, gl.z, a.y)
+                    } else {
+                        (3, gl.x, -gl.z, a.y)
+                    }
+                } else if gl.z > 0.0 {
+                    (4, gl.x, -gl.y, a.z)
+                } else {
+                    (5, -gl.x, -gl.y, a.z)
+                };
+                let n = size as f64;
+                let x = (s / m + 1.0) * 0.5 * n - 0.5 + (face % 3) as f64 * n;
+                let y = (t / m + 1.0) * 0.5 * n - 0.5 + (face / 3) as f64 * n;
+                Some((x, y))
+            }
+            Projection::Pyramid {
+                tile_width,
+                tile_height,
+                ref faces,
+            } => faces.iter().enumerate().find_map(|(i, face)| {
+                let v = face.world_from_cam.inverse() * d;
+                if v.z <= 0.0 {
+                    return None;
+                }
+                let (u, w) = (face.f * v.x / v.z + face.c.0, face.f * v.y / v.z + face.c.1);
+                inside(u, w, tile_width, tile_height).map(|(u, w)| {
+                    (
+                        u + ((i % 4) as u32 * tile_width) as f64,
+                        w + ((i / 4) as u32 * tile_height) as f64,
+                    )
+                })
+            }),
+            Projection::Fisheye {
+                width,
+                height,
+                vfov,
+                view,
+            } => {
+                let v = view.world_from_view().inverse() * d;
+                let theta = v.z.clamp(-1.0, 1.0).acos();
+                let f = height as f64 / vfov;
+                let phi = v.y.atan2(v.x);
+                let r = f * theta;
+                let x = r * phi.cos() + 0.5 * (width as f64 - 1.0);
+                let y = r * phi.sin() + 0.5 * (height as f64 - 1.0);
+                inside(x, y, width, height)
+            }
+        }
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn pixel_inverts_dir_for_every_projection() {
+        let rig = hemicam_core::RigSpec::prototype().build().unwrap();
+        let view = ViewAngles {
+            yaw: 0.4,
+            pitch: 0.3,
+            roll: 0.2,
+        };
+        let projections = [
+            Projection::rig_equirect(&rig, 720),
+            Projection::equirect(512, -FRAC_PI_2),
+            Projection::Perspective {
+                width: 320,
+                height: 240,
+                hfov: 1.4,
+                view,
+            },
+            Projection::Cylindrical {
+                width: 600,
+                height: 200,
+                max_elevation: 1.2,
+                min_elevation: -0.35,
+            },
+            Projection::Cubemap { size: 64 },
+            Projection::pyramid(&rig),
+            Projection::Fisheye {
+                width: 300,
+                height: 300,
+                vfov: 2.44,
+                view,
+            },
+        ];
+        for p in &projections {
+            let (w, h) = p.size();
+            let mut checked = 0;
+            for j in 0..17 {
+                for i in 0..23 {
+                    let (x, y) = (
+                        (i as f64 + 0.37) * (w as f64 - 1.0) / 23.0,
+                        (j as f64 + 0.61) * (h as f64 - 1.0) / 17.0,
+                    );
+                    // Tiled layouts: a position in the outer half pixel of a tile lies,
+                    // by `dir`'s floor, in the neighbouring tile; skip that band.
+                    let tile = match *p {
+                        Projection::Cubemap { size } => Some((size, size)),
+                        Projection::Pyramid {
+                            tile_width,
+                            tile_height,
+                            ..
+                        } => Some((tile_width, tile_height)),
+                        _ => None,
+                    };
+                    if let Some((tw, th)) = tile {
+                        let (u, v) = (x.rem_euclid(tw as f64), y.rem_euclid(th as f64));
+                        if u < 1.0 || v < 1.0 || u > tw as f64 - 1.0 || v > th as f64 - 1.0 {
+                            continue;
+                        }
+                    }
+                    let Some(d) = p.dir(x, y) else { continue };
+                    let (px, py) = p
+                        .pixel(&(d * 3.0))
+                        .unwrap_or_else(|| panic!("{p:?}: ({x}, {y}) has no pixel"));
+                    // The pyramid's tiles and the cube's faces meet at their edges: any
+                    // pixel showing d will do there.
+                    let back = p.dir(px, py).unwrap();
+                    assert!(
+                        (back - d).norm() < 1e-9,
+                        "{p:?}: ({x}, {y}) -> ({px}, {py})"
+                    );
+                    if !matches!(p, Projection::Pyramid { .. } | Projection::Cubemap { .. }) {
+                        assert!(
+                            (px - x).abs() < 1e-6 && (py - y).abs() < 1e-6,
+                            "{p:?}: ({x}, {y}) -> ({px}, {py})"
+                        );
+                    }
+                    checked += 1;
+                }
+            }
+            assert!(checked > 100, "{p:?}: {checked}");
+        }
+        // Below the rig's field, an equirect of the field shows nothing.
+        assert!(projections[0].pixel(&-Vector3::z()).is_none());
+    }
 
     #[test]
     fn full_sphere_equirect_matches_the_core_convention() {

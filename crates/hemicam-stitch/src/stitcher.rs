@@ -128,6 +128,16 @@ impl Stitcher {
         }
     }
 
+    /// Whether stitching leaves the frames as they are (no photometric correction, mixing
+    /// compensation or tracking): then [`RemapTable::apply_into`] on borrowed frames, with
+    /// a black background, gives the same panorama without copying them.
+    pub fn passes_frames_through(&self) -> bool {
+        self.photometric.is_none()
+            && self.unmixer.is_none()
+            && self.compensators.is_empty()
+            && self.tracker.is_none()
+    }
+
     /// The remap table.
     pub fn table(&self) -> &RemapTable {
         &self.table

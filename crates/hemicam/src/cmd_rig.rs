@@ -5,8 +5,7 @@ use std::path::PathBuf;
 
 use anyhow::{bail, Context, Result};
 use clap::{Args, Subcommand, ValueEnum};
-use hemicam_core::design;
-use hemicam_core::rig::{RigDesign, RigSpec};
+use hemicam_core::rig::{DesignAngles, RigSpec};
 use hemicam_core::{rig_file, Rig};
 use serde_json::{json, Value};
 
@@ -309,48 +308,23 @@ fn build(a: BuildArgs) -> Result<()> {
     let mut spec = match a.faces {
         None => RigSpec::prototype(),
         Some(faces) => {
-            let (w, h) = a.sensor.unwrap_or((640, 480));
-            let aspect = h as f64 / w as f64;
             let tilt = match (a.tilt_deg, a.optimal) {
-                (Some(t), _) => t,
-                (None, true) => design::optimal(faces, aspect)
-                    .map_err(|why| anyhow::anyhow!("--optimal: no optimal {faces}-face design for a {w}x{h} sensor: {why}"))?
-                    .tilt
-                    .to_degrees(),
+                (Some(t), _) => Some(t),
+                (None, true) => None,
                 (None, false) => bail!("--faces {faces}: give the side cameras' tilt with --tilt-deg or take the optimum with --optimal"),
             };
-            let (side, centre) = match (a.side_vfov_deg, a.centre_vfov_deg) {
-                (Some(s), Some(c)) => (s, c),
-                (Some(s), None) => (s, 180.0 - 2.0 * tilt - s),
-                (None, Some(c)) => (180.0 - 2.0 * tilt - c, c),
-                (None, None) => (90.0 - tilt, 90.0 - tilt),
-            };
-            if !(side > 0.0 && side < 180.0 && centre > 0.0 && centre < 180.0) {
-                bail!("tilt {tilt}° leaves a side FOV of {side:.2}° and a centre FOV of {centre:.2}°: both must lie in 0…180°");
-            }
-            let (lo, hi) = design::slope_interval(tilt.to_radians(), side.to_radians());
-            let (lo, hi) = (lo.to_degrees(), hi.to_degrees());
-            if lo >= hi {
-                bail!("tilt {tilt}° with a side FOV of {side:.2}° has no feasible mirror slope: eq. (2) needs {lo:.2}° < ψ < {hi:.2}°");
-            }
-            let slope = a.slope_deg.unwrap_or(if lo < 90.0 && 90.0 < hi {
-                90.0
-            } else {
-                0.5 * (lo + hi)
-            });
-            if !(slope > lo && slope < hi) {
-                bail!("--slope-deg {slope}: eq. (2) allows only {lo:.2}° < ψ < {hi:.2}° for this design");
-            }
-            let mut spec = RigSpec::for_design(RigDesign {
+            RigSpec::for_angles(&DesignAngles {
                 faces,
                 tilt_deg: tilt,
-                side_vfov_deg: side,
-                centre_vfov_deg: centre,
-            });
-            spec.slope_deg = slope;
-            spec.width = w;
-            spec.height = h;
-            spec
+                side_vfov_deg: a.side_vfov_deg,
+                centre_vfov_deg: a.centre_vfov_deg,
+                slope_deg: a.slope_deg,
+                sensor: a.sensor.unwrap_or((640, 480)),
+            })
+            .map_err(|e| match tilt {
+                None => anyhow::anyhow!("--optimal: {e}"),
+                Some(_) => anyhow::Error::msg(e),
+            })?
         }
     };
     if a.faces.is_none() {
