@@ -194,3 +194,12 @@ def test_errors_are_the_cli_messages(tmp, monkeypatch):
     with pytest.raises(hemicam.HemicamError) as e:
         hemicam.Rig.ideal(6, tilt_deg=60.0, side_vfov_deg=80.0)
     assert "hemicam: error: " + str(e.value) == cli_err
+
+
+def test_the_readme_example_runs():
+    import subprocess
+    import sys
+
+    out = subprocess.run([sys.executable, "-P", str(ROOT / "python" / "examples" / "quickstart.py")],
+                         capture_output=True, text=True, check=True).stdout
+    assert "panorama (399, 2048, 3)" in out and "cam2's axis shows at panorama pixel" in out
