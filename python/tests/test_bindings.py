@@ -203,3 +203,20 @@ def test_the_readme_example_runs():
     out = subprocess.run([sys.executable, "-P", str(ROOT / "python" / "examples" / "quickstart.py")],
                          capture_output=True, text=True, check=True).stdout
     assert "panorama (399, 2048, 3)" in out and "cam2's axis shows at panorama pixel" in out
+
+
+def test_simulate_truth_is_the_cli_truth(tmp):
+    import OpenEXR
+
+    def exr(path):
+        channels = OpenEXR.File(str(path)).channels()
+        return next(iter(channels.values())).pixels
+
+    cli("rig", "--out", "rig.toml", cwd=tmp)
+    cli("simulate", "--rig", "rig.toml", "--samples", "1", "--pinhole", "--truth-width", "256", "--out", "sim", cwd=tmp)
+    out = hemicam.simulate(hemicam.Rig.load(tmp / "rig.toml"), samples=1, pinhole=True, truth=True, truth_width=256)
+    want = exr(tmp / "sim" / "truth.exr")
+    assert want.dtype == np.float32 and out["truth"].shape == (128, 256, 3)
+    assert np.array_equal(out["truth"], want)
+    # The α map file is grey stored in R, G and B.
+    assert np.array_equal(out["alpha"][3], exr(tmp / "sim" / "alpha" / "cam3.exr")[..., 0])
