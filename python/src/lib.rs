@@ -73,6 +73,24 @@ fn rows<const C: usize>(a: &PyReadonlyArray2<f64>, what: &str) -> PyResult<Vec<[
         .collect())
 }
 
+/// Maps each row of an `N × C` float array through `f` into an `N × D` array, NaN where
+/// `f` has no answer.
+fn map_rows<'py, const C: usize, const D: usize>(
+    py: Python<'py>,
+    a: &PyReadonlyArray2<'py, f64>,
+    what: &str,
+    f: impl Fn([f64; C]) -> Option<[f64; D]>,
+) -> PyResult<Bound<'py, PyArray2<f64>>> {
+    let input = rows::<C>(a, what)?;
+    let out: Vec<f64> = input
+        .iter()
+        .flat_map(|&r| f(r).unwrap_or([f64::NAN; D]))
+        .collect();
+    Ok(Array2::from_shape_vec((input.len(), D), out)
+        .expect("N × D values")
+        .into_pyarray(py))
+}
+
 /// The frames a rig's cameras gave, checked against their sensors: borrowed in place
 /// where the array is C-contiguous `uint8`, copied otherwise.
 fn frame_bytes<'a>(
@@ -293,19 +311,11 @@ impl Rig {
         points: PyReadonlyArray2<'py, f64>,
     ) -> PyResult<Bound<'py, PyArray2<f64>>> {
         self.check_index(index)?;
-        let pts = rows::<3>(&points, "points")?;
-        let out: Vec<f64> = pts
-            .iter()
-            .flat_map(
-                |p| match self.inner.project(index, &Point3::new(p[0], p[1], p[2])) {
-                    Some(px) => [px.x, px.y],
-                    None => [f64::NAN; 2],
-                },
-            )
-            .collect();
-        Ok(Array2::from_shape_vec((pts.len(), 2), out)
-            .expect("N × 2")
-            .into_pyarray(py))
+        map_rows(py, &points, "points", |p: [f64; 3]| {
+            self.inner
+                .project(index, &Point3::new(p[0], p[1], p[2]))
+                .map(|px| [px.x, px.y])
+        })
     }
 
     /// The unit directions from O (N × 3) that pixels (N × 2) of camera `index` show
@@ -318,20 +328,12 @@ impl Rig {
         pixels: PyReadonlyArray2<'py, f64>,
     ) -> PyResult<Bound<'py, PyArray2<f64>>> {
         self.check_index(index)?;
-        let px = rows::<2>(&pixels, "pixels")?;
-        let out: Vec<f64> = px
-            .iter()
-            .flat_map(|p| match self.inner.pixel_dir(index, p[0], p[1]) {
-                Some(d) => {
-                    let d = d.normalize();
-                    [d.x, d.y, d.z]
-                }
-                None => [f64::NAN; 3],
+        map_rows(py, &pixels, "pixels", |p: [f64; 2]| {
+            self.inner.pixel_dir(index, p[0], p[1]).map(|d| {
+                let d = d.normalize();
+                [d.x, d.y, d.z]
             })
-            .collect();
-        Ok(Array2::from_shape_vec((px.len(), 3), out)
-            .expect("N × 3")
-            .into_pyarray(py))
+        })
     }
 
     fn __repr__(&self) -> String {
@@ -787,17 +789,9 @@ impl Projection {
         py: Python<'py>,
         pixels: PyReadonlyArray2<'py, f64>,
     ) -> PyResult<Bound<'py, PyArray2<f64>>> {
-        let px = rows::<2>(&pixels, "pixels")?;
-        let out: Vec<f64> = px
-            .iter()
-            .flat_map(|p| match self.inner.dir(p[0], p[1]) {
-                Some(d) => [d.x, d.y, d.z],
-                None => [f64::NAN; 3],
-            })
-            .collect();
-        Ok(Array2::from_shape_vec((px.len(), 3), out)
-            .expect("N × 3")
-            .into_pyarray(py))
+        map_rows(py, &pixels, "pixels", |p: [f64; 2]| {
+            self.inner.dir(p[0], p[1]).map(|d| [d.x, d.y, d.z])
+        })
     }
 
     /// Pixel positions (N × 2) that show directions (N × 3, any length); NaN where the
@@ -807,19 +801,11 @@ impl Projection {
         py: Python<'py>,
         dirs: PyReadonlyArray2<'py, f64>,
     ) -> PyResult<Bound<'py, PyArray2<f64>>> {
-        let ds = rows::<3>(&dirs, "dirs")?;
-        let out: Vec<f64> = ds
-            .iter()
-            .flat_map(
-                |d| match self.inner.pixel(&Vector3::new(d[0], d[1], d[2])) {
-                    Some((x, y)) => [x, y],
-                    None => [f64::NAN; 2],
-                },
-            )
-            .collect();
-        Ok(Array2::from_shape_vec((ds.len(), 2), out)
-            .expect("N × 2")
-            .into_pyarray(py))
+        map_rows(py, &dirs, "dirs", |d: [f64; 3]| {
+            self.inner
+                .pixel(&Vector3::new(d[0], d[1], d[2]))
+                .map(|(x, y)| [x, y])
+        })
     }
 
     fn __repr__(&self) -> String {

@@ -178,25 +178,15 @@ fn export(a: ExportArgs) -> Result<()> {
     // Every frame is read and checked before anything is written.
     let frames = match &a.frames {
         Some(dir) => Some(
-            rig.cameras
-                .iter()
-                .map(|cam| {
-                    let path = dir.join(format!("{}.png", cam.name));
-                    let k = cam.intrinsics;
-                    let mut buf = Vec::new();
-                    hemicam_live::read_frame_into(
-                        &path,
-                        &format!("frame of {}", cam.name),
-                        (k.width, k.height),
-                        &mut buf,
-                    )?;
-                    Ok(hemicam_core::image::Image {
-                        width: k.width,
-                        height: k.height,
-                        data: buf.chunks_exact(3).map(|c| [c[0], c[1], c[2]]).collect(),
-                    })
+            crate::files::read_frames(&rig, dir)?
+                .into_iter()
+                .zip(&rig.cameras)
+                .map(|(bytes, cam)| hemicam_core::image::Image {
+                    width: cam.intrinsics.width,
+                    height: cam.intrinsics.height,
+                    data: bytes.chunks_exact(3).map(|c| [c[0], c[1], c[2]]).collect(),
                 })
-                .collect::<Result<Vec<_>>>()?,
+                .collect::<Vec<_>>(),
         ),
         None => None,
     };

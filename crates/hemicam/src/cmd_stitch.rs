@@ -179,19 +179,7 @@ pub fn run(a: StitchArgs) -> Result<()> {
         .as_ref()
         .expect("clap requires --frames or --video");
     // Every frame is checked before any work.
-    let mut frames = Vec::new();
-    for cam in &rig.cameras {
-        let path = frames_dir.join(format!("{}.png", cam.name));
-        let k = cam.intrinsics;
-        let mut frame = Vec::new();
-        hemicam_live::read_frame_into(
-            &path,
-            &format!("frame of {}", cam.name),
-            (k.width, k.height),
-            &mut frame,
-        )?;
-        frames.push(frame);
-    }
+    let mut frames = crate::files::read_frames(&rig, frames_dir)?;
     if a.track_exposure {
         bail!("--track-exposure follows a video (--video); one set of frames has nothing to track");
     }

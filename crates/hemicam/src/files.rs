@@ -12,6 +12,26 @@ pub fn read_rig(path: &Path) -> Result<Rig> {
     rig_file::rig_from_toml(&text).with_context(|| format!("{}", path.display()))
 }
 
+/// The frames `DIR/camK.png` of every camera of `rig`, as RGB8 bytes, each checked
+/// against its camera's sensor before any is used.
+pub fn read_frames(rig: &Rig, dir: &Path) -> Result<Vec<Vec<u8>>> {
+    rig.cameras
+        .iter()
+        .map(|cam| {
+            let path = dir.join(format!("{}.png", cam.name));
+            let k = cam.intrinsics;
+            let mut frame = Vec::new();
+            hemicam_live::read_frame_into(
+                &path,
+                &format!("frame of {}", cam.name),
+                (k.width, k.height),
+                &mut frame,
+            )?;
+            Ok(frame)
+        })
+        .collect()
+}
+
 /// Creates an output folder (and its parents), naming it on error.
 pub fn ensure_dir(dir: &Path) -> Result<()> {
     std::fs::create_dir_all(dir)
