@@ -300,8 +300,8 @@ impl Projection {
     /// show it (outside a view, behind a perspective camera, below an equirect's or a
     /// cylinder's lower edge). For the pyramid, the first tile whose face contains it.
     pub fn pixel(&self, dir: &Vector3<f64>) -> Option<(f64, f64)> {
+        use hemicam_core::image::equirect::uv_from_dir;
         let d = dir.try_normalize(0.0)?;
-        let az_el = |d: &Vector3<f64>| (d.y.atan2(d.x), d.z.clamp(-1.0, 1.0).asin());
         let inside = |x: f64, y: f64, w: u32, h: u32| {
             (x >= -0.5 && y >= -0.5 && x <= w as f64 - 0.5 && y <= h as f64 - 0.5).then_some((x, y))
         };
@@ -311,9 +311,9 @@ impl Projection {
                 height,
                 min_elevation,
             } => {
-                let (az, el) = az_el(&d);
-                let u = ((PI - az) / TAU).rem_euclid(1.0);
-                let y = (FRAC_PI_2 - el) / (FRAC_PI_2 - min_elevation) * height as f64 - 0.5;
+                // The full sphere's (u, v), its rows rescaled to the span shown.
+                let (u, v) = uv_from_dir(&d);
+                let y = v * PI / (FRAC_PI_2 - min_elevation) * height as f64 - 0.5;
                 inside(u * width as f64 - 0.5, y, width, height)
             }
             Projection::Perspective {
@@ -337,8 +337,8 @@ impl Projection {
                 max_elevation,
                 min_elevation,
             } => {
-                let (az, el) = az_el(&d);
-                let u = ((PI - az) / TAU).rem_euclid(1.0);
+                let (u, v) = uv_from_dir(&d);
+                let el = FRAC_PI_2 - PI * v;
                 let (t0, t1) = (max_elevation.tan(), min_elevation.tan());
                 let y = (el.tan() - t0) / (t1 - t0) * height as f64 - 0.5;
                 inside(u * width as f64 - 0.5, y, width, height)

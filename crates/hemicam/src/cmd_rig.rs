@@ -176,19 +176,15 @@ fn export(a: ExportArgs) -> Result<()> {
     }
     let rig = read_rig(&a.file)?;
     // Every frame is read and checked before anything is written.
-    let frames = match &a.frames {
-        Some(dir) => Some(
-            crate::files::read_frames(&rig, dir)?
-                .into_iter()
-                .zip(&rig.cameras)
-                .map(|(bytes, cam)| hemicam_core::image::Image {
-                    width: cam.intrinsics.width,
-                    height: cam.intrinsics.height,
-                    data: bytes.chunks_exact(3).map(|c| [c[0], c[1], c[2]]).collect(),
-                })
-                .collect::<Vec<_>>(),
-        ),
-        None => None,
+    let frames = a
+        .frames
+        .as_ref()
+        .map(|dir| crate::files::read_frames(&rig, dir))
+        .transpose()?;
+    let image_of = |i: usize, bytes: &[u8]| hemicam_core::image::Image {
+        width: rig.cameras[i].intrinsics.width,
+        height: rig.cameras[i].intrinsics.height,
+        data: bytes.chunks_exact(3).map(|c| [c[0], c[1], c[2]]).collect(),
     };
     if let Some(path) = &a.gltf {
         hemicam_io::atomic::write_atomic(path, &hemicam_io::rig_model::rig_glb(&rig))?;
@@ -226,7 +222,7 @@ fn export(a: ExportArgs) -> Result<()> {
         }
         if let Some(frames) = &frames {
             for (i, f) in frames.iter().enumerate() {
-                let img = hemicam_io::exchange::mirrored_frame(&rig, i, f);
+                let img = hemicam_io::exchange::mirrored_frame(&rig, i, &image_of(i, f));
                 hemicam_io::images::write_png_rgb8(
                     &out.path(format!("images/{}.png", rig.cameras[i].name))?,
                     &img,
@@ -261,16 +257,8 @@ fn export(a: ExportArgs) -> Result<()> {
             let name = format!("{stem}-{}.png", cam.name);
             // Hugin gets the ideal camera's codes, as the stitcher works in them.
             let ideal = match hemicam_stitch::photometric::CameraCorrection::new(cam) {
-                None => f.clone(),
-                Some(c) => {
-                    let bytes: Vec<u8> = f.data.iter().flatten().copied().collect();
-                    let fixed = c.apply_exact(&bytes);
-                    hemicam_core::image::Image {
-                        width: f.width,
-                        height: f.height,
-                        data: fixed.chunks_exact(3).map(|c| [c[0], c[1], c[2]]).collect(),
-                    }
-                }
+                None => image_of(i, f),
+                Some(c) => image_of(i, &c.apply_exact(f)),
             };
             let img = hemicam_io::exchange::pinhole_frame(&rig, i, &ideal);
             hemicam_io::images::write_png_rgba8(&folder.join(&name), &img)?;
