@@ -450,6 +450,17 @@ impl Rig {
         }
     }
 
+    /// The share of the scene's light that reaches camera `index` through its optics: the
+    /// mirror's reflectance ρ for a side camera (floored at 0.05, so that making up for
+    /// it cannot blow a near-black coating's codes up without bound), 1 for the centre
+    /// camera, which sees the scene directly. Stitching divides by it.
+    pub fn mirror_share(&self, index: usize) -> f64 {
+        match self.cameras[index].role {
+            CameraRole::Centre => 1.0,
+            CameraRole::Side { .. } => self.prism.reflectance.max(0.05),
+        }
+    }
+
     /// The intrinsics of the image a virtual camera ([`Rig::virtual_pose`]) sees: for a
     /// side camera its frame mirrored left–right (pixel x ↦ width − 1 − x), whose
     /// principal point is mirrored too and whose tangential coefficient p2 changes sign

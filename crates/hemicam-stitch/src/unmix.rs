@@ -285,10 +285,7 @@ impl Unmixer {
             }
         }
         let n = rig.cameras.len();
-        let gain = |j: usize| match rig.cameras[j].role {
-            CameraRole::Centre => 1.0,
-            CameraRole::Side { .. } => 1.0 / rig.prism.reflectance.max(0.05) as f32,
-        };
+        let gain = |j: usize| 1.0 / rig.mirror_share(j) as f32;
         let beta_at = |k: usize, i: usize| maps[k].direct.map_or(0.0, |d| d.data[i]);
         let is_band = |k: usize, i: usize| {
             let a = maps[k].alpha.data[i];

@@ -62,10 +62,7 @@ pub fn pinhole_of(rig: &Rig, index: usize) -> hemicam_core::Intrinsics {
 /// the mirrored frame's, exactly.
 pub fn pinhole_frame(rig: &Rig, index: usize, frame: &Image<[u8; 3]>) -> Image<[u8; 4]> {
     let cam = &rig.cameras[index];
-    let gain = match cam.role {
-        CameraRole::Centre => 1.0,
-        CameraRole::Side { .. } => 1.0 / rig.prism.reflectance.max(0.05) as f32,
-    };
+    let gain = 1.0 / rig.mirror_share(index) as f32;
     let lut: [u8; 256] = std::array::from_fn(|v| {
         srgb8_from_linear((linear_from_srgb(v as f32 / 255.0) * gain).min(1.0))
     });

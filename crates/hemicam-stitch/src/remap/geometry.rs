@@ -216,13 +216,8 @@ impl RemapTable {
             .collect();
         let taps: Vec<Tap> = resolved.iter().map(|r| r.0).collect();
         let blocks = Blocks::build(rig, &views, &masks, projection, &resolved);
-        let gains = rig
-            .cameras
-            .iter()
-            .map(|c| match c.role {
-                CameraRole::Centre => 256,
-                CameraRole::Side { .. } => (256.0 / rig.prism.reflectance.max(0.05)).round() as u16,
-            })
+        let gains = (0..rig.cameras.len())
+            .map(|i| (256.0 / rig.mirror_share(i)).round() as u16)
             .collect();
         let mut table = RemapTable {
             width,
