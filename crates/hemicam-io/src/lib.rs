@@ -18,6 +18,7 @@ pub mod outdir;
 pub mod plot;
 pub mod rig_model;
 pub mod rig_summary;
+pub mod spherical;
 pub mod stale;
 pub mod stl;
 

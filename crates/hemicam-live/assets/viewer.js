@@ -16,6 +16,8 @@ const state = {
   orbitYaw: 30, orbitPitch: -30, orbitDist: 2.6, // pyramid
   cells: false,
   seq: 0, framesReceived: 0, framesDrawn: 0, rig: null, error: null,
+  transport: "connecting", // "h264" (Media Source Extensions) or "jpeg"
+  videoBytes: 0,
 };
 window.hemicam = state;
 
@@ -258,9 +260,93 @@ function draw() {
   lastDraw = now;
 }
 
-// The stream: long-polls /api/frame.jpg for a frame newer than the last one shown.
+// Frames received in the last two seconds, for the stream's rate.
 let streamTimes = [];
+function received(seq) {
+  state.seq = seq;
+  state.framesReceived++;
+  const now = performance.now();
+  streamTimes.push(now);
+  while (streamTimes.length > 1 && now - streamTimes[0] > 2000) streamTimes.shift();
+}
+
+// The compressed stream: H.264 fragments from api/stream.mp4 appended through Media
+// Source Extensions to a <video> whose frames become the texture, kept at the live
+// edge. False where the browser or the server cannot (no MediaSource, the type not
+// playable, the stream off: 404, or ?jpeg in the address), and the JPEGs take over.
+async function playVideo() {
+  if (!window.MediaSource || new URLSearchParams(location.search).has("jpeg")) return false;
+  let r;
+  try { r = await fetch("api/stream.mp4", { cache: "no-store" }); } catch (e) { return false; }
+  const mime = r.ok && r.headers.get("X-Mime");
+  if (!mime || !MediaSource.isTypeSupported(mime)) {
+    if (r.body) r.body.cancel();
+    return false;
+  }
+  const video = document.createElement("video");
+  video.muted = true; video.playsInline = true; video.autoplay = true;
+  video.style.cssText = "position:fixed;left:0;bottom:0;width:4px;height:4px;opacity:0;pointer-events:none";
+  document.body.appendChild(video);
+  const ms = new MediaSource();
+  video.src = URL.createObjectURL(ms);
+  await new Promise((ok) => ms.addEventListener("sourceopen", ok, { once: true }));
+  const sb = ms.addSourceBuffer(mime);
+  // Fragments at their own times (the encoder stamps each frame when it arrives), so
+  // playback keeps the stitcher's real pace.
+  sb.mode = "segments";
+  const queue = [];
+  const append = () => {
+    if (sb.updating || !queue.length) return;
+    const b = video.buffered;
+    if (b.length && video.currentTime - b.start(0) > 10) { sb.remove(0, video.currentTime - 5); return; }
+    sb.appendBuffer(queue.shift());
+  };
+  sb.addEventListener("updateend", append);
+  // Stay near the live edge: play a little faster while behind (a seek restarts the
+  // decoder at a key frame, so jump only when far behind).
+  setInterval(() => {
+    const b = video.buffered;
+    if (!b.length) return;
+    const end = b.end(b.length - 1), lag = end - video.currentTime;
+    if (lag > 2 || video.currentTime < b.start(0)) video.currentTime = Math.max(b.start(0), end - 0.1);
+    else video.playbackRate = lag > 0.3 ? 1.25 : 1;
+    if (video.paused) video.play().catch(() => {});
+  }, 250);
+  let frames = 0;
+  const upload = () => {
+    gl.bindTexture(gl.TEXTURE_2D, tex);
+    gl.texImage2D(gl.TEXTURE_2D, 0, gl.RGB, gl.RGB, gl.UNSIGNED_BYTE, video);
+    received(++frames);
+  };
+  // Each animation frame takes the video's current frame when it moved on (a callback
+  // per video frame, requestVideoFrameCallback, is throttled for a video not shown).
+  let last = -1;
+  const poll = () => {
+    if (video.readyState >= 2 && video.currentTime !== last) { last = video.currentTime; upload(); }
+    requestAnimationFrame(poll);
+  };
+  requestAnimationFrame(poll);
+  state.videoQuality = () => video.getVideoPlaybackQuality();
+  state.transport = "h264";
+  const reader = r.body.getReader();
+  (async () => {
+    try {
+      for (;;) {
+        const { value, done } = await reader.read();
+        if (done) break;
+        state.videoBytes += value.length;
+        queue.push(value);
+        append();
+      }
+    } catch (e) { /* the connection ended */ }
+    info.textContent = "stream ended (reload to reconnect)";
+  })();
+  return true;
+}
+
+// The JPEG stream: long-polls /api/frame.jpg for a frame newer than the last one shown.
 async function pump() {
+  state.transport = "jpeg";
   for (;;) {
     try {
       const r = await fetch(`api/frame.jpg?after=${state.seq}`, { cache: "no-store" });
@@ -271,11 +357,7 @@ async function pump() {
       gl.bindTexture(gl.TEXTURE_2D, tex);
       gl.texImage2D(gl.TEXTURE_2D, 0, gl.RGB, gl.RGB, gl.UNSIGNED_BYTE, bmp);
       bmp.close();
-      state.seq = seq;
-      state.framesReceived++;
-      const now = performance.now();
-      streamTimes.push(now);
-      while (streamTimes.length > 1 && now - streamTimes[0] > 2000) streamTimes.shift();
+      received(seq);
     } catch (e) {
       info.textContent = `stream: ${e.message} (retrying)`;
       await new Promise((ok) => setTimeout(ok, 1000));
@@ -293,7 +375,7 @@ async function stats() {
     } catch (e) { server = " · server unreachable"; }
     const n = streamTimes.length;
     const sfps = n > 1 ? (1000 * (n - 1)) / (streamTimes[n - 1] - streamTimes[0]) : 0;
-    info.textContent = `stream ${sfps.toFixed(1)} fps · view ${drawFps.toFixed(0)} fps${server}`;
+    info.textContent = `${state.transport} stream ${sfps.toFixed(1)} fps · view ${drawFps.toFixed(0)} fps${server}`;
   }
 }
 
@@ -346,6 +428,6 @@ document.getElementById("cells").addEventListener("change", (e) => { state.cells
     return;
   }
   requestAnimationFrame(draw);
-  pump();
+  if (!(await playVideo())) pump();
   stats();
 })();

@@ -1,7 +1,8 @@
 //! Live video for the HEM camera: seven streams in, panoramas out.
 //!
-//! - [`Source`]s: frame folders, per-camera videos (through the system's ffmpeg) and the
-//!   live simulator ([`open_source`] picks one from a name);
+//! - [`Source`]s: frame folders, per-camera videos (through the system's ffmpeg), live
+//!   cameras and streams named in a source file ([`live`], grouped by capture time) and
+//!   the live simulator ([`open_source`] picks one from a name);
 //! - [`Sink`]s: numbered frames, a video file, and the live web server
 //!   ([`server::start_live`]);
 //! - the bounded [`Pipeline`] between them, with a [`Cancel`] token;
@@ -13,6 +14,7 @@
 //! where it sits.
 #![deny(missing_docs)]
 
+pub mod live;
 pub mod load;
 mod pipeline;
 mod resize;
@@ -21,11 +23,13 @@ pub mod server;
 mod sink;
 mod source;
 pub mod stitcher;
+pub mod video;
 
 pub use hemicam_stitch::Stitcher;
-pub use pipeline::{Cancel, Pipeline, PipelineReport, StageSeconds};
+pub use pipeline::{Cancel, Latency, Pipeline, PipelineReport, StageSeconds};
 pub use resize::Resizer;
-pub use sink::{FfmpegSink, ImageSequenceSink, Sink};
+pub use sink::{FfmpegSink, ImageSequenceSink, Sink, PUSH_SCHEMES};
 pub use source::{
-    open_source, read_frame_into, FfmpegSource, ImageSequence, SimSource, Source, VIDEO_EXTENSIONS,
+    has_ffmpeg, open_source, open_source_with, read_frame_into, FfmpegSource, ImageSequence,
+    SimSource, Source, VIDEO_EXTENSIONS,
 };

@@ -81,6 +81,34 @@ pub struct StageSeconds {
     pub encode: f64,
 }
 
+/// Capture (or read) to the panorama handed to the sink, over a run (ms).
+#[derive(Clone, Copy, Debug, Default, serde::Serialize)]
+pub struct Latency {
+    /// Mean.
+    pub mean: f64,
+    /// 95th percentile.
+    pub p95: f64,
+    /// Largest.
+    pub max: f64,
+}
+
+impl Latency {
+    /// The figures of `ms` (any order).
+    pub fn of(ms: &[f64]) -> Self {
+        if ms.is_empty() {
+            return Latency::default();
+        }
+        let mut v = ms.to_vec();
+        v.sort_by(f64::total_cmp);
+        let at = ((v.len() as f64 * 0.95).ceil() as usize).clamp(1, v.len()) - 1;
+        Latency {
+            mean: v.iter().sum::<f64>() / v.len() as f64,
+            p95: v[at],
+            max: v[v.len() - 1],
+        }
+    }
+}
+
 /// What a run did.
 #[derive(Clone, Debug, serde::Serialize)]
 pub struct PipelineReport {
@@ -92,6 +120,9 @@ pub struct PipelineReport {
     pub frames_per_s: f64,
     /// Mean milliseconds per frame in each stage (the stages overlap in time).
     pub ms_per_frame: StageSeconds,
+    /// From capture (live cameras) or the start of the read (files) to the panorama
+    /// handed over, over the last 10 000 frames: glass to glass for live cameras.
+    pub latency_ms: Latency,
     /// Whether it was cancelled.
     pub interrupted: bool,
     /// What the sink wrote, for the summary.
@@ -215,6 +246,7 @@ impl<'a> Pipeline<'a> {
         let (reader_result, sink_result) = std::thread::scope(|s| {
             let failed = &failed;
             let reader = s.spawn(move || -> Result<()> {
+                source.set_cancel(cancel);
                 let src_len = source.len();
                 let mut index = 0u64;
                 loop {
@@ -246,6 +278,17 @@ impl<'a> Pipeline<'a> {
                         return Ok(());
                     }
                     let decode = at.elapsed().as_secs_f64();
+                    // A live camera's frames were captured before they were read: the
+                    // latency counts from the capture.
+                    let at = match source.captured() {
+                        Some(c) => {
+                            let ago = std::time::SystemTime::now()
+                                .duration_since(c)
+                                .unwrap_or_default();
+                            Instant::now().checked_sub(ago).unwrap_or(at)
+                        }
+                        None => at,
+                    };
                     if to_stitch
                         .send(Captured {
                             index,
@@ -265,9 +308,10 @@ impl<'a> Pipeline<'a> {
                     }
                 }
             });
-            let writer = s.spawn(move || -> Result<(u64, StageSeconds, String)> {
+            let writer = s.spawn(move || -> Result<(u64, StageSeconds, String, Vec<f64>)> {
                 let mut t = StageSeconds::default();
                 let mut n = 0u64;
+                let mut latencies = std::collections::VecDeque::new();
                 while let Ok(f) = from_stitcher.recv() {
                     let e0 = Instant::now();
                     if let Some(g) = &f.gains {
@@ -278,6 +322,10 @@ impl<'a> Pipeline<'a> {
                         return Err(e.context(format!("panorama {n} (source frame {})", f.index)));
                     }
                     t.encode += e0.elapsed().as_secs_f64();
+                    latencies.push_back(f.at.elapsed().as_secs_f64() * 1e3);
+                    if latencies.len() > 10_000 {
+                        latencies.pop_front();
+                    }
                     t.decode += f.decode;
                     t.stitch += f.stitch;
                     n += 1;
@@ -287,7 +335,7 @@ impl<'a> Pipeline<'a> {
                     let _ = free_out_tx.send(f.pano);
                 }
                 let output = sink.finish();
-                output.map(|o| (n, t, o))
+                output.map(|o| (n, t, o, latencies.into()))
             });
             // The stitcher runs here, on the rayon pool.
             while let Ok(mut c) = from_reader.recv() {
@@ -323,15 +371,15 @@ impl<'a> Pipeline<'a> {
                 .unwrap_or_else(|_| Err(anyhow!("the writer panicked")));
             (r, w)
         });
-        let (output, frames_done, times) = match (reader_result, sink_result) {
-            (Err(e), Ok((n, _, _))) => {
+        let (output, frames_done, times, latencies) = match (reader_result, sink_result) {
+            (Err(e), Ok((n, _, _, _))) => {
                 if n == 0 {
                     return Err(e);
                 }
                 return Err(e.context(format!("after {n} panoramas (all of them kept)")));
             }
             (_, Err(e)) => return Err(e),
-            (Ok(()), Ok((n, t, o))) => (o, n, t),
+            (Ok(()), Ok((n, t, o, l))) => (o, n, t, l),
         };
         let seconds = start.elapsed().as_secs_f64();
         let per = |x: f64| {
@@ -350,6 +398,7 @@ impl<'a> Pipeline<'a> {
                 stitch: per(times.stitch),
                 encode: per(times.encode),
             },
+            latency_ms: Latency::of(&latencies),
             interrupted: cancel.is_cancelled(),
             output,
         })

@@ -12,7 +12,8 @@
 //! | `/api/rig` | the rig, its cells and the panorama's layout (JSON) |
 //! | `/api/frame.jpg[?after=N]` | the latest panorama (waits for one newer than N) |
 //! | `/api/stream.mjpg` | MJPEG (`multipart/x-mixed-replace`) |
-//! | `/api/stats` | frames per second, latency, clients, tracked exposure gains (JSON) |
+//! | `/api/stream.mp4` | H.264 in fragmented MP4, for Media Source Extensions ([`crate::video`]); its type in `X-Mime` |
+//! | `/api/stats` | frames per second, latency, clients and their bandwidth, tracked exposure gains (JSON) |
 //!
 //! Limits: a request head of at most [`MAX_REQUEST_HEAD`] bytes, read within
 //! [`HEAD_TIMEOUT`] (a slow-loris client is dropped then, idle keep-alive connections
@@ -88,6 +89,59 @@ pub struct Hub {
     rig_json: String,
     /// Tracked exposure gains per camera (`--track-exposure`), for `/api/stats`.
     exposure: Mutex<Option<Vec<[f64; 3]>>>,
+    /// The live cameras' frame sync, when the source has one.
+    sync: Mutex<Option<crate::live::SyncStats>>,
+    /// The compressed stream, when it is on.
+    video: Mutex<Option<Arc<crate::video::VideoHub>>>,
+    /// The stream clients now connected, with what they were sent.
+    meters: Mutex<Vec<Arc<Meter>>>,
+}
+
+/// What one stream client was sent, for its bandwidth in `/api/stats`.
+struct Meter {
+    kind: &'static str,
+    since: Instant,
+    bytes: AtomicU64,
+    /// Fragments passed over for falling behind (the compressed stream).
+    skipped: AtomicU64,
+    /// `(when, bytes)` of the last few seconds.
+    recent: Mutex<VecDeque<(Instant, u64)>>,
+}
+
+impl Meter {
+    fn sent(&self, n: usize) {
+        let now = Instant::now();
+        self.bytes.fetch_add(n as u64, Ordering::Relaxed);
+        let mut r = self.recent.lock().expect("meter");
+        r.push_back((now, n as u64));
+        while r
+            .front()
+            .is_some_and(|t| now.duration_since(t.0) > Duration::from_secs(2))
+        {
+            r.pop_front();
+        }
+    }
+
+    fn json(&self) -> serde_json::Value {
+        let now = Instant::now();
+        let r = self.recent.lock().expect("meter");
+        let recent: u64 = r
+            .iter()
+            .filter(|t| now.duration_since(t.0) <= Duration::from_secs(2))
+            .map(|t| t.1)
+            .sum();
+        let window = now
+            .duration_since(self.since)
+            .as_secs_f64()
+            .clamp(1e-3, 2.0);
+        json!({
+            "kind": self.kind,
+            "bytes": self.bytes.load(Ordering::Relaxed),
+            "bytes_per_s": recent as f64 / window,
+            "seconds": now.duration_since(self.since).as_secs_f64(),
+            "skipped": self.skipped.load(Ordering::Relaxed),
+        })
+    }
 }
 
 #[derive(Default)]
@@ -96,6 +150,8 @@ struct Window {
     published: VecDeque<Instant>,
     /// Capture → publication (ms), of the latest frame.
     latency_ms: f64,
+    /// Capture → publication (ms) of the frames of the last few seconds.
+    latencies: VecDeque<(Instant, f64)>,
     encode_ms: f64,
     frames: u64,
 }
@@ -113,7 +169,15 @@ impl Hub {
             window: Mutex::new(Window::default()),
             rig_json,
             exposure: Mutex::new(None),
+            sync: Mutex::new(None),
+            video: Mutex::new(None),
+            meters: Mutex::new(Vec::new()),
         })
+    }
+
+    /// Reports the live cameras' frame sync in `/api/stats`.
+    pub fn set_sync(&self, sync: crate::live::SyncStats) {
+        *self.sync.lock().expect("sync") = Some(sync);
     }
 
     /// Publishes a frame and wakes every waiting client.
@@ -131,6 +195,15 @@ impl Hub {
                 w.published.pop_front();
             }
             w.latency_ms = now.duration_since(captured).as_secs_f64() * 1e3;
+            let l = w.latency_ms;
+            w.latencies.push_back((now, l));
+            while w
+                .latencies
+                .front()
+                .is_some_and(|t| now.duration_since(t.0) > Duration::from_secs(5))
+            {
+                w.latencies.pop_front();
+            }
             w.encode_ms = encode_ms;
             w.frames
         };
@@ -176,15 +249,41 @@ impl Hub {
     pub fn stats(&self) -> serde_json::Value {
         let fps = self.fps();
         let exposure = self.exposure.lock().expect("exposure").clone();
+        let sync = self.sync.lock().expect("sync").as_ref().map(|s| s.json());
+        let clients: Vec<serde_json::Value> = self
+            .meters
+            .lock()
+            .expect("meters")
+            .iter()
+            .map(|m| m.json())
+            .collect();
+        let video = self.video.lock().expect("video").clone().map(|v| {
+            json!({
+                "mime": v.init().map(|i| i.1),
+                "dropped_frames": v.dropped_frames.load(Ordering::Relaxed),
+                "ended": v.ended(),
+            })
+        });
         let w = self.window.lock().expect("stats");
+        let recent: Vec<f64> = w.latencies.iter().map(|l| l.1).collect();
+        let latency = crate::Latency::of(&recent);
         json!({
             "exposure_gains": exposure,
             "frames_per_s": fps,
             "frames": w.frames,
+            // Capture (live cameras: the instant's capture time; else the read) to
+            // publication: the latest frame's, and over the last 5 s.
             "latency_ms": w.latency_ms,
+            "latency_ms_mean": latency.mean,
+            "latency_ms_p95": latency.p95,
+            "latency_ms_max": latency.max,
+            "sync": sync,
             "encode_ms": w.encode_ms,
             "connections": self.connections.load(Ordering::SeqCst),
             "stream_clients": self.streams.load(Ordering::SeqCst),
+            // Each MJPEG and H.264 client: bytes sent, and per second over the last 2 s.
+            "clients": clients,
+            "video": video,
             "dropped_clients": self.dropped.load(Ordering::SeqCst),
             "frames_sent": self.frames_sent.load(Ordering::SeqCst),
             // The remap's inner loop, chosen for this CPU at run time.
@@ -208,7 +307,7 @@ impl Hub {
         self.dropped.load(Ordering::SeqCst)
     }
 
-    /// MJPEG clients connected now.
+    /// MJPEG and H.264 clients connected now.
     pub fn stream_clients(&self) -> usize {
         self.streams.load(Ordering::SeqCst)
     }
@@ -529,33 +628,111 @@ async fn route<B>(hub: &Arc<Hub>, req: &Request<B>) -> Response<Body> {
             }
             respond(StatusCode::OK, ctype, mjpeg(hub.clone()))
         }
+        "/api/stream.mp4" => {
+            let Some(video) = hub.video.lock().expect("video").clone() else {
+                return text(
+                    StatusCode::NOT_FOUND,
+                    "the compressed stream is off (serve --stream-codec h264)\n",
+                );
+            };
+            let Some((init, mime)) = video.wait_init(LONG_POLL).await else {
+                let mut r = text(StatusCode::SERVICE_UNAVAILABLE, "no stream yet\n");
+                r.headers_mut()
+                    .insert(header::RETRY_AFTER, HeaderValue::from_static("1"));
+                return r;
+            };
+            let body = if head {
+                Empty::new().boxed_unsync()
+            } else {
+                mp4_stream(hub.clone(), video, init)
+            };
+            let mut r = respond(StatusCode::OK, "video/mp4", body);
+            if let Ok(v) = HeaderValue::from_str(&mime) {
+                r.headers_mut().insert("x-mime", v);
+            }
+            r
+        }
         _ => text(StatusCode::NOT_FOUND, "not found\n"),
     }
 }
 
-/// Counts an MJPEG client while its stream lives; one that goes away while the hub is
-/// open (closed by the client, or dropped for not reading) counts as dropped.
-struct StreamClient(Arc<Hub>);
+/// Counts a stream client (MJPEG or H.264) while its stream lives, with what it was
+/// sent; one that goes away while the hub is open (closed by the client, or dropped for
+/// not reading) counts as dropped.
+struct StreamClient(Arc<Hub>, Arc<Meter>);
 
 impl StreamClient {
-    fn new(hub: Arc<Hub>) -> Self {
+    fn new(hub: Arc<Hub>, kind: &'static str) -> Self {
         hub.streams.fetch_add(1, Ordering::SeqCst);
-        StreamClient(hub)
+        let meter = Arc::new(Meter {
+            kind,
+            since: Instant::now(),
+            bytes: AtomicU64::new(0),
+            skipped: AtomicU64::new(0),
+            recent: Mutex::new(VecDeque::new()),
+        });
+        hub.meters.lock().expect("meters").push(meter.clone());
+        StreamClient(hub, meter)
     }
 }
 
 impl Drop for StreamClient {
     fn drop(&mut self) {
         self.0.streams.fetch_sub(1, Ordering::SeqCst);
+        self.0
+            .meters
+            .lock()
+            .expect("meters")
+            .retain(|m| !Arc::ptr_eq(m, &self.1));
         if !self.0.is_closing() {
             self.0.dropped.fetch_add(1, Ordering::SeqCst);
         }
     }
 }
 
+/// The H.264 body: the initialisation segment, then every fragment from the newest key
+/// frame on, until the hub closes or the encoder stops.
+fn mp4_stream(hub: Arc<Hub>, video: Arc<crate::video::VideoHub>, init: Bytes) -> Body {
+    use crate::video::Next;
+    let client = StreamClient::new(hub, "h264");
+    client.1.sent(init.len());
+    let state = (client, video, 0u64);
+    let first = futures_util::stream::once(async move { Ok(BodyFrame::data(init)) });
+    let rest = futures_util::stream::unfold(state, |(client, video, mut last)| async move {
+        loop {
+            if client.0.is_closing() {
+                return None;
+            }
+            match video.next(last) {
+                Next::Fragment(f) => {
+                    last = f.seq;
+                    client.1.sent(f.bytes.len());
+                    return Some((Ok(BodyFrame::data(f.bytes.clone())), (client, video, last)));
+                }
+                Next::Skipped(f) => {
+                    client
+                        .1
+                        .skipped
+                        .fetch_add(f.seq - last - 1, Ordering::Relaxed);
+                    last = f.seq;
+                    client.1.sent(f.bytes.len());
+                    return Some((Ok(BodyFrame::data(f.bytes.clone())), (client, video, last)));
+                }
+                Next::Wait => video.wait_newer(last, Duration::from_secs(1)).await,
+                Next::Ended => return None,
+            }
+        }
+    });
+    StreamBody::new(futures_util::StreamExt::chain(first, rest)).boxed_unsync()
+}
+
 /// The MJPEG body: every newer frame as one part, until the hub closes.
 fn mjpeg(hub: Arc<Hub>) -> Body {
-    let state = (StreamClient::new(hub), 0u64, VecDeque::<Bytes>::new());
+    let state = (
+        StreamClient::new(hub, "mjpeg"),
+        0u64,
+        VecDeque::<Bytes>::new(),
+    );
     let parts = futures_util::stream::unfold(state, |(client, mut last, mut pending)| async move {
         loop {
             if let Some(chunk) = pending.pop_front() {
@@ -573,6 +750,7 @@ fn mjpeg(hub: Arc<Hub>) -> Body {
                 f.jpeg.len(),
                 f.seq
             );
+            client.1.sent(head.len() + f.jpeg.len() + 2);
             pending.extend([
                 Bytes::from(head),
                 f.jpeg.clone(),
@@ -594,6 +772,10 @@ pub struct ServerSink {
     size: (u32, u32),
     quality: u8,
     small: Vec<u8>,
+    /// The compressed stream's encoder.
+    video: Option<crate::video::VideoEncoder>,
+    /// The same stream pushed to a server (`rtmp://`, `srt://`, …).
+    push: Option<crate::FfmpegSink>,
 }
 
 impl ServerSink {
@@ -617,12 +799,30 @@ impl ServerSink {
             size: stream,
             quality,
             small: Vec::new(),
+            video: None,
+            push: None,
         }
+    }
+
+    /// Also offers the stream as H.264 at `bitrate` bits/s (`/api/stream.mp4`), for a
+    /// source of `fps` frames per second.
+    pub fn with_video(mut self, fps: f64, bitrate: u64) -> Result<Self> {
+        let enc = crate::video::VideoEncoder::start(self.size, fps, bitrate)?;
+        *self.hub.video.lock().expect("video") = Some(enc.hub().clone());
+        self.video = Some(enc);
+        Ok(self)
+    }
+
+    /// Also pushes the stream to `url` (`rtmp://`, `srt://`, `udp://`, `rtsp://`)
+    /// through ffmpeg.
+    pub fn with_push(mut self, url: &str, fps: f64) -> Result<Self> {
+        self.push = Some(crate::FfmpegSink::push(url, self.size, fps)?);
+        Ok(self)
     }
 }
 
 impl Sink for ServerSink {
-    fn write(&mut self, _index: u64, rgb: &[u8], captured: Instant) -> Result<()> {
+    fn write(&mut self, index: u64, rgb: &[u8], captured: Instant) -> Result<()> {
         let t = Instant::now();
         let pixels = match &mut self.resizer {
             Some(r) => {
@@ -631,6 +831,12 @@ impl Sink for ServerSink {
             }
             None => rgb,
         };
+        if let Some(v) = &mut self.video {
+            v.push(pixels);
+        }
+        if let Some(p) = &mut self.push {
+            p.write(index, pixels, captured)?;
+        }
         let jpeg = hemicam_io::images::jpeg_from_rgb8_bytes(
             pixels,
             self.size.0,
@@ -651,7 +857,12 @@ impl Sink for ServerSink {
 
     fn finish(&mut self) -> Result<String> {
         self.hub.close();
-        Ok(format!("{} frames served", self.hub.frames()))
+        drop(self.video.take());
+        let pushed = match self.push.as_mut() {
+            Some(p) => format!("; {}", p.finish()?),
+            None => String::new(),
+        };
+        Ok(format!("{} frames served{pushed}", self.hub.frames()))
     }
 }
 

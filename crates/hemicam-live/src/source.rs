@@ -30,19 +30,51 @@ pub trait Source: Send {
     fn note(&self) -> Option<String> {
         None
     }
+    /// When the frames of the last instant read were captured, for live cameras (the
+    /// glass-to-glass latency counts from it); `None` where the read itself is the
+    /// capture.
+    fn captured(&self) -> Option<std::time::SystemTime> {
+        None
+    }
+    /// Hands over the run's cancellation token, for sources whose read may wait (live
+    /// cameras end a wait at once when it is cancelled).
+    fn set_cancel(&mut self, _cancel: &crate::Cancel) {}
+    /// The frame sync's figures (per-camera skew, drops, repeats), for live cameras.
+    fn sync_stats(&self) -> Option<crate::live::SyncStats> {
+        None
+    }
 }
 
 /// Opens `spec`: `sim:lobby` (or `sim:SCENE` with any scene `simulate --scene` takes),
-/// a folder of per-camera frame folders (`camK/000000.png …`), or a folder of
-/// per-camera videos (`camK.mp4 …`, read through ffmpeg).
+/// a folder of per-camera frame folders (`camK/000000.png …`), a folder of
+/// per-camera videos (`camK.mp4 …`, read through ffmpeg), or a source file
+/// (`sources.toml`: live cameras and streams, [`crate::live`]).
 pub fn open_source(spec: &str, rig: &Rig, fps: f64) -> Result<Box<dyn Source>> {
+    open_source_with(spec, rig, fps, crate::live::LiveOptions::default())
+}
+
+/// [`open_source`] with the live cameras' run-time choices.
+pub fn open_source_with(
+    spec: &str,
+    rig: &Rig,
+    fps: f64,
+    options: crate::live::LiveOptions,
+) -> Result<Box<dyn Source>> {
+    if crate::live::is_sources_file(spec) {
+        return Ok(Box::new(crate::live::LiveSources::open(
+            Path::new(spec),
+            rig,
+            fps,
+            options,
+        )?));
+    }
     if let Some(scene) = spec.strip_prefix("sim:") {
         return Ok(Box::new(SimSource::new(rig, scene, fps)?));
     }
     let dir = Path::new(spec);
     if !dir.exists() {
         bail!(
-            "{spec}: source not found (expected a folder with cam0/ … or cam0.mp4 …, or sim:lobby)"
+            "{spec}: source not found (expected a folder with cam0/ … or cam0.mp4 …, a sources.toml, or sim:lobby)"
         );
     }
     if !dir.is_dir() {
@@ -196,6 +228,11 @@ pub fn read_frame_into(
         ),
         Err(e) => Err(anyhow::Error::new(e).context(what.to_string())),
     }
+}
+
+/// Whether the system's ffmpeg can be run.
+pub fn has_ffmpeg() -> bool {
+    require_tool("ffmpeg").is_ok()
 }
 
 /// Says whether an ffmpeg tool can run, with how to get it when not.

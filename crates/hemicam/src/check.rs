@@ -64,3 +64,21 @@ pub fn available_memory() -> Option<u64> {
     let line = info.lines().find(|l| l.starts_with("MemAvailable:"))?;
     Some(line.split_whitespace().nth(1)?.parse::<u64>().ok()? * 1024)
 }
+
+/// A bit rate: a number of bits per second, with an optional `k` or `M` (`4M`, `800k`).
+pub fn bitrate(s: &str) -> Result<u64, String> {
+    let t = s.trim();
+    let (num, scale) = match t.chars().last() {
+        Some('k' | 'K') => (&t[..t.len() - 1], 1e3),
+        Some('m' | 'M') => (&t[..t.len() - 1], 1e6),
+        _ => (t, 1.0),
+    };
+    let v: f64 = num
+        .parse()
+        .map_err(|_| format!("{s}: give bits per second, as 4M or 800k"))?;
+    let bits = v * scale;
+    if !(10e3..=1e9).contains(&bits) {
+        return Err(format!("{s}: give between 10k and 1000M bits per second"));
+    }
+    Ok(bits.round() as u64)
+}

@@ -15,8 +15,9 @@ pub struct ServeArgs {
     #[arg(long)]
     rig: Option<PathBuf>,
     /// What to show: `sim:lobby` (the live simulator, the default), a folder of frame
-    /// folders (cam0/000000.png …, played in a loop) or of videos (cam0.mp4 …, played
-    /// once through ffmpeg).
+    /// folders (cam0/000000.png …, played in a loop), of videos (cam0.mp4 …, played
+    /// once through ffmpeg), or a source file of live cameras and streams
+    /// (sources.toml, docs/video.md).
     #[arg(long, default_value = "sim:lobby")]
     source: String,
     /// Where to listen. Loopback unless you say otherwise (0.0.0.0:8080 shows the
@@ -33,6 +34,18 @@ pub struct ServeArgs {
     /// JPEG quality of the stream.
     #[arg(long, default_value_t = 80, value_parser = clap::value_parser!(u8).range(1..=100))]
     quality: u8,
+    /// The compressed stream beside the JPEG ones: `h264` (fragmented MP4 at
+    /// /api/stream.mp4, which the viewer plays where the browser can, through ffmpeg)
+    /// or `off`.
+    #[arg(long, value_enum, default_value = "h264")]
+    stream_codec: StreamCodec,
+    /// Bit rate of the compressed stream, as 4M or 800k.
+    #[arg(long, default_value = "4M", value_parser = check::bitrate)]
+    stream_bitrate: u64,
+    /// Also push the stream to a server: rtmp://HOST/APP/KEY, srt://HOST:PORT, udp://,
+    /// tcp:// or rtsp:// (H.264 through ffmpeg).
+    #[arg(long)]
+    out: Option<String>,
     /// Mixing compensation near the mirror edges: `paper` (eq. 15) or `unmix` (the
     /// rig's geometry; needs α and direct maps), as for `stitch`.
     #[arg(long, value_enum, default_value = "off")]
@@ -45,9 +58,20 @@ pub struct ServeArgs {
     /// (cameras with auto-exposure); the gains show in /api/stats.
     #[arg(long)]
     track_exposure: bool,
+    /// Live cameras (a source file): what a camera silent for the file's timeout does
+    /// — `error` stops, naming it; `black` shows its cell black with a warning.
+    #[arg(long, value_enum)]
+    on_camera_loss: Option<crate::cmd_stitch::CameraLoss>,
     /// Stop after this many frames (default: until Ctrl-C).
     #[arg(long, value_parser = clap::value_parser!(u64).range(1..))]
     max_frames: Option<u64>,
+}
+
+/// The compressed live stream's codec.
+#[derive(Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum StreamCodec {
+    H264,
+    Off,
 }
 
 /// The rig of `--rig`, or the ideal prototype.
@@ -81,9 +105,32 @@ pub fn run(a: ServeArgs) -> Result<()> {
         a.quality,
     )?;
     let stream = sink.stream_size();
-    let source = hemicam_live::open_source(&a.source, &rig, a.fps)?;
+    let sink = match a.stream_codec {
+        StreamCodec::H264 if hemicam_live::has_ffmpeg() => {
+            sink.with_video(a.fps, a.stream_bitrate)?
+        }
+        StreamCodec::H264 => {
+            eprintln!("hemicam: note: ffmpeg is not installed, so the stream is JPEG only (no /api/stream.mp4)");
+            sink
+        }
+        StreamCodec::Off => sink,
+    };
+    let sink = match &a.out {
+        Some(url) => sink.with_push(url, a.fps)?,
+        None => sink,
+    };
+    let source = hemicam_live::open_source_with(
+        &a.source,
+        &rig,
+        a.fps,
+        crate::cmd_stitch::live_options(a.on_camera_loss),
+    )?;
     if let Some(note) = source.note() {
         eprintln!("{note}");
+    }
+    let sync = source.sync_stats();
+    if let Some(s) = &sync {
+        sink.hub().set_sync(s.clone());
     }
     if !bound.ip().is_loopback() {
         eprintln!("hemicam: note: listening on {bound}, reachable from other machines");
@@ -109,5 +156,6 @@ pub fn run(a: ServeArgs) -> Result<()> {
         report.frames_per_s,
         report.stages("source")
     );
+    crate::cmd_stitch::report_sync(sync.as_ref(), &report);
     Ok(())
 }

@@ -42,9 +42,15 @@ pub struct StitchArgs {
     #[arg(long, required_unless_present = "video", conflicts_with = "video")]
     frames: Option<PathBuf>,
     /// Video in: a folder of frame folders (cam0/000000.png …), a folder of videos
-    /// (cam0.mp4 …, read with the system ffmpeg), or `sim:lobby` (the live simulator).
-    /// --out is then a folder (numbered frames), a video file (.mp4, .mkv, … through
-    /// ffmpeg) or http://127.0.0.1:8080 (the live server and viewer).
+    /// (cam0.mp4 …, read with the system ffmpeg), a source file of live cameras and
+    /// streams (sources.toml: devices, rtsp://, udp://, srt://, http://, files, each
+    /// read by ffmpeg and grouped by capture time; docs/video.md), or `sim:lobby`
+    /// (the live simulator).
+    /// --out is then a folder (numbered frames), a video file (.mp4, .mkv, .webm, …
+    /// through ffmpeg; equirectangular ones carry the spherical metadata 360° players
+    /// read, docs/video.md), http://127.0.0.1:8080 (the live server and viewer), or a
+    /// streaming server to push H.264 to (rtmp://HOST/APP/KEY, srt://HOST:PORT, udp://,
+    /// tcp://, rtsp://).
     #[arg(long, value_name = "SOURCE")]
     video: Option<String>,
     /// Video: frames per second of the source (frame folders and sim:) and the output.
@@ -53,6 +59,11 @@ pub struct StitchArgs {
     /// Video: stop after this many frames (sim: sources never end by themselves).
     #[arg(long, value_parser = clap::value_parser!(u64).range(1..))]
     max_frames: Option<u64>,
+    /// Video from a source file of live cameras: what a camera silent for the file's
+    /// timeout does — `error` stops the run naming it, `black` shows its cell black
+    /// with a warning until it comes back (overrides the file's on_loss).
+    #[arg(long, value_enum)]
+    on_camera_loss: Option<CameraLoss>,
     /// Video: the format of numbered output frames.
     #[arg(long, value_enum, default_value = "png")]
     format: FrameFormat,
@@ -333,15 +344,63 @@ fn projection_of(a: &StitchArgs, rig: &hemicam_core::Rig) -> Result<Projection> 
     Ok(projection)
 }
 
+/// `--on-camera-loss`.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
+pub enum CameraLoss {
+    /// Stop with an error naming the camera.
+    Error,
+    /// Its cell black, a warning, and go on.
+    Black,
+}
+
+/// The live cameras' options of `--on-camera-loss`.
+pub fn live_options(loss: Option<CameraLoss>) -> hemicam_live::live::LiveOptions {
+    hemicam_live::live::LiveOptions {
+        on_loss: loss.map(|l| match l {
+            CameraLoss::Error => hemicam_live::live::OnLoss::Error,
+            CameraLoss::Black => hemicam_live::live::OnLoss::Black,
+        }),
+    }
+}
+
+/// After a run of live cameras: the frame sync per camera and the glass-to-glass
+/// latency.
+pub fn report_sync(
+    sync: Option<&hemicam_live::live::SyncStats>,
+    report: &hemicam_live::PipelineReport,
+) {
+    if let Some(s) = sync {
+        let l = report.latency_ms;
+        let figures = s.json();
+        eprintln!(
+            "frame sync ({} instants, tolerance {:.0} ms); glass to glass {:.1} ms mean, {:.1} ms p95, {:.1} ms max:\n{}",
+            figures["instants"],
+            figures["tolerance_ms"].as_f64().unwrap_or(0.0),
+            l.mean,
+            l.p95,
+            l.max,
+            s.summary()
+        );
+    }
+}
+
 /// The kind of sink an --out names in video mode.
 pub enum SinkKind {
     Server(String),
+    /// A streaming server that ffmpeg pushes to (rtmp://, srt://, …).
+    Push(String),
     Video(PathBuf),
     Frames(PathBuf),
 }
 
 pub fn sink_kind(out: &std::path::Path) -> Result<SinkKind> {
     let text = out.to_string_lossy();
+    if hemicam_live::PUSH_SCHEMES
+        .iter()
+        .any(|(p, _)| text.starts_with(p))
+    {
+        return Ok(SinkKind::Push(text.into_owned()));
+    }
     if let Some(addr) = text.strip_prefix("http://") {
         return Ok(SinkKind::Server(addr.trim_end_matches('/').to_string()));
     }
@@ -355,7 +414,7 @@ pub fn sink_kind(out: &std::path::Path) -> Result<SinkKind> {
     }
     if !ext.is_empty() && ["png", "jpg", "jpeg", "exr", "glb"].contains(&ext.as_str()) {
         bail!(
-            "{}: with --video, --out is a folder for numbered frames (--format png|jpg), a video file (.mp4, .mkv, …) or http://ADDR",
+            "{}: with --video, --out is a folder for numbered frames (--format png|jpg), a video file (.mp4, .mkv, …), http://ADDR or a stream URL (rtmp://, srt://, …)",
             out.display()
         );
     }
@@ -369,10 +428,11 @@ fn run_video(
     source: &str,
 ) -> Result<()> {
     let kind = sink_kind(&a.out)?;
-    let src = hemicam_live::open_source(source, rig, a.fps)?;
+    let src = hemicam_live::open_source_with(source, rig, a.fps, live_options(a.on_camera_loss))?;
     if let Some(note) = src.note() {
         eprintln!("{note}");
     }
+    let sync = src.sync_stats();
     let table = RemapTable::build(rig, &projection);
     let (w, h) = (table.width(), table.height());
     let wrap = matches!(projection, Projection::Equirect { .. });
@@ -380,7 +440,7 @@ fn run_video(
     let mut stitcher =
         hemicam_live::stitcher::build(&a.rig, rig, choice, table, a.track_exposure, wrap)?;
     let gpano = gpano_of(&projection);
-    let live = matches!(kind, SinkKind::Server(_));
+    let live = matches!(kind, SinkKind::Server(_) | SinkKind::Push(_));
     let sink: Box<dyn Sink> = match &kind {
         SinkKind::Frames(dir) => Box::new(ImageSequenceSink::create(
             dir,
@@ -388,7 +448,13 @@ fn run_video(
             (w, h),
             gpano,
         )?),
-        SinkKind::Video(path) => Box::new(FfmpegSink::create(path, (w, h), a.fps)?),
+        SinkKind::Video(path) => Box::new(FfmpegSink::create(
+            path,
+            (w, h),
+            a.fps,
+            gpano.map(|g| hemicam_io::spherical::EquiBounds::from_gpano(&g, h)),
+        )?),
+        SinkKind::Push(url) => Box::new(FfmpegSink::push(url, (w, h), a.fps)?),
         SinkKind::Server(addr) => {
             let min_el = match projection {
                 Projection::Equirect { min_elevation, .. } => min_elevation,
@@ -397,6 +463,15 @@ fn run_video(
             let (bound, sink) =
                 hemicam_live::server::start_live(addr, rig, (w, h), min_el, a.stream_width, 80)?;
             eprintln!("serving the live panorama at http://{bound}/ (Ctrl-C stops)");
+            if let Some(s) = &sync {
+                sink.hub().set_sync(s.clone());
+            }
+            // The compressed stream too, where ffmpeg is there (serve sets its rate).
+            let sink = if hemicam_live::has_ffmpeg() {
+                sink.with_video(a.fps, 4_000_000)?
+            } else {
+                sink
+            };
             Box::new(sink)
         }
     };
@@ -421,6 +496,7 @@ fn run_video(
         report.frames_per_s,
         report.stages("decode")
     );
+    report_sync(sync.as_ref(), &report);
     if let Some(gains) = stitcher.tracked_gains() {
         for (cam, g) in rig.cameras.iter().zip(gains) {
             eprintln!(

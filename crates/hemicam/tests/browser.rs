@@ -40,6 +40,8 @@ fn viewer_shows_the_live_panorama_and_follows_the_mouse() {
         "the first frames",
     );
     assert_eq!(driver.js("return hemicam.error"), Value::Null);
+    // Chromium plays the compressed stream (H.264 through Media Source Extensions).
+    assert_eq!(driver.js("return hemicam.transport"), json!("h264"));
 
     // A panorama, not a blank canvas.
     let before = driver.samples();
@@ -55,6 +57,26 @@ fn viewer_shows_the_live_panorama_and_follows_the_mouse() {
     driver.wait_for(
         &format!("return hemicam.seq > {}", seq0 + 5),
         "newer frames",
+    );
+    // The server sees the page's H.264 client and what it is sent per second.
+    let (_, _, body) = http(server.addr, "GET", "/api/stats", None);
+    let stats: Value = serde_json::from_slice(&body).unwrap();
+    let clients = stats["clients"].as_array().expect("clients");
+    let h264: Vec<&Value> = clients.iter().filter(|c| c["kind"] == "h264").collect();
+    assert_eq!(h264.len(), 1, "{stats:#}");
+    let rate = h264[0]["bytes_per_s"].as_f64().unwrap();
+    assert!(rate > 1000.0, "h264 client gets {rate} B/s");
+    eprintln!(
+        "viewer: {} {}",
+        driver.js("return document.getElementById('info').textContent"),
+        driver.js(
+            "const q = hemicam.videoQuality(); return [q.totalVideoFrames, q.droppedVideoFrames]"
+        )
+    );
+    let page_bytes = driver.js("return hemicam.videoBytes").as_f64().unwrap();
+    assert!(
+        page_bytes > 10_000.0,
+        "the page received {page_bytes} bytes"
     );
     // Two of the server's frames ten apart (counted from the first one's own sequence
     // number: the page may lag the server).
@@ -169,4 +191,33 @@ fn viewer_shows_the_live_panorama_and_follows_the_mouse() {
     driver.click("button[data-mode=perspective]");
     std::thread::sleep(Duration::from_millis(500));
     driver.screenshot("perspective");
+}
+
+#[test]
+#[ignore = "needs chromium and chromium-driver; .ci/run runs it"]
+fn viewer_falls_back_to_jpeg() {
+    let d = tempfile::tempdir().unwrap();
+    let server = serve(&[], d.path());
+    let driver = Driver::start();
+    driver.cmd(
+        "POST",
+        "url",
+        Some(json!({"url": format!("{}?jpeg", server.url)})),
+    );
+    driver.wait_for(
+        "return !!window.hemicam && hemicam.error === null && hemicam.framesReceived >= 3",
+        "the first frames",
+    );
+    assert_eq!(driver.js("return hemicam.transport"), json!("jpeg"));
+    let seq0 = driver.js("return hemicam.seq").as_u64().unwrap();
+    driver.wait_for(
+        &format!("return hemicam.seq > {}", seq0 + 5),
+        "newer frames",
+    );
+    assert!(spread(&driver.samples()) > 25.0, "canvas looks blank");
+    std::thread::sleep(Duration::from_secs(3));
+    eprintln!(
+        "viewer: {}",
+        driver.js("return document.getElementById('info').textContent")
+    );
 }

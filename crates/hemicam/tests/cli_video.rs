@@ -252,8 +252,64 @@ fn video_files_through_ffmpeg() {
         .current_dir(d)
         .output()
         .unwrap();
-    assert_eq!(String::from_utf8_lossy(&probe.stdout).trim(), "720,4");
+    // (csv adds an empty field for the stream's spherical side data.)
+    let text = String::from_utf8_lossy(&probe.stdout);
+    let fields: Vec<&str> = text.trim().split(',').take(2).collect();
+    assert_eq!(fields, ["720", "4"], "{text}");
     fails(&video(d, "seq", "pano.mkv", &[]), &["pano.mkv", "exists"]);
+    // 360° video: MP4, MKV and WebM carry the spherical mapping, read back by ffprobe
+    // (an independent reader): equirectangular, monoscopic, and bounds that leave out
+    // the sphere below the rig's field (in pixels of the full 720 × 360 sphere).
+    for ext in ["mp4", "mkv", "webm"] {
+        let name = format!("sphere.{ext}");
+        ok(&video(d, "seq", &name, &[]));
+        let probe = std::process::Command::new("ffprobe")
+            .args(["-v", "error", "-show_streams", "-of", "json", &name])
+            .current_dir(d)
+            .output()
+            .unwrap();
+        let json: serde_json::Value = serde_json::from_slice(&probe.stdout).unwrap();
+        let s = &json["streams"][0];
+        let height = s["height"].as_u64().unwrap();
+        let side = s["side_data_list"].as_array().expect("side data");
+        let map = side
+            .iter()
+            .find(|x| x["side_data_type"] == "Spherical Mapping")
+            .unwrap_or_else(|| panic!("{name}: no spherical mapping in {side:?}"));
+        assert!(
+            map["projection"]
+                .as_str()
+                .unwrap()
+                .contains("equirectangular"),
+            "{name}: {map}"
+        );
+        assert_eq!(map["bound_top"], 0, "{name}: {map}");
+        assert_eq!(map["bound_left"], 0, "{name}: {map}");
+        assert_eq!(map["bound_right"], 0, "{name}: {map}");
+        assert_eq!(
+            map["bound_bottom"].as_u64(),
+            Some(360 - height),
+            "{name}: {map}"
+        );
+        assert!(
+            side.iter()
+                .any(|x| x["side_data_type"] == "Stereo 3D" && x["type"] == "2D"),
+            "{name}: {side:?}"
+        );
+    }
+    // A perspective view is not a sphere: no mapping.
+    ok(&video(
+        d,
+        "seq",
+        "view.mp4",
+        &["--projection", "perspective"],
+    ));
+    let probe = std::process::Command::new("ffprobe")
+        .args(["-v", "error", "-show_streams", "-of", "json", "view.mp4"])
+        .current_dir(d)
+        .output()
+        .unwrap();
+    assert!(!String::from_utf8_lossy(&probe.stdout).contains("Spherical"));
     // ffmpeg exiting early (it cannot open the output): said, non-zero exit.
     fails_last(
         &video(d, "seq", "nodir/pano.mkv", &[]),
