@@ -13,9 +13,9 @@ use hemicam_core::RigSpec;
 use hemicam_sim::photometric::{auto_exposure, jitter, Jitter};
 use hemicam_sim::render::record_frames;
 use hemicam_sim::scene::{lobby, Scene};
-use hemicam_sim::{RenderSettings, World};
+use hemicam_sim::{truth_panorama_rows, RenderSettings, World};
 use hemicam_stitch::photometric::Correction;
-use hemicam_stitch::quality::{equirect_ws_psnr, seam_delta_e};
+use hemicam_stitch::quality::{equirect_ws_psnr, seam_delta_e, seam_delta_e_beyond};
 use hemicam_stitch::{Projection, RemapTable, Stitcher};
 
 fn env_scene(name: &str) -> Scene {
@@ -91,6 +91,10 @@ struct Figures {
     seam_de: f64,
     seam_de_clean: f64,
     seam_de_uncorrected: f64,
+    /// The seams' ΔE00 beyond what the scene's truth shows there, calibrated and with
+    /// ideal cameras.
+    seam_beyond: f64,
+    seam_beyond_clean: f64,
 }
 
 fn measure(ideal: &Rig, actual: &Rig, cal: &Rig, scene: &Scene, exposure: f32) -> Figures {
@@ -104,12 +108,20 @@ fn measure(ideal: &Rig, actual: &Rig, cal: &Rig, scene: &Scene, exposure: f32) -
     let mut fixed = Stitcher::new(table.clone(), Vec::new()).with_photometric(Correction::new(cal));
     let got = stitch(&mut fixed, &recorded);
     let psnr = |a: &[u8]| equirect_ws_psnr(&table, &proj, a, &want);
+    // The scene as a perfect camera at O would record it, on the panorama's grid.
+    let mut truth = truth_panorama_rows(scene, table.width(), table.height(), 2);
+    for c in truth.data.iter_mut().flatten() {
+        *c *= exposure;
+    }
+    let truth = truth.srgb8_interleaved();
     Figures {
         corrected_db: psnr(&got),
         uncorrected_db: psnr(&uncorrected),
         seam_de: seam_delta_e(&table, &got, true).sides,
         seam_de_clean: seam_delta_e(&table, &want, true).sides,
         seam_de_uncorrected: seam_delta_e(&table, &uncorrected, true).sides,
+        seam_beyond: seam_delta_e_beyond(&table, &got, &truth, true),
+        seam_beyond_clean: seam_delta_e_beyond(&table, &want, &truth, true),
     }
 }
 
@@ -138,8 +150,18 @@ fn calibrated_cameras_stitch_as_ideal_ones_would() {
             let exposure = auto_exposure(&scene, 0.6);
             let f = measure(&ideal, &actual, &cal, &scene, exposure);
             println!(
-                "seed {seed}, {name} (exposure {exposure:.3}): WS-PSNR {:.2} dB corrected, {:.2} dB uncorrected; seam ΔE00 {:.3} corrected, {:.3} uncorrected, {:.3} ideal cameras",
-                f.corrected_db, f.uncorrected_db, f.seam_de, f.seam_de_uncorrected, f.seam_de_clean
+                "seed {seed}, {name} (exposure {exposure:.3}): WS-PSNR {:.2} dB corrected, {:.2} dB uncorrected; seam ΔE00 {:.3} corrected, {:.3} uncorrected, {:.3} ideal cameras; beyond the truth {:.3} corrected, {:.3} ideal cameras",
+                f.corrected_db, f.uncorrected_db, f.seam_de, f.seam_de_uncorrected, f.seam_de_clean,
+                f.seam_beyond, f.seam_beyond_clean
+            );
+            // What the calibrated cameras add at the seams beyond the scene's own step
+            // there is what ideal cameras add (the stitch's resampling of detail across
+            // the top seams' gap), and no more.
+            assert!(
+                f.seam_beyond < f.seam_beyond_clean + 0.2,
+                "{name}: seam ΔE00 beyond the truth {} (ideal cameras {})",
+                f.seam_beyond,
+                f.seam_beyond_clean
             );
             assert!(
                 f.uncorrected_db < 35.0,

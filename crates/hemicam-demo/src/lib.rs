@@ -456,12 +456,14 @@ pub fn run(a: &DemoOptions, bars: &dyn Bars) -> Result<Demo> {
     );
     let _ = writeln!(
         text,
-        "  photometry  mismatched cameras: WS-PSNR {:.2} dB uncorrected → {:.2} dB calibrated from flats; seam ΔE00 {:.2} → {:.2} (ideal cameras {:.2}); auto-exposure tracked within {:.2} %",
+        "  photometry  mismatched cameras: WS-PSNR {:.2} dB uncorrected → {:.2} dB calibrated from flats; seam ΔE00 {:.2} → {:.2} (ideal cameras {:.2}; beyond the scene's own step {:.2}, ideal cameras {:.2}); auto-exposure tracked within {:.2} %",
         photometric.ws_before,
         photometric.ws_after,
         photometric.seam_before,
         photometric.seam_after,
         photometric.seam_ideal,
+        photometric.seam_beyond_after,
+        photometric.seam_beyond_ideal,
         photometric.tracking_worst_pct
     );
     let _ = writeln!(text, "  report      {}", dir.join("report.html").display());

@@ -10,9 +10,9 @@ use hemicam_core::Rig;
 use hemicam_sim::photometric::{auto_exposure, jitter, AutoExposure, Jitter};
 use hemicam_sim::render::record_frames;
 use hemicam_sim::scene::Scene;
-use hemicam_sim::{render_camera, RenderSettings, World};
+use hemicam_sim::{render_camera, truth_panorama_rows, RenderSettings, World};
 use hemicam_stitch::photometric::{Correction, ExposureTracker};
-use hemicam_stitch::quality::{equirect_ws_psnr, seam_delta_e};
+use hemicam_stitch::quality::{equirect_ws_psnr, seam_delta_e, seam_delta_e_beyond};
 use hemicam_stitch::{Projection, RemapTable, Stitcher};
 use serde_json::json;
 
@@ -30,6 +30,10 @@ pub struct PhotometricDemo {
     pub seam_before: f64,
     pub seam_after: f64,
     pub seam_ideal: f64,
+    /// The seams' ΔE00 beyond the scene's own step there (against the simulator's
+    /// truth), calibrated and with ideal cameras.
+    pub seam_beyond_after: f64,
+    pub seam_beyond_ideal: f64,
     pub tracking_frames: u64,
     pub tracking_worst_pct: f64,
     pub tracking_seam_tracked: f64,
@@ -147,6 +151,12 @@ pub fn run(
         Stitcher::new(table.clone(), Vec::new()).with_photometric(Correction::new(&fitted));
     let after = stitch(&mut corrected, &recorded);
     let psnr = |a: &[u8]| equirect_ws_psnr(&table, &proj, a, &want);
+    // The scene as a perfect camera at O records it, on the panorama's grid.
+    let mut truth = truth_panorama_rows(scene, w, h, 2);
+    for c in truth.data.iter_mut().flatten() {
+        *c *= exposure;
+    }
+    let truth = truth.srgb8_interleaved();
     std::fs::create_dir_all(out.path("photometric")?)?;
     for (name, px) in [("ideal", &want), ("before", &before), ("after", &after)] {
         hemicam_io::images::write_png_rgb8(
@@ -205,6 +215,8 @@ pub fn run(
         seam_before: seam_delta_e(&table, &before, true).sides,
         seam_after: seam_delta_e(&table, &after, true).sides,
         seam_ideal: seam_delta_e(&table, &want, true).sides,
+        seam_beyond_after: seam_delta_e_beyond(&table, &after, &truth, true),
+        seam_beyond_ideal: seam_delta_e_beyond(&table, &want, &truth, true),
         tracking_frames: frames_n,
         tracking_worst_pct: 100.0 * worst,
         tracking_seam_tracked: seam_t / counted.max(1) as f64,
@@ -223,6 +235,8 @@ impl PhotometricDemo {
             "seam_delta_e_uncorrected": self.seam_before,
             "seam_delta_e_corrected": self.seam_after,
             "seam_delta_e_ideal_cameras": self.seam_ideal,
+            "seam_delta_e_beyond_truth_corrected": self.seam_beyond_after,
+            "seam_delta_e_beyond_truth_ideal_cameras": self.seam_beyond_ideal,
             "auto_exposure": {
                 "frames": self.tracking_frames,
                 "worst_gain_error_pct_after_10_frames": self.tracking_worst_pct,

@@ -146,18 +146,13 @@ pub struct SeamColour {
     pub seams: usize,
 }
 
-/// The colour differences across every cell boundary of a stitched panorama: over each
-/// pair of horizontally or vertically adjacent covered output pixels whose cameras
-/// differ (the last pixels of each cell; across a gap no camera sees, the readings on
-/// either side of its fill); equirect tables wrap around in x.
-pub fn seam_delta_e(table: &crate::RemapTable, rgb: &[u8], wrap: bool) -> SeamColour {
+/// Visits every pair of horizontally or vertically adjacent covered output pixels whose
+/// cameras differ (the last pixels of each cell; across a gap no camera sees, the
+/// readings on either side of its fill, up to 4 px of it): `visit(i, j, c, o)` with the
+/// two pixels and their cameras. Equirect tables wrap around in x when `wrap`.
+fn seam_pairs(table: &crate::RemapTable, wrap: bool, mut visit: impl FnMut(usize, usize, u8, u8)) {
     use crate::remap::NO_CAMERA;
     let (w, h) = (table.width() as i64, table.height() as i64);
-    let (mut sum, mut n) = (0.0f64, 0usize);
-    let lab = |i: usize| lab::Lab::from_rgb(&[rgb[3 * i], rgb[3 * i + 1], rgb[3 * i + 2]]);
-    // Per seam (lower camera first): Lab sums of each side and the count.
-    type Sides = ([f64; 3], [f64; 3], usize);
-    let mut seams: std::collections::BTreeMap<(u8, u8), Sides> = Default::default();
     for y in 0..h {
         for x in 0..w {
             let i = (y * w + x) as usize;
@@ -166,8 +161,6 @@ pub fn seam_delta_e(table: &crate::RemapTable, rgb: &[u8], wrap: bool) -> SeamCo
                 continue;
             }
             for (dx, dy) in [(1i64, 0i64), (0, 1)] {
-                // The next reading along (dx, dy), past up to 4 px of fill across a gap
-                // no camera sees.
                 let mut step = 1;
                 let j = loop {
                     let (nx, ny) = (x + dx * step, y + dy * step);
@@ -183,33 +176,56 @@ pub fn seam_delta_e(table: &crate::RemapTable, rgb: &[u8], wrap: bool) -> SeamCo
                 };
                 let Some(j) = j else { continue };
                 let o = table.seen_camera(j);
-                if o == NO_CAMERA || o == c {
-                    continue;
+                if o != NO_CAMERA && o != c {
+                    visit(i, j, c, o);
                 }
-                let (li, lj) = (lab(i), lab(j));
-                sum += delta_e::DE2000::new(li, lj) as f64;
-                n += 1;
-                let (lo, hi) = if c < o { (li, lj) } else { (lj, li) };
-                let e = seams
-                    .entry((c.min(o), c.max(o)))
-                    .or_insert(([0.0; 3], [0.0; 3], 0));
-                for (acc, l) in [(&mut e.0, lo), (&mut e.1, hi)] {
-                    acc[0] += l.l as f64;
-                    acc[1] += l.a as f64;
-                    acc[2] += l.b as f64;
-                }
-                e.2 += 1;
             }
         }
     }
+}
+
+fn lab_at(rgb: &[u8], i: usize) -> lab::Lab {
+    lab::Lab::from_rgb(&[rgb[3 * i], rgb[3 * i + 1], rgb[3 * i + 2]])
+}
+
+/// Per seam (the lower camera first), the sums of the CIELAB values of its lower
+/// camera's side and of its higher camera's side in `rgb`, and the count of pairs.
+type SeamSides = std::collections::BTreeMap<(u8, u8), ([f64; 3], [f64; 3], usize)>;
+
+fn add_side(e: &mut ([f64; 3], [f64; 3], usize), lo: lab::Lab, hi: lab::Lab) {
+    for (acc, l) in [(&mut e.0, lo), (&mut e.1, hi)] {
+        acc[0] += l.l as f64;
+        acc[1] += l.a as f64;
+        acc[2] += l.b as f64;
+    }
+    e.2 += 1;
+}
+
+fn mean_lab(s: &[f64; 3], count: usize, shift: [f64; 3]) -> lab::Lab {
+    let n = count.max(1) as f64;
+    lab::Lab {
+        l: (s[0] / n + shift[0]) as f32,
+        a: (s[1] / n + shift[1]) as f32,
+        b: (s[2] / n + shift[2]) as f32,
+    }
+}
+
+/// The colour differences across every cell boundary of a stitched panorama: over each
+/// pair of adjacent pixels of two cameras (see [`seam_pairs`]).
+pub fn seam_delta_e(table: &crate::RemapTable, rgb: &[u8], wrap: bool) -> SeamColour {
+    let (mut sum, mut n) = (0.0f64, 0usize);
+    let mut seams = SeamSides::new();
+    seam_pairs(table, wrap, |i, j, c, o| {
+        let (li, lj) = (lab_at(rgb, i), lab_at(rgb, j));
+        sum += delta_e::DE2000::new(li, lj) as f64;
+        n += 1;
+        let (lo, hi) = if c < o { (li, lj) } else { (lj, li) };
+        add_side(seams.entry((c.min(o), c.max(o))).or_default(), lo, hi);
+    });
     let (mut sides, mut weight) = (0.0f64, 0usize);
     for (a, b, count) in seams.values() {
-        let mean = |s: &[f64; 3]| lab::Lab {
-            l: (s[0] / *count as f64) as f32,
-            a: (s[1] / *count as f64) as f32,
-            b: (s[2] / *count as f64) as f32,
-        };
-        sides += delta_e::DE2000::new(mean(a), mean(b)) as f64 * *count as f64;
+        let de = delta_e::DE2000::new(mean_lab(a, *count, [0.0; 3]), mean_lab(b, *count, [0.0; 3]));
+        sides += de as f64 * *count as f64;
         weight += count;
     }
     SeamColour {
@@ -218,6 +234,51 @@ pub fn seam_delta_e(table: &crate::RemapTable, rgb: &[u8], wrap: bool) -> SeamCo
         pair_count: n,
         seams: seams.len(),
     }
+}
+
+/// How much the two sides of the seams differ in brightness and colour beyond what
+/// `reference` (the scene's truth on the same grid, interleaved sRGB8) shows at the same
+/// pixels: per seam, the sides' mean colours in CIELAB are each moved by half the
+/// reference's step across the seam, towards each other, and the ΔE₀₀ between them is
+/// averaged over the seams weighted by their length. Where the scene itself changes
+/// across a boundary (a wall's edge along a seam) [`SeamColour::sides`] counts that too;
+/// this counts only what the cameras and the stitch add (0 for a panorama equal to the
+/// reference).
+pub fn seam_delta_e_beyond(
+    table: &crate::RemapTable,
+    rgb: &[u8],
+    reference: &[u8],
+    wrap: bool,
+) -> f64 {
+    let (mut got, mut truth) = (SeamSides::new(), SeamSides::new());
+    seam_pairs(table, wrap, |i, j, c, o| {
+        let (lo, hi) = if c < o { (i, j) } else { (j, i) };
+        let key = (c.min(o), c.max(o));
+        add_side(
+            got.entry(key).or_default(),
+            lab_at(rgb, lo),
+            lab_at(rgb, hi),
+        );
+        add_side(
+            truth.entry(key).or_default(),
+            lab_at(reference, lo),
+            lab_at(reference, hi),
+        );
+    });
+    let (mut sides, mut weight) = (0.0f64, 0usize);
+    for (key, (a, b, count)) in &got {
+        let (ta, tb, _) = &truth[key];
+        let n = *count as f64;
+        // Half the reference's step, lower side minus higher side.
+        let half: [f64; 3] = std::array::from_fn(|k| (ta[k] - tb[k]) / n / 2.0);
+        let de = delta_e::DE2000::new(
+            mean_lab(a, *count, half.map(|d| -d)),
+            mean_lab(b, *count, half),
+        );
+        sides += de as f64 * n;
+        weight += count;
+    }
+    sides / weight.max(1) as f64
 }
 
 /// One stitched panorama's figures against the truth, as the demo and the tests report
@@ -280,6 +341,41 @@ pub fn recovered(method_db: f64, off_db: f64, pinhole_db: f64) -> f64 {
 
 #[cfg(test)]
 mod tests {
+    #[test]
+    fn seams_beyond_the_reference_count_only_what_differs_from_it() {
+        let rig = hemicam_core::RigSpec::prototype().build().unwrap();
+        let proj = crate::Projection::rig_equirect(&rig, 720);
+        let table = crate::RemapTable::build(&rig, &proj);
+        // A scene that steps at every boundary: each cell its own grey.
+        let reference: Vec<u8> = (0..(table.width() * table.height()) as usize)
+            .flat_map(|i| {
+                let c = table.seen_camera(i);
+                let v = if c == crate::remap::NO_CAMERA {
+                    0
+                } else {
+                    60 + 20 * c
+                };
+                [v, v, v]
+            })
+            .collect();
+        let stepped = super::seam_delta_e(&table, &reference, true);
+        assert_eq!(stepped.seams, 12);
+        assert!(stepped.sides > 5.0, "{}", stepped.sides);
+        let same = super::seam_delta_e_beyond(&table, &reference, &reference, true);
+        assert!(same < 1e-3, "{same}");
+        // Camera 3 recorded 10 % brighter: its three seams show it.
+        let brighter: Vec<u8> = reference
+            .chunks_exact(3)
+            .enumerate()
+            .flat_map(|(i, p)| {
+                let k = if table.seen_camera(i) == 3 { 1.1 } else { 1.0 };
+                [p[0], p[1], p[2]].map(|v| (v as f64 * k).round() as u8)
+            })
+            .collect();
+        let beyond = super::seam_delta_e_beyond(&table, &brighter, &reference, true);
+        assert!(beyond > 0.5 && beyond < 5.0, "{beyond}");
+    }
+
     #[test]
     fn ciede2000_matches_sharmas_test_data() {
         // Pairs 1 and 7 of Sharma, Wu and Dalal (2005), Table 1.

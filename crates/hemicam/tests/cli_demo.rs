@@ -115,6 +115,19 @@ fn quick_demo_writes_a_complete_report_whose_figures_follow_the_inputs() {
         p["seam_delta_e_corrected"].as_f64().unwrap()
             < p["seam_delta_e_uncorrected"].as_f64().unwrap()
     );
+    // Beyond the scene's own step across the seams the calibrated cameras add no more
+    // than ideal ones do.
+    let beyond = |k: &str| {
+        p[format!("seam_delta_e_beyond_truth_{k}")]
+            .as_f64()
+            .unwrap()
+    };
+    assert!(
+        beyond("corrected") < beyond("ideal_cameras") + 0.3,
+        "{} vs {}",
+        beyond("corrected"),
+        beyond("ideal_cameras")
+    );
     assert!(
         p["auto_exposure"]["worst_gain_error_pct_after_10_frames"]
             .as_f64()
