@@ -647,6 +647,8 @@ fn calibrate_placement<'py>(
                 .collect::<Vec<_>>(),
         )?;
         d.set_item("residual_px", p.residual_px)?;
+        d.set_item("rotation_uncertainty_deg", p.rotation_uncertainty_deg)?;
+        d.set_item("position_uncertainty_mm", p.position_uncertainty_mm)?;
         reports.append(d)?;
     }
     // Named as `calibrate rig` names what it writes.

@@ -45,6 +45,11 @@ pub struct Placement {
     pub residual_px: f64,
     /// Reciprocal condition number of the final 6-parameter solve.
     pub rcond: f64,
+    /// What the fit itself implies of its error, at 95 % confidence: the rotation angle
+    /// from the truth that 95 % of placements stay within (degrees; [`fit_uncertainty`]).
+    pub rotation_uncertainty_deg: f64,
+    /// The same for the camera centre's distance from the truth (mm).
+    pub position_uncertainty_mm: f64,
 }
 
 /// Project a rig-frame point with a pose and intrinsics (distorted pixels).
@@ -340,13 +345,51 @@ pub fn estimate_placement(
             edges.len()
         )));
     }
+    let (rotation_uncertainty_deg, position_uncertainty_mm) = fit_uncertainty(&res, &p);
     Ok(Placement {
         camera: index,
         rig_from_cam: p.inverse(),
         edges,
         residual_px,
         rcond,
+        rotation_uncertainty_deg,
+        position_uncertainty_mm,
     })
+}
+
+/// The 95 % bounds of the rotation angle (degrees) and of the camera centre's position
+/// (mm) that the refinement's covariance implies: C = σ̂²·(JᵀJ)⁻¹ over the six
+/// parameters (a rotation vector and a translation of `cam_from_rig`), σ̂² the residual
+/// variance; the centre c = −Rᵀt moves by −Rᵀ(δt + [t]ₓ·δr) to first order. Each bound
+/// is the radius holding 95 % of a 3-D Gaussian with that covariance, taken for the
+/// conservative isotropic case of its largest eigenvalue (χ²₃ at 95 %: 7.81).
+fn fit_uncertainty(res: &lm::LmResult, cam_from_rig: &Pose) -> (f64, f64) {
+    const CHI2_3_95: f64 = 7.815;
+    let dof = res.residuals.saturating_sub(6).max(1) as f64;
+    let Some(inv) = res.normal_matrix.clone().try_inverse() else {
+        return (f64::INFINITY, f64::INFINITY);
+    };
+    let cov = inv * (res.cost / dof);
+    let largest = |m: nalgebra::Matrix3<f64>| {
+        m.symmetric_eigenvalues()
+            .iter()
+            .copied()
+            .fold(0.0f64, f64::max)
+    };
+    let rot: nalgebra::Matrix3<f64> = cov.fixed_view::<3, 3>(0, 0).into_owned();
+    let t = cam_from_rig.translation;
+    let skew = t.cross_matrix();
+    let rt = cam_from_rig.rotation.matrix().transpose();
+    // ∂c/∂(δr, δt) = −Rᵀ·[ [t]ₓ  I ].
+    let mut jc = nalgebra::Matrix3x6::<f64>::zeros();
+    jc.fixed_view_mut::<3, 3>(0, 0).copy_from(&(-rt * skew));
+    jc.fixed_view_mut::<3, 3>(0, 3).copy_from(&(-rt));
+    let c6: nalgebra::Matrix6<f64> = cov.fixed_view::<6, 6>(0, 0).into_owned();
+    let pos = jc * c6 * jc.transpose();
+    (
+        (CHI2_3_95 * largest(rot)).sqrt().to_degrees(),
+        (CHI2_3_95 * largest(pos)).sqrt(),
+    )
 }
 
 /// A camera on its mount, for [`move_and_measure`]: it takes pictures of its lit mirror

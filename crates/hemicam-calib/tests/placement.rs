@@ -42,6 +42,8 @@ fn perturbed_rigs_are_recovered_from_their_mirror_edges() {
         .unwrap_or(20);
     for index in [1usize, 0] {
         let (mut rot, mut pos) = (Vec::new(), Vec::new());
+        // How often the true error lies within the fit's own 95 % bounds.
+        let (mut rot_within, mut pos_within) = (0usize, 0usize);
         for seed in 0..rigs as u64 {
             let actual = perturb(
                 &ideal,
@@ -59,6 +61,8 @@ fn perturbed_rigs_are_recovered_from_their_mirror_edges() {
                     .to_degrees(),
             );
             pos.push((truth.translation - est.rig_from_cam.translation).norm());
+            rot_within += (*rot.last().unwrap() <= est.rotation_uncertainty_deg) as usize;
+            pos_within += (*pos.last().unwrap() <= est.position_uncertainty_mm) as usize;
             let rep = report(&ideal, index, &est.rig_from_cam);
             assert!(
                 rep.rotation_error_deg <= 1.2,
@@ -69,7 +73,17 @@ fn perturbed_rigs_are_recovered_from_their_mirror_edges() {
         let (mr, mp) = (median(rot.clone()), median(pos.clone()));
         let max_r = rot.iter().copied().fold(0.0, f64::max);
         let max_p = pos.iter().copied().fold(0.0, f64::max);
-        println!("cam{index}: {rigs} rigs, rotation error median {mr:.4}° max {max_r:.4}°, position error median {mp:.4} mm max {max_p:.4} mm");
+        println!("cam{index}: {rigs} rigs, rotation error median {mr:.4}° max {max_r:.4}°, position error median {mp:.4} mm max {max_p:.4} mm; within the fit's 95 % bounds: rotation {rot_within}, position {pos_within} of {rigs}");
+        // The side camera's errors lie within the fit's bounds as often as stated (19
+        // of 20 expected; 17 allowed for the binomial spread). The centre camera's do
+        // less often (17 and 15 of 20 measured): its six edges' errors are partly
+        // systematic, which the point-level covariance does not see; bounded here so
+        // that it cannot get worse unnoticed.
+        let (want_r, want_p) = if index == 0 { (0.7, 0.7) } else { (0.85, 0.85) };
+        assert!(
+            rot_within as f64 >= want_r * rigs as f64 && pos_within as f64 >= want_p * rigs as f64,
+            "cam{index}: within the 95 % bounds: rotation {rot_within}, position {pos_within} of {rigs}"
+        );
         assert!(mr <= 0.05, "cam{index}: median rotation error {mr}°");
         assert!(mp <= 0.1, "cam{index}: median position error {mp} mm");
     }

@@ -410,6 +410,8 @@ fn placement_json(
         "offset_mm": r.offset_mm,
         "edges_used": p.edges.iter().map(|e| e.edge.to_string()).collect::<Vec<_>>(),
         "residual_px": p.residual_px,
+        "rotation_uncertainty_deg": p.rotation_uncertainty_deg,
+        "position_uncertainty_mm": p.position_uncertainty_mm,
         "move": move_text(rig, p.camera, &r.offset_mm),
     })
 }
@@ -484,13 +486,15 @@ fn placement(a: PlacementArgs) -> Result<()> {
     };
     println!("{} ({what})", cam.name);
     println!(
-        "edges used: {}; residual {:.3} px",
+        "edges used: {}; residual {:.3} px; the fit's 95 % bounds {:.3}°, {:.3} mm",
         p.edges
             .iter()
             .map(|e| e.edge.to_string())
             .collect::<Vec<_>>()
             .join(", "),
-        p.residual_px
+        p.residual_px,
+        p.rotation_uncertainty_deg,
+        p.position_uncertainty_mm
     );
     println!(
         "{:<10} {:>27}   {:>27}",
@@ -594,9 +598,10 @@ fn rig_calibration(a: RigCalArgs) -> Result<()> {
     }
     for r in &reports {
         println!(
-            "{:<5} rotation {:.3}° off, offset {:?} mm, residual {:.3} px — {}",
+            "{:<5} rotation {:.3}° off (± {:.3}°), offset {:?} mm (± {:.3} mm), residual {:.3} px — {}",
             r["camera"].as_str().unwrap_or("?"),
             r["rotation_error_deg"].as_f64().unwrap_or(f64::NAN),
+            r["rotation_uncertainty_deg"].as_f64().unwrap_or(f64::NAN),
             r["offset_mm"]
                 .as_array()
                 .map(|v| v
@@ -604,6 +609,7 @@ fn rig_calibration(a: RigCalArgs) -> Result<()> {
                     .map(|x| format!("{:.3}", x.as_f64().unwrap_or(f64::NAN)))
                     .collect::<Vec<_>>())
                 .unwrap_or_default(),
+            r["position_uncertainty_mm"].as_f64().unwrap_or(f64::NAN),
             r["residual_px"].as_f64().unwrap_or(f64::NAN),
             r["move"].as_str().unwrap_or("")
         );

@@ -182,6 +182,14 @@ fn calibrate_rig_recovers_a_perturbed_rig_with_alpha_maps() {
     ]);
     let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
     assert_eq!(v["cameras"].as_array().unwrap().len(), 7);
+    // Each placement with the 95 % bounds its own fit implies (a few hundredths).
+    for r in v["cameras"].as_array().unwrap() {
+        let (u, m) = (
+            r["rotation_uncertainty_deg"].as_f64().unwrap(),
+            r["position_uncertainty_mm"].as_f64().unwrap(),
+        );
+        assert!(u > 0.005 && u < 0.5 && m > 0.005 && m < 1.0, "{r}");
+    }
     let text = std::fs::read_to_string(d.join("calibrated.toml")).unwrap();
     let cal = hemicam_core::rig_file::rig_from_toml(&text).unwrap();
     let actual = hemicam_core::rig_file::rig_from_toml(
