@@ -251,8 +251,17 @@ fn solve_9_10(rig: &Rig, index: usize, edges: &[FittedEdge], start: &Pose) -> Po
     }
 }
 
-/// The joint refinement: every edge point's distance to its projected edge line.
-fn refine(rig: &Rig, index: usize, edges: &[FittedEdge], start: &Pose) -> (Pose, lm::LmResult) {
+/// The joint refinement: every edge point's distance to its projected edge line. Also
+/// returns the edges' dispersion: Σₑ nₑ·r̄ₑ² / (E·σ̂²), the edges' mean residuals r̄ₑ
+/// (over their nₑ points) against what independent point errors of the residual
+/// variance σ̂² would leave (1 when they are independent; more when an edge's points
+/// err together, as blur and mixing make them).
+fn refine(
+    rig: &Rig,
+    index: usize,
+    edges: &[FittedEdge],
+    start: &Pose,
+) -> (Pose, lm::LmResult, f64) {
     let segs: Vec<(Point3<f64>, Point3<f64>)> = edges
         .iter()
         .map(|e| rig.seen_edge_segment(index, e.edge))
@@ -261,26 +270,39 @@ fn refine(rig: &Rig, index: usize, edges: &[FittedEdge], start: &Pose) -> (Pose,
         rotation: Rotation3::new(Vector3::new(x[0], x[1], x[2])) * start.rotation,
         translation: start.translation + Vector3::new(x[3], x[4], x[5]),
     };
+    let residuals = |x: &DVector<f64>, out: &mut Vec<f64>| {
+        out.clear();
+        let p = unpack(x);
+        for (e, (a, b)) in edges.iter().zip(&segs) {
+            let m = p
+                .transform_point(a)
+                .coords
+                .cross(&p.transform_point(b).coords);
+            let n = (m.x * m.x + m.y * m.y).sqrt().max(1e-300);
+            for q in &e.points {
+                out.push((m.x * q.x + m.y * q.y + m.z) / n);
+            }
+        }
+    };
     let res = lm::minimize(
         DVector::zeros(6),
         &[1e-7, 1e-7, 1e-7, 1e-5, 1e-5, 1e-5],
         50,
-        |x, out| {
-            out.clear();
-            let p = unpack(x);
-            for (e, (a, b)) in edges.iter().zip(&segs) {
-                let m = p
-                    .transform_point(a)
-                    .coords
-                    .cross(&p.transform_point(b).coords);
-                let n = (m.x * m.x + m.y * m.y).sqrt().max(1e-300);
-                for q in &e.points {
-                    out.push((m.x * q.x + m.y * q.y + m.z) / n);
-                }
-            }
-        },
+        residuals,
     );
-    (unpack(&res.params), res)
+    let mut r = Vec::new();
+    residuals(&res.params, &mut r);
+    let sigma2 = res.cost / res.residuals.saturating_sub(6).max(1) as f64;
+    let mut at = 0;
+    let mut excess = 0.0;
+    for e in edges {
+        let n = e.points.len();
+        let mean = r[at..at + n].iter().sum::<f64>() / n.max(1) as f64;
+        excess += n as f64 * mean * mean;
+        at += n;
+    }
+    let dispersion = excess / (edges.len().max(1) as f64 * sigma2.max(1e-300));
+    (unpack(&res.params), res, dispersion)
 }
 
 /// Estimates camera `index`'s pose from an image of its lit mirror face (linear
@@ -331,10 +353,10 @@ pub fn estimate_placement(
             });
         }
         cam_from_rig = solve_9_10(rig, index, &edges, &cam_from_rig);
-        let (p, _) = refine(rig, index, &edges, &cam_from_rig);
+        let (p, _, _) = refine(rig, index, &edges, &cam_from_rig);
         cam_from_rig = p;
     }
-    let (p, res) = refine(rig, index, &edges, &cam_from_rig);
+    let (p, res, dispersion) = refine(rig, index, &edges, &cam_from_rig);
     let n_points: usize = edges.iter().map(|e| e.points.len()).sum();
     let residual_px = (res.cost / n_points as f64).sqrt() * k.fx;
     let rcond = res.rcond();
@@ -345,7 +367,7 @@ pub fn estimate_placement(
             edges.len()
         )));
     }
-    let (rotation_uncertainty_deg, position_uncertainty_mm) = fit_uncertainty(&res, &p);
+    let (rotation_uncertainty_deg, position_uncertainty_mm) = fit_uncertainty(&res, &p, dispersion);
     Ok(Placement {
         camera: index,
         rig_from_cam: p.inverse(),
@@ -360,16 +382,19 @@ pub fn estimate_placement(
 /// The 95 % bounds of the rotation angle (degrees) and of the camera centre's position
 /// (mm) that the refinement's covariance implies: C = σ̂²·(JᵀJ)⁻¹ over the six
 /// parameters (a rotation vector and a translation of `cam_from_rig`), σ̂² the residual
-/// variance; the centre c = −Rᵀt moves by −Rᵀ(δt + [t]ₓ·δr) to first order. Each bound
-/// is the radius holding 95 % of a 3-D Gaussian with that covariance, taken for the
-/// conservative isotropic case of its largest eigenvalue (χ²₃ at 95 %: 7.81).
-fn fit_uncertainty(res: &lm::LmResult, cam_from_rig: &Pose) -> (f64, f64) {
+/// variance, scaled up by the edges' `dispersion` where it exceeds 1 (the points of an
+/// edge that err together count as fewer measurements: a quasi-likelihood dispersion
+/// at the level of the edges). The centre c = −Rᵀt moves by −Rᵀ(δt + [t]ₓ·δr) to first
+/// order. Each bound is the radius holding 95 % of a 3-D Gaussian with that covariance,
+/// taken for the conservative isotropic case of its largest eigenvalue (χ²₃ at 95 %:
+/// 7.81).
+fn fit_uncertainty(res: &lm::LmResult, cam_from_rig: &Pose, dispersion: f64) -> (f64, f64) {
     const CHI2_3_95: f64 = 7.815;
     let dof = res.residuals.saturating_sub(6).max(1) as f64;
     let Some(inv) = res.normal_matrix.clone().try_inverse() else {
         return (f64::INFINITY, f64::INFINITY);
     };
-    let cov = inv * (res.cost / dof);
+    let cov = inv * (res.cost / dof * dispersion.max(1.0));
     let largest = |m: nalgebra::Matrix3<f64>| {
         m.symmetric_eigenvalues()
             .iter()

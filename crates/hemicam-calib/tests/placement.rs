@@ -74,12 +74,9 @@ fn perturbed_rigs_are_recovered_from_their_mirror_edges() {
         let max_r = rot.iter().copied().fold(0.0, f64::max);
         let max_p = pos.iter().copied().fold(0.0, f64::max);
         println!("cam{index}: {rigs} rigs, rotation error median {mr:.4}° max {max_r:.4}°, position error median {mp:.4} mm max {max_p:.4} mm; within the fit's 95 % bounds: rotation {rot_within}, position {pos_within} of {rigs}");
-        // The side camera's errors lie within the fit's bounds as often as stated (19
-        // of 20 expected; 17 allowed for the binomial spread). The centre camera's do
-        // less often (17 and 15 of 20 measured): its six edges' errors are partly
-        // systematic, which the point-level covariance does not see; bounded here so
-        // that it cannot get worse unnoticed.
-        let (want_r, want_p) = if index == 0 { (0.7, 0.7) } else { (0.85, 0.85) };
+        // The true errors lie within the fit's 95 % bounds as often as stated (19 of 20
+        // expected; 17 allowed for the binomial spread).
+        let (want_r, want_p) = (0.85, 0.85);
         assert!(
             rot_within as f64 >= want_r * rigs as f64 && pos_within as f64 >= want_p * rigs as f64,
             "cam{index}: within the 95 % bounds: rotation {rot_within}, position {pos_within} of {rigs}"
