@@ -285,6 +285,11 @@ pub fn run(a: &DemoOptions, bars: &dyn Bars) -> Result<Demo> {
             "after_mm_max": placement.worst(|r| r.true_offset_after_mm),
             "rotation_error_deg_max": placement.worst(|r| r.final_rotation_error_deg),
             "position_error_mm_max": placement.worst(|r| r.final_position_error_mm),
+            // The cameras whose true final error lies within their fit's 95 % bounds.
+            "within_fit_bounds": placement.rows.iter().filter(|r| {
+                r.final_rotation_error_deg <= r.rotation_uncertainty_deg
+                    && r.final_position_error_mm <= r.position_uncertainty_mm
+            }).count(),
         },
         "alpha_mae_in_bands": alpha.maps.iter().map(|(_, m)| *m).collect::<Vec<_>>(),
         "panorama": {
@@ -349,6 +354,7 @@ pub fn run(a: &DemoOptions, bars: &dyn Bars) -> Result<Demo> {
                 "measured_after": pose(&r.measured_after), "truth_after": pose(&r.truth_after),
                 "true_offset_before_mm": r.true_offset_before_mm, "true_offset_after_mm": r.true_offset_after_mm,
                 "final_rotation_error_deg": r.final_rotation_error_deg, "final_position_error_mm": r.final_position_error_mm,
+                "rotation_uncertainty_deg": r.rotation_uncertainty_deg, "position_uncertainty_mm": r.position_uncertainty_mm,
             })).collect::<Vec<_>>(),
         },
         "alpha_mae": alpha.maps.iter().map(|(_, m)| *m).collect::<Vec<_>>(),
@@ -586,6 +592,9 @@ struct PlacementRow {
     final_rotation_error_deg: f64,
     final_position_error_mm: f64,
     residual_px: f64,
+    /// The final fit's own 95 % bounds (degrees, mm).
+    rotation_uncertainty_deg: f64,
+    position_uncertainty_mm: f64,
 }
 
 struct PlacementResult {
@@ -673,6 +682,8 @@ fn place_cameras(
                 .to_degrees(),
             final_position_error_mm: (truth.translation - second.rig_from_cam.translation).norm(),
             residual_px: second.residual_px,
+            rotation_uncertainty_deg: second.rotation_uncertainty_deg,
+            position_uncertainty_mm: second.position_uncertainty_mm,
         });
     }
     progress.finish();
