@@ -156,11 +156,21 @@ impl RemapTable {
                     }
                 }
                 let sum: f64 = wts.iter().sum();
-                if sum <= 1e-9 {
+                // A direction that projects beyond the sensor's last pixel is not seen
+                // either, though the clamped block is inside the cell: where the centre
+                // camera's sensor cuts the corners of its hexagon (254.7 px from the
+                // centre against 240), clamping would smear the last row over a dash
+                // the fill across should bridge.
+                let off_sensor = src.x < -0.5
+                    || src.y < -0.5
+                    || src.x > w as f64 - 0.5
+                    || src.y > h as f64 - 0.5;
+                if sum <= 1e-9 || off_sensor {
                     blind.lock().expect("blind list").push(p);
-                    // Every tap is outside the cell: a direction no camera sees, such as
-                    // the 0.2° behind the flat transitions between the side and centre
-                    // cells. Take the nearest source pixel that does show the cell.
+                    // Every tap is outside the cell (or the sensor): a direction no camera
+                    // sees, such as the 0.2° behind the flat transitions between the side
+                    // and centre cells. Take the nearest source pixel that does show the
+                    // cell.
                     let mut best: Option<(f64, i64, i64)> = None;
                     for dy in -4i64..=5 {
                         for dx in -4i64..=5 {
