@@ -454,7 +454,7 @@ fn show(rig: &Rig, as_json: bool) -> Result<()> {
     }
     println!("virtual cameras (the side cameras reflected in their faces): at O, axes at elevation {:.2}°, azimuths k·{:.1}°", rig.design.tilt_deg, 360.0 / rig.faces() as f64);
     println!(
-        "blind: {:.3} % of the field is seen by no camera's cell pixels where the cameras stand (filled from the nearest when stitching)",
+        "blind: {:.3} % of the field is seen by no camera's cell pixels where the cameras stand (filled across from both sides when stitching)",
         100.0 * blind
     );
     for c in &rig.cameras {

@@ -237,7 +237,7 @@ pub fn run(a: StitchArgs) -> Result<()> {
         hemicam_io::images::write_rgb8_by_extension(&a.out, &img, gpano)?;
     }
     eprintln!(
-        "wrote {} ({w}×{h}; {:.3} % of it reached by no camera's cell pixels, filled from the nearest)",
+        "wrote {} ({w}×{h}; {:.3} % of it reached by no camera's cell pixels, filled from its neighbours)",
         a.out.display(),
         100.0 * table.blind_fraction()
     );

@@ -63,8 +63,8 @@ pub struct RemapTable {
     /// Output pixels inside the field that no camera's pixels showing its cell reach,
     /// and the output pixels (with weights summing to 1) they are filled from per frame:
     /// the nearest seen pixel in each of the four directions, by inverse distance, so a
-    /// thin gap between two cells (the directions behind the flat transitions, a sliver
-    /// of a misplaced rig) is filled from both sides. Empty: the nearest source pixel
+    /// thin gap between two cells (the directions behind the flat transitions, beyond the
+    /// centre camera's sensor, a sliver of a misplaced rig) is filled from both sides. Empty: the nearest source pixel
     /// the tap already holds.
     blind: Vec<(u32, Vec<(u32, f32)>)>,
     /// Whether an output pixel is such a fill (one flag per pixel; empty: none).
@@ -131,8 +131,10 @@ impl RemapTable {
     }
 
     /// The share of the covered output pixels that no camera's pixels showing its cell
-    /// reach (the directions behind the flat transitions; slivers of a rig whose
-    /// cameras are off the single viewpoint), filled from the nearest pixel that does.
+    /// reach (the directions behind the flat transitions; the dashes where the centre
+    /// camera's sensor cuts its hexagon's corners; slivers of a rig whose cameras are off
+    /// the single viewpoint), filled from the pixels that do (across from both sides,
+    /// except in atlases).
     pub fn blind_fraction(&self) -> f64 {
         let covered = self.taps.iter().filter(|t| t.camera != NO_CAMERA).count();
         self.blind.len() as f64 / covered.max(1) as f64
