@@ -15,6 +15,8 @@ pub struct LmResult {
     pub cost: f64,
     /// Number of residuals.
     pub residuals: usize,
+    /// The residuals at `params`.
+    pub final_residuals: Vec<f64>,
     /// Iterations taken.
     pub iterations: usize,
     /// JᵀJ at the solution (for covariances and conditioning).
@@ -22,15 +24,23 @@ pub struct LmResult {
 }
 
 impl LmResult {
-    /// Standard deviation of each parameter, from the residual variance and (JᵀJ)⁻¹;
-    /// `None` where JᵀJ is singular.
+    /// The residual variance σ̂²: the final cost over the degrees of freedom.
+    pub fn residual_variance(&self) -> f64 {
+        self.cost / self.residuals.saturating_sub(self.params.len()).max(1) as f64
+    }
+
+    /// The parameters' covariance σ̂²·(JᵀJ)⁻¹; `None` where JᵀJ is singular.
+    pub fn covariance(&self) -> Option<DMatrix<f64>> {
+        Some(self.normal_matrix.clone().try_inverse()? * self.residual_variance())
+    }
+
+    /// Standard deviation of each parameter, from [`Self::covariance`]; `None` where
+    /// JᵀJ is singular.
     pub fn std_devs(&self) -> Option<DVector<f64>> {
-        let dof = self.residuals.saturating_sub(self.params.len()).max(1) as f64;
-        let sigma2 = self.cost / dof;
-        let inv = self.normal_matrix.clone().try_inverse()?;
+        let cov = self.covariance()?;
         Some(DVector::from_iterator(
             self.params.len(),
-            (0..self.params.len()).map(|i| (inv[(i, i)].max(0.0) * sigma2).sqrt()),
+            (0..self.params.len()).map(|i| cov[(i, i)].max(0.0).sqrt()),
         ))
     }
 
@@ -119,6 +129,7 @@ pub fn minimize(
                         params: x,
                         cost,
                         residuals: m,
+                        final_residuals: r,
                         iterations,
                         normal_matrix: jtj,
                     };
@@ -135,6 +146,7 @@ pub fn minimize(
         params: x,
         cost,
         residuals: m,
+        final_residuals: r,
         iterations,
         normal_matrix: jtj,
     }

@@ -270,29 +270,26 @@ fn refine(
         rotation: Rotation3::new(Vector3::new(x[0], x[1], x[2])) * start.rotation,
         translation: start.translation + Vector3::new(x[3], x[4], x[5]),
     };
-    let residuals = |x: &DVector<f64>, out: &mut Vec<f64>| {
-        out.clear();
-        let p = unpack(x);
-        for (e, (a, b)) in edges.iter().zip(&segs) {
-            let m = p
-                .transform_point(a)
-                .coords
-                .cross(&p.transform_point(b).coords);
-            let n = (m.x * m.x + m.y * m.y).sqrt().max(1e-300);
-            for q in &e.points {
-                out.push((m.x * q.x + m.y * q.y + m.z) / n);
-            }
-        }
-    };
     let res = lm::minimize(
         DVector::zeros(6),
         &[1e-7, 1e-7, 1e-7, 1e-5, 1e-5, 1e-5],
         50,
-        residuals,
+        |x, out| {
+            out.clear();
+            let p = unpack(x);
+            for (e, (a, b)) in edges.iter().zip(&segs) {
+                let m = p
+                    .transform_point(a)
+                    .coords
+                    .cross(&p.transform_point(b).coords);
+                let n = (m.x * m.x + m.y * m.y).sqrt().max(1e-300);
+                for q in &e.points {
+                    out.push((m.x * q.x + m.y * q.y + m.z) / n);
+                }
+            }
+        },
     );
-    let mut r = Vec::new();
-    residuals(&res.params, &mut r);
-    let sigma2 = res.cost / res.residuals.saturating_sub(6).max(1) as f64;
+    let r = &res.final_residuals;
     let mut at = 0;
     let mut excess = 0.0;
     for e in edges {
@@ -301,6 +298,7 @@ fn refine(
         excess += n as f64 * mean * mean;
         at += n;
     }
+    let sigma2 = res.residual_variance();
     let dispersion = excess / (edges.len().max(1) as f64 * sigma2.max(1e-300));
     (unpack(&res.params), res, dispersion)
 }
@@ -390,11 +388,10 @@ pub fn estimate_placement(
 /// 7.81).
 fn fit_uncertainty(res: &lm::LmResult, cam_from_rig: &Pose, dispersion: f64) -> (f64, f64) {
     const CHI2_3_95: f64 = 7.815;
-    let dof = res.residuals.saturating_sub(6).max(1) as f64;
-    let Some(inv) = res.normal_matrix.clone().try_inverse() else {
+    let Some(cov) = res.covariance() else {
         return (f64::INFINITY, f64::INFINITY);
     };
-    let cov = inv * (res.cost / dof * dispersion.max(1.0));
+    let cov = cov * dispersion.max(1.0);
     let largest = |m: nalgebra::Matrix3<f64>| {
         m.symmetric_eigenvalues()
             .iter()
