@@ -492,11 +492,7 @@ pub fn write_rgb8_by_extension(
     img: &Image<[u8; 3]>,
     gpano: Option<GPano>,
 ) -> Result<(), IoError> {
-    let ext = path
-        .extension()
-        .and_then(|e| e.to_str())
-        .unwrap_or("")
-        .to_ascii_lowercase();
+    let ext = crate::extension_lowercase(path);
     match ext.as_str() {
         "png" => write_png_rgb8(path, img),
         "jpg" | "jpeg" => {

@@ -22,7 +22,16 @@ pub mod spherical;
 pub mod stale;
 pub mod stl;
 
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
+
+/// A path's extension in lower case (`""` when it has none), for choosing a format by
+/// the file name.
+pub fn extension_lowercase(path: &Path) -> String {
+    path.extension()
+        .and_then(|e| e.to_str())
+        .unwrap_or("")
+        .to_ascii_lowercase()
+}
 
 /// Errors of the io crate.
 #[derive(Debug, thiserror::Error)]

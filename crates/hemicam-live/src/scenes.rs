@@ -54,11 +54,7 @@ pub fn load(spec: &str) -> Result<SceneSpec> {
             if !p.exists() {
                 bail!("{path}: scene file not found");
             }
-            let ext = p
-                .extension()
-                .and_then(|e| e.to_str())
-                .unwrap_or("")
-                .to_ascii_lowercase();
+            let ext = hemicam_io::extension_lowercase(p);
             if ext == "toml" {
                 let text = std::fs::read_to_string(p).with_context(|| path.to_string())?;
                 let base = p.parent().unwrap_or(Path::new(".")).to_path_buf();

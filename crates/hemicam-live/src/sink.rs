@@ -323,12 +323,7 @@ impl FfmpegSink {
 impl FfmpegSink {
     /// Puts the spherical metadata into the finished file (`partial`).
     fn add_spherical(&mut self, bounds: hemicam_io::spherical::EquiBounds) -> Result<()> {
-        let ext = self
-            .target
-            .extension()
-            .and_then(|e| e.to_str())
-            .unwrap_or("")
-            .to_ascii_lowercase();
+        let ext = hemicam_io::extension_lowercase(&self.target);
         if MP4_EXTENSIONS.contains(&ext.as_str()) {
             hemicam_io::spherical::inject_mp4(&self.partial, bounds)
                 .context("adding the spherical metadata")?;

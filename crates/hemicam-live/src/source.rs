@@ -124,11 +124,7 @@ impl ImageSequence {
             let mut list: Vec<PathBuf> = entries
                 .filter_map(|e| e.ok().map(|e| e.path()))
                 .filter(|p| {
-                    let ext = p
-                        .extension()
-                        .and_then(|e| e.to_str())
-                        .unwrap_or("")
-                        .to_ascii_lowercase();
+                    let ext = hemicam_io::extension_lowercase(p);
                     let hidden = p
                         .file_name()
                         .and_then(|n| n.to_str())

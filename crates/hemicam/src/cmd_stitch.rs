@@ -166,12 +166,7 @@ pub fn run(a: StitchArgs) -> Result<()> {
     if let Some(source) = &a.video {
         return run_video(&a, &rig, projection, source);
     }
-    let ext = a
-        .out
-        .extension()
-        .and_then(|e| e.to_str())
-        .unwrap_or("")
-        .to_ascii_lowercase();
+    let ext = hemicam_io::extension_lowercase(&a.out);
     let glb = ext == "glb";
     if glb && !matches!(projection, Projection::Pyramid { .. }) {
         bail!(
@@ -404,11 +399,7 @@ pub fn sink_kind(out: &std::path::Path) -> Result<SinkKind> {
     if let Some(addr) = text.strip_prefix("http://") {
         return Ok(SinkKind::Server(addr.trim_end_matches('/').to_string()));
     }
-    let ext = out
-        .extension()
-        .and_then(|e| e.to_str())
-        .unwrap_or("")
-        .to_ascii_lowercase();
+    let ext = hemicam_io::extension_lowercase(out);
     if hemicam_live::VIDEO_EXTENSIONS.contains(&ext.as_str()) {
         return Ok(SinkKind::Video(out.to_path_buf()));
     }
