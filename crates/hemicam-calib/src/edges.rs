@@ -141,6 +141,46 @@ pub fn canny(img: &Image<f32>, sigma: f64, low: f64, high: f64) -> Vec<EdgePoint
         .collect()
 }
 
+/// Bilinear sample of an image, `None` outside it.
+pub(crate) fn bilinear(img: &Image<f32>, x: f64, y: f64) -> Option<f64> {
+    let (w, h) = (img.width as f64, img.height as f64);
+    if !(0.0..=w - 1.0).contains(&x) || !(0.0..=h - 1.0).contains(&y) {
+        return None;
+    }
+    let (x0, y0) = (x.floor().min(w - 2.0), y.floor().min(h - 2.0));
+    let (fx, fy) = (x - x0, y - y0);
+    let (i, j) = (x0 as usize, y0 as usize);
+    let at = |i: usize, j: usize| img.data[j * img.width as usize + i] as f64;
+    Some(
+        (at(i, j) * (1.0 - fx) + at(i + 1, j) * fx) * (1.0 - fy)
+            + (at(i, j + 1) * (1.0 - fx) + at(i + 1, j + 1) * fx) * fy,
+    )
+}
+
+/// [`refine_to_level`] with the level taken per point: the middle between the image
+/// `reach` px to either side along its normal, for edges between a varying scene and a
+/// dark surround (a mirror edge in an ordinary frame). Points whose two sides differ
+/// by less than `min_contrast` (relative to the brighter one) are dropped: there the
+/// scene behind the edge is too dark to show it.
+pub fn refine_to_local_level(
+    img: &Image<f32>,
+    points: &[EdgePoint],
+    reach: f64,
+    min_contrast: f64,
+) -> Vec<EdgePoint> {
+    points
+        .iter()
+        .filter_map(|p| {
+            let at = |s: f64| bilinear(img, p.pos.x + s * p.normal.x, p.pos.y + s * p.normal.y);
+            let (dark, bright) = (at(-reach)?, at(reach)?);
+            if bright - dark < min_contrast * bright.max(1e-9) {
+                return None;
+            }
+            refine_to_level(img, std::slice::from_ref(p), 0.5 * (dark + bright), reach).pop()
+        })
+        .collect()
+}
+
 /// Moves each edge point along its normal to where the image crosses `level`
 /// (linearly interpolated), searching ±`reach` px. For an edge blurred by a symmetric
 /// kernel — a defocused straight mirror edge seen through a round aperture — that

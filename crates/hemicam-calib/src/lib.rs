@@ -6,6 +6,7 @@
 //! - [`placement`]: each camera's pose from the images of its mirror edges (§3).
 //! - [`mixing`]: per-pixel mixing ratios from controlled illumination (§5).
 //! - [`photometric`]: response, vignetting, exposure and white balance from flat fields.
+//! - [`drift`]: small rotations of the cameras since calibration, from ordinary video.
 //!
 //! # Conventions
 //! As in `hemicam-core`: OpenCV camera frames and distortion model, pixel centres at
@@ -14,6 +15,7 @@
 #![deny(missing_docs)]
 
 pub mod corners;
+pub mod drift;
 pub mod edges;
 pub mod intrinsics;
 pub mod lm;

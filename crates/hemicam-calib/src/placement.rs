@@ -145,7 +145,7 @@ fn robust_line(pts: &[Point2<f64>], threshold: f64) -> Option<(Vector3<f64>, Vec
 }
 
 /// Associates edge points with the projected mirror edges and fits each edge's line.
-fn fit_edges(
+pub(crate) fn fit_edges(
     rig: &Rig,
     index: usize,
     pose: &Pose,

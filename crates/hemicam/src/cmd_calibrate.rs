@@ -1,5 +1,5 @@
-//! `hemicam calibrate`: intrinsics from checkerboards (and, as they land, placement
-//! from mirror edges and mixing-ratio maps).
+//! `hemicam calibrate`: intrinsics from checkerboards, placement from mirror edges,
+//! mixing-ratio maps, the photometric model, and drift from ordinary video.
 
 use crate::check;
 use std::path::{Path, PathBuf};
@@ -32,6 +32,33 @@ enum CalibrateWhat {
     /// Every camera's response, vignetting, exposure and white balance from flat
     /// fields (a uniform light: a light box, an overcast sky, builtin:uniform).
     Photometric(PhotometricArgs),
+    /// Small rotations of the cameras since the rig was calibrated, from ordinary
+    /// video: their mirror edges in the frames (docs/drift.md); writes the updated rig.
+    Drift(DriftArgs),
+}
+
+#[derive(Args)]
+struct DriftArgs {
+    /// The calibrated rig the cameras may have turned from.
+    #[arg(long)]
+    rig: PathBuf,
+    /// The video, as `stitch --video` takes it: a folder of frame folders
+    /// (cam0/000000.png …), a folder of per-camera videos, a sources.toml of live
+    /// cameras, or sim:SCENE.
+    #[arg(long)]
+    video: String,
+    /// Frames to measure (spread evenly over a video that has more).
+    #[arg(long, default_value_t = 30, value_parser = clap::builder::RangedU64ValueParser::<u64>::new().range(1..=10_000))]
+    frames: u64,
+    /// The rig with the estimated rotations applied.
+    #[arg(long)]
+    out: PathBuf,
+    /// Refuse a camera whose fit leaves a 95 % bound above this (degrees).
+    #[arg(long, default_value_t = hemicam_calib::drift::DriftOptions::default().max_uncertainty_deg)]
+    max_uncertainty_deg: f64,
+    /// Print JSON.
+    #[arg(long)]
+    json: bool,
 }
 
 #[derive(Args)]
@@ -313,7 +340,107 @@ pub fn run(a: CalibrateArgs) -> Result<()> {
         CalibrateWhat::Placement(args) => placement(args),
         CalibrateWhat::Rig(args) => rig_calibration(args),
         CalibrateWhat::Photometric(args) => photometric(args),
+        CalibrateWhat::Drift(args) => drift(args),
     }
+}
+
+fn drift(a: DriftArgs) -> Result<()> {
+    let rig = crate::files::read_rig(&a.rig)?;
+    let mut source = hemicam_live::open_source(&a.video, &rig, 30.0)
+        .with_context(|| format!("--video {}", a.video))?;
+    // Each camera's codes back to linear light, then luminance (Rec. 709).
+    let tables: Vec<[f64; 256]> = rig
+        .cameras
+        .iter()
+        .map(|c| c.photometric.response.decode8_table())
+        .collect();
+    let indices: Vec<u64> = match source.len() {
+        Some(len) if len > a.frames => (0..a.frames).map(|i| i * len / a.frames).collect(),
+        Some(len) => (0..len).collect(),
+        None => (0..a.frames).collect(),
+    };
+    let mut bufs = vec![Vec::new(); rig.cameras.len()];
+    let mut frames = Vec::new();
+    for &i in &indices {
+        if !source.read(i, i as f64 / source.fps(), &mut bufs)? {
+            break;
+        }
+        frames.push(
+            bufs.iter()
+                .zip(&rig.cameras)
+                .zip(&tables)
+                .map(|((b, cam), t)| hemicam_core::image::Image {
+                    width: cam.intrinsics.width,
+                    height: cam.intrinsics.height,
+                    data: b
+                        .chunks_exact(3)
+                        .map(|p| {
+                            (0.2126 * t[p[0] as usize]
+                                + 0.7152 * t[p[1] as usize]
+                                + 0.0722 * t[p[2] as usize]) as f32
+                        })
+                        .collect(),
+                })
+                .collect::<Vec<_>>(),
+        );
+    }
+    if frames.is_empty() {
+        bail!("--video {}: no frames", a.video);
+    }
+    let opts = hemicam_calib::drift::DriftOptions {
+        max_uncertainty_deg: a.max_uncertainty_deg,
+        ..Default::default()
+    };
+    let d = hemicam_calib::drift::estimate_drift(&rig, &frames, &opts)
+        .with_context(|| format!("--video {}", a.video))?;
+    hemicam_io::atomic::write_rig(&a.out, &d.rig)?;
+    let cams: Vec<serde_json::Value> = d
+        .cameras
+        .iter()
+        .map(|c| {
+            json!({
+                "camera": c.camera,
+                "name": rig.cameras[c.camera].name,
+                "rotation_deg": [c.rotation.x.to_degrees(), c.rotation.y.to_degrees(), c.rotation.z.to_degrees()],
+                "angle_deg": c.rotation.norm().to_degrees(),
+                "uncertainty_deg": c.uncertainty_deg,
+                "frames_used": c.frames_used,
+            })
+        })
+        .collect();
+    if a.json {
+        return print_json(&json!({
+            "cameras": cams,
+            "seam_residual_before": d.seam_residual_before,
+            "seam_residual_after": d.seam_residual_after,
+            "frames": frames.len(),
+            "edge_points": d.edge_points,
+            "out": a.out.display().to_string(),
+        }));
+    }
+    println!(
+        "{:<8} {:>27} {:>9} {:>9} {:>7}",
+        "camera", "rotation (rig frame, °)", "angle °", "95 % °", "frames"
+    );
+    for (c, v) in d.cameras.iter().zip(&cams) {
+        println!(
+            "{:<8} {:>9.4}{:>9.4}{:>9.4} {:>9.4} {:>9.4} {:>7}",
+            rig.cameras[c.camera].name,
+            c.rotation.x.to_degrees(),
+            c.rotation.y.to_degrees(),
+            c.rotation.z.to_degrees(),
+            v["angle_deg"].as_f64().unwrap_or(f64::NAN),
+            c.uncertainty_deg,
+            c.frames_used
+        );
+    }
+    println!(
+        "seams' relative difference {:.4} -> {:.4}; wrote {}",
+        d.seam_residual_before,
+        d.seam_residual_after,
+        a.out.display()
+    );
+    Ok(())
 }
 
 /// A frame of camera `name` as linear RGB, refused unless it is the camera's size.

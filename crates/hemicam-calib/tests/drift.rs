@@ -1,0 +1,125 @@
+//! Drift from ordinary frames against the simulator: cameras turned by up to 0.5°
+//! after calibration, recovered from their mirror edges in frames of the lobby.
+
+use hemicam_calib::drift::{estimate_drift, Drift, DriftOptions};
+use hemicam_calib::CalibError;
+use hemicam_core::image::Image;
+use hemicam_core::rig::Rig;
+use hemicam_core::RigSpec;
+use hemicam_sim::perturb::{perturb, Perturbation};
+use hemicam_sim::scene::Scene;
+use hemicam_sim::{render_camera, Noise, RenderSettings, World};
+
+/// `frames` frames of `scene` as `actual` records them through sharp lenses (linear
+/// luminance), each with its own sensor noise.
+fn record(actual: &Rig, scene: &Scene, frames: u64, thin_lens: bool) -> Vec<Vec<Image<f32>>> {
+    let world = World::Scene(scene.clone());
+    (0..frames)
+        .map(|f| {
+            (0..actual.cameras.len())
+                .map(|k| {
+                    let settings = RenderSettings {
+                        samples: if thin_lens { 16 } else { 4 },
+                        thin_lens,
+                        noise: Some(Noise::default()),
+                        seed: 1000 + f,
+                        ..Default::default()
+                    };
+                    let r = render_camera(actual, k, &world, &settings);
+                    Image {
+                        width: r.image.width,
+                        height: r.image.height,
+                        data: r
+                            .image
+                            .data
+                            .iter()
+                            .map(|c| 0.2126 * c[0] + 0.7152 * c[1] + 0.0722 * c[2])
+                            .collect(),
+                    }
+                })
+                .collect()
+        })
+        .collect()
+}
+
+/// Per camera, the angle (degrees) between the estimated and the true rotation.
+fn errors(est: &Drift, actual: &Rig) -> Vec<f64> {
+    est.rig
+        .cameras
+        .iter()
+        .zip(&actual.cameras)
+        .map(|(e, t)| {
+            (t.rig_from_cam.rotation.inverse() * e.rig_from_cam.rotation)
+                .angle()
+                .to_degrees()
+        })
+        .collect()
+}
+
+#[test]
+fn turned_cameras_are_recovered_from_their_edges_in_ordinary_frames() {
+    let ideal = RigSpec::prototype().build().unwrap();
+    for seed in [3u64, 4] {
+        let actual = perturb(
+            &ideal,
+            &Perturbation {
+                rot_deg: 0.5,
+                mm: 0.0,
+                seed,
+            },
+        );
+        let frames = record(&actual, &hemicam_sim::scene::lobby(), 3, false);
+        let est = estimate_drift(&ideal, &frames, &DriftOptions::default())
+            .unwrap_or_else(|e| panic!("seed {seed}: {e}"));
+        let err = errors(&est, &actual);
+        let turned: Vec<f64> = errors(
+            &Drift {
+                rig: ideal.clone(),
+                ..est.clone()
+            },
+            &actual,
+        );
+        println!(
+            "seed {seed}: turned by {turned:.3?}°, errors {err:.4?}°, bounds {:.4?}°, seams {:.4} -> {:.4}",
+            est.cameras.iter().map(|c| c.uncertainty_deg).collect::<Vec<_>>(),
+            est.seam_residual_before,
+            est.seam_residual_after
+        );
+        for (k, e) in err.iter().enumerate() {
+            assert!(
+                *e <= 0.05,
+                "seed {seed}, camera {k}: {e:.4}° from the truth"
+            );
+            assert_eq!(est.cameras[k].frames_used, 3);
+        }
+        assert!(est.seam_residual_after < est.seam_residual_before);
+    }
+}
+
+#[test]
+fn a_rig_that_has_not_drifted_stays_put() {
+    let ideal = RigSpec::prototype().build().unwrap();
+    let frames = record(&ideal, &hemicam_sim::scene::lobby(), 2, false);
+    let est = estimate_drift(&ideal, &frames, &DriftOptions::default()).unwrap();
+    let moved: Vec<f64> = est
+        .cameras
+        .iter()
+        .map(|c| c.rotation.norm().to_degrees())
+        .collect();
+    println!("moved {moved:.4?}°");
+    assert!(moved.iter().all(|&m| m <= 0.02), "{moved:.4?}");
+}
+
+#[test]
+fn it_refuses_a_plain_scene_and_blurred_edges() {
+    let ideal = RigSpec::prototype().build().unwrap();
+    // A uniform scene: no mirror edge shows.
+    let frames = record(&ideal, &Scene::uniform(0.5), 1, false);
+    let e = estimate_drift(&ideal, &frames, &DriftOptions::default()).unwrap_err();
+    assert!(matches!(e, CalibError::TooFewEdges { .. }), "{e}");
+    // The prototype's f/2 lenses blur every edge into a mixing band.
+    let frames = record(&ideal, &hemicam_sim::scene::lobby(), 1, true);
+    let e = estimate_drift(&ideal, &frames, &DriftOptions::default()).unwrap_err();
+    println!("{e}");
+    assert!(e.to_string().contains("blurred"), "{e}");
+}
