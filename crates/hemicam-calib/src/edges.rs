@@ -193,20 +193,7 @@ pub fn refine_to_level(
     level: f64,
     reach: f64,
 ) -> Vec<EdgePoint> {
-    let (w, h) = (img.width as f64, img.height as f64);
-    let sample = |x: f64, y: f64| -> Option<f64> {
-        if x < 0.0 || y < 0.0 || x > w - 1.0 || y > h - 1.0 {
-            return None;
-        }
-        let (x0, y0) = (x.floor().min(w - 2.0), y.floor().min(h - 2.0));
-        let (fx, fy) = (x - x0, y - y0);
-        let (i, j) = (x0 as usize, y0 as usize);
-        let at = |i: usize, j: usize| img.data[j * img.width as usize + i] as f64;
-        Some(
-            (at(i, j) * (1.0 - fx) + at(i + 1, j) * fx) * (1.0 - fy)
-                + (at(i, j + 1) * (1.0 - fx) + at(i + 1, j + 1) * fx) * fy,
-        )
-    };
+    let sample = |x: f64, y: f64| bilinear(img, x, y);
     let steps = (4.0 * reach) as i64;
     points
         .iter()
