@@ -1,5 +1,6 @@
 //! Drift from ordinary frames against the simulator: cameras turned by up to 0.5°
-//! after calibration, recovered from their mirror edges in frames of the lobby.
+//! after calibration, recovered from frames of the lobby (their mirror edges, the
+//! seams' tears as the check), and what it refuses.
 
 use hemicam_calib::drift::{estimate_drift, Drift, DriftOptions};
 use hemicam_calib::CalibError;
@@ -57,7 +58,7 @@ fn errors(est: &Drift, actual: &Rig) -> Vec<f64> {
 }
 
 #[test]
-fn turned_cameras_are_recovered_from_their_edges_in_ordinary_frames() {
+fn turned_cameras_are_recovered_in_ordinary_frames() {
     let ideal = RigSpec::prototype().build().unwrap();
     for seed in [3u64, 4] {
         let actual = perturb(
@@ -92,7 +93,9 @@ fn turned_cameras_are_recovered_from_their_edges_in_ordinary_frames() {
             );
             assert_eq!(est.cameras[k].frames_used, 3);
         }
-        assert!(est.seam_residual_after < est.seam_residual_before);
+        // The seams' tears (px) shrink with the rotations found.
+        assert!(est.seam_residual_after < 0.5 * est.seam_residual_before);
+        assert!(est.absolute);
     }
 }
 
@@ -113,13 +116,17 @@ fn a_rig_that_has_not_drifted_stays_put() {
 #[test]
 fn it_refuses_a_plain_scene_and_blurred_edges() {
     let ideal = RigSpec::prototype().build().unwrap();
-    // A uniform scene: no mirror edge shows.
+    // A uniform scene: only the centre camera's opening shows (against the dark
+    // flats); the side cameras' edges and the seams show nothing.
     let frames = record(&ideal, &Scene::uniform(0.5), 1, false);
     let e = estimate_drift(&ideal, &frames, &DriftOptions::default()).unwrap_err();
-    assert!(matches!(e, CalibError::TooFewEdges { .. }), "{e}");
-    // The prototype's f/2 lenses blur every edge into a mixing band.
+    println!("{e}");
+    assert!(matches!(e, CalibError::IllConditioned(_)), "{e}");
+    assert!(e.to_string().contains("cam1: too little structure across its seams (0 edge crossings) and no sharp mirror edges"), "{e}");
+    // The prototype's f/2 lenses blur every edge into a mixing band, and the lobby's
+    // stripes run along four of the six top seams: nothing fixes those cameras' yaw.
     let frames = record(&ideal, &hemicam_sim::scene::lobby(), 1, true);
     let e = estimate_drift(&ideal, &frames, &DriftOptions::default()).unwrap_err();
     println!("{e}");
-    assert!(e.to_string().contains("blurred"), "{e}");
+    assert!(e.to_string().contains("no sharp mirror edges"), "{e}");
 }

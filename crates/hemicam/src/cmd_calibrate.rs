@@ -33,7 +33,8 @@ enum CalibrateWhat {
     /// fields (a uniform light: a light box, an overcast sky, builtin:uniform).
     Photometric(PhotometricArgs),
     /// Small rotations of the cameras since the rig was calibrated, from ordinary
-    /// video: their mirror edges in the frames (docs/drift.md); writes the updated rig.
+    /// video: their mirror edges in the frames and the scene's tears across the seams
+    /// (docs/drift.md); writes the updated rig.
     Drift(DriftArgs),
 }
 
@@ -413,6 +414,10 @@ fn drift(a: DriftArgs) -> Result<()> {
             "cameras": cams,
             "seam_residual_before": d.seam_residual_before,
             "seam_residual_after": d.seam_residual_after,
+            "seam_residual_unit": "px (RMS tear of the scene's edges across the seams)",
+            "seam_crossings": d.tears,
+            "absolute": d.absolute,
+            "blurred_edges": d.blurred,
             "frames": frames.len(),
             "edge_points": d.edge_points,
             "out": a.out.display().to_string(),
@@ -435,11 +440,15 @@ fn drift(a: DriftArgs) -> Result<()> {
         );
     }
     println!(
-        "seams' relative difference {:.4} -> {:.4}; wrote {}",
+        "seams' tears {:.2} px -> {:.2} px RMS over {} edge crossings; wrote {}",
         d.seam_residual_before,
         d.seam_residual_after,
+        d.tears,
         a.out.display()
     );
+    if !d.absolute {
+        println!("no camera's mirror edges are sharp: the rig's mean rotation is held as given (the rotations are relative)");
+    }
     Ok(())
 }
 

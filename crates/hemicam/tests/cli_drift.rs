@@ -81,7 +81,8 @@ fn recovers_turned_cameras_from_a_frame_sequence() {
     assert!(
         v["seam_residual_after"].as_f64().unwrap() < v["seam_residual_before"].as_f64().unwrap()
     );
-    // A plain scene shows no edge: refused, naming the camera.
+    // A plain scene shows no side camera's edge and no tear: refused, naming the
+    // camera.
     ok(&hemicam(
         &[
             "simulate",
@@ -114,7 +115,11 @@ fn recovers_turned_cameras_from_a_frame_sequence() {
             ],
             d,
         ),
-        &["cam1", "mirror edges", "at least 3"],
+        &[
+            "cam1",
+            "too little structure across its seams",
+            "no sharp mirror edges",
+        ],
     );
     assert!(!d.join("x.toml").exists());
 }
