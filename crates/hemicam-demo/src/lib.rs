@@ -29,6 +29,7 @@ use std::fmt::Write as _;
 use hemicam_io::atomic::write_rig;
 use hemicam_io::outdir::OutputDir;
 
+mod drift;
 mod photometric;
 mod report;
 
@@ -268,6 +269,12 @@ pub fn run(a: &DemoOptions, bars: &dyn Bars) -> Result<Demo> {
         crate::photometric::run(&scene, &actual, &calibrated, a.quick, a.seed, &out, bars)
     })?;
 
+    // 8. Drift: the rig knocked after calibration, its cameras' new rotations estimated
+    // from ordinary frames.
+    let drift = t.time("drift", || {
+        crate::drift::run(&scene, &actual, &calibrated, a.quick, a.seed, &out)
+    })?;
+
     let total_s = t_all.elapsed().as_secs_f64();
     let summary = json!({
         "scene": a.scene,
@@ -322,6 +329,7 @@ pub fn run(a: &DemoOptions, bars: &dyn Bars) -> Result<Demo> {
             "moving": video.moving,
         },
         "photometric": photometric.json(),
+        "drift": drift.json(),
         "timings_s": t.0.iter().map(|(n, s)| json!({"stage": n, "seconds": s})).collect::<Vec<_>>(),
         "total_s": total_s,
         "report": a.out.join("report.html"),
@@ -383,6 +391,7 @@ pub fn run(a: &DemoOptions, bars: &dyn Bars) -> Result<Demo> {
             "shown": figures(&video.shown),
         },
         "ph": photometric.json(),
+        "dr": drift.json(),
         "timings": t.0.iter().map(|(n, s)| json!({"stage": n, "seconds": s})).collect::<Vec<_>>(),
     });
     let html = report::render(&context)?;
@@ -471,6 +480,18 @@ pub fn run(a: &DemoOptions, bars: &dyn Bars) -> Result<Demo> {
         photometric.seam_beyond_after,
         photometric.seam_beyond_ideal,
         photometric.tracking_worst_pct
+    );
+    let _ = writeln!(
+        text,
+        "  drift       cameras turned by up to {:.1}° after calibration, found from {} frames (sharp lenses): each turn within {:.3}°, each rotation within {:.3}° of the truth; seams' tears {:.2} → {:.2} px, WS-PSNR against the turned rig's own stitch {:.2} → {:.2} dB",
+        0.3,
+        drift.frames,
+        drift.worst_error_deg(),
+        drift.worst_absolute_error_deg(),
+        drift.tears_before_px,
+        drift.tears_after_px,
+        drift.ws_before,
+        drift.ws_after
     );
     let _ = writeln!(text, "  report      {}", dir.join("report.html").display());
     Ok(Demo { summary, text, dir })

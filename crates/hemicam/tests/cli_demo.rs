@@ -134,6 +134,19 @@ fn quick_demo_writes_a_complete_report_whose_figures_follow_the_inputs() {
             .unwrap()
             < 2.0
     );
+    // The knocked rig: the rotations found from its frames close the seams' tears and
+    // bring the stitch nearer the one the knocked rig's true geometry gives.
+    let dr = &a["drift"];
+    let f = |k: &str| dr[k].as_f64().unwrap();
+    assert!(
+        f("seam_tears_px_after") < 0.6 * f("seam_tears_px_before"),
+        "{dr}"
+    );
+    assert!(
+        f("ws_psnr_db_updated_rig") > f("ws_psnr_db_calibrated_rig") + 3.0,
+        "{dr}"
+    );
+    assert!(d.join("a/drift/before.png").exists() && d.join("a/drift/after.png").exists());
     // …and follow the inputs: a larger misplacement changes the placement figures and
     // the stitched panorama's.
     ok(&hemicam(
