@@ -139,7 +139,12 @@ fn pixel_of(rig: &Rig, k: usize, virt: &Rotation3<f64>, d: &Vector3<f64>) -> Opt
         .then_some(p)
 }
 
-/// How far (px) to either side of an edge point its two levels are read.
+/// How far (px) to either side of an edge point its two levels are read when it is
+/// moved to their middle: just past a sharp edge's rise, so that the scene a little
+/// further on (a pattern next to a mirror edge) does not set the level.
+const LEVEL_REACH_PX: f64 = 5.0;
+/// How far (px) to either side the levels of its rise width are read: past the
+/// widest mixing band.
 const EDGE_REACH_PX: f64 = 12.0;
 
 /// Camera k's mirror edges in one frame (linear luminance), as [`fit_edges`] associates
@@ -147,7 +152,7 @@ const EDGE_REACH_PX: f64 = 12.0;
 /// each point's profile.
 fn frame_edges(rig: &Rig, image: &Image<f32>, k: usize) -> (Vec<FittedEdge>, Vec<f64>) {
     let rough = canny(image, 1.5, 0.04, 0.1);
-    let points = refine_to_local_level(image, &rough, EDGE_REACH_PX, 0.5);
+    let points = refine_to_local_level(image, &rough, LEVEL_REACH_PX, 0.5);
     let edges = fit_edges(rig, k, &rig.cameras[k].rig_from_cam, &points, 10.0);
     let k_px = &rig.cameras[k].intrinsics;
     let widths = edges
@@ -247,18 +252,33 @@ pub fn edge_residuals_k(
 /// outward or inward (where the edge points sit relative to the geometric edge: a
 /// rotation moves opposite edges the same way, this moves them apart).
 fn fit_rotation(rig: &Rig, k: usize, edges: &[FittedEdge]) -> (Vector3<f64>, lm::LmResult, f64) {
-    let res = lm::minimize(
-        DVector::zeros(4),
-        &[2e-5, 2e-5, 2e-5, 1e-3],
-        50,
-        |x, out| {
+    let n: usize = edges.iter().map(|e| e.points.len()).sum();
+    let mut weights = vec![1.0f64; n];
+    let mut x = DVector::zeros(4);
+    let mut fit = None;
+    // Tukey's biweight, re-estimated: scene edges that run next to a mirror edge
+    // (within the line fit's 1.5 px) would pull it.
+    for _ in 0..4 {
+        let res = lm::minimize(x.clone(), &[2e-5, 2e-5, 2e-5, 1e-3], 50, |x, out| {
             out.clear();
             edge_residuals_k(rig, k, edges, &Vector3::new(x[0], x[1], x[2]), out);
-            for r in out.iter_mut() {
-                *r -= x[3];
+            for (r, w) in out.iter_mut().zip(&weights) {
+                *r = (*r - x[3]) * w;
             }
-        },
-    );
+        });
+        x = res.params.clone();
+        let mut raw = Vec::with_capacity(n);
+        edge_residuals_k(rig, k, edges, &Vector3::new(x[0], x[1], x[2]), &mut raw);
+        let mut abs: Vec<f64> = raw.iter().map(|r| (r - x[3]).abs()).collect();
+        abs.sort_unstable_by(f64::total_cmp);
+        let c = 4.685 * (1.4826 * abs[abs.len() / 2]).max(0.05);
+        for (w, r) in weights.iter_mut().zip(&raw) {
+            let u = (r - x[3]) / c;
+            *w = if u.abs() < 1.0 { 1.0 - u * u } else { 0.0 };
+        }
+        fit = Some(res);
+    }
+    let res = fit.expect("four rounds ran");
     let r = &res.final_residuals;
     let (mut at, mut excess) = (0, 0.0);
     for e in edges {
