@@ -6,7 +6,8 @@ the CLI's files byte for byte:
 - :class:`Rig` — load, save, presets and new ideal designs; cameras as numpy matrices;
 - :func:`design_table` — the optimal designs of paper §2;
 - :func:`simulate` — the physically based renders of the rig's seven cameras;
-- :func:`calibrate_intrinsics`, :func:`calibrate_placement` — calibration from arrays;
+- :func:`calibrate_intrinsics`, :func:`calibrate_placement`, :func:`calibrate_drift` —
+  calibration from arrays;
 - :class:`RemapTable` — panoramas from seven frames (``apply``), with photometric
   correction and mixing compensation;
 - :class:`Projection` — equirectangular, perspective, fisheye, cube map and pyramid
@@ -21,6 +22,7 @@ from ._hemicam import (
     RemapTable,
     Rig,
     __version__,
+    calibrate_drift,
     calibrate_intrinsics,
     calibrate_placement,
     design_table,
@@ -34,6 +36,7 @@ __all__ = [
     "RemapTable",
     "Rig",
     "__version__",
+    "calibrate_drift",
     "calibrate_intrinsics",
     "calibrate_placement",
     "design_table",

@@ -86,6 +86,12 @@ def calibrate_intrinsics(
 def calibrate_placement(rig: Rig, frames: Sequence[Frame]) -> Tuple[Rig, list[dict[str, Any]]]:
     """The placed rig from mirror-light frames, and a report per camera."""
 
+def calibrate_drift(
+    rig: Rig, frames: Sequence[Sequence[Frame]], *, max_uncertainty_deg: Optional[float] = None
+) -> Tuple[Rig, dict[str, Any]]:
+    """The rig with each camera's rotation since calibration found from ordinary frames
+    (a list of frames, each the cameras' frames), and a report."""
+
 def mirrored_frame(rig: Rig, index: int, frame: Frame) -> Frame:
     """The frame as camera index's virtual camera sees it."""
 

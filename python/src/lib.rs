@@ -663,6 +663,70 @@ fn calibrate_placement<'py>(
     ))
 }
 
+/// Each camera's rotation since the rig was calibrated, from ordinary frames (a list of
+/// frames, each a list of the cameras' frames), as `hemicam calibrate drift`
+/// (docs/drift.md): the updated rig and a report (per camera its rotation vector in
+/// the rig frame, degrees, the 95 % bound and frames used; the seams' tears before and
+/// after, px).
+#[pyfunction]
+#[pyo3(signature = (rig, frames, *, max_uncertainty_deg = None))]
+fn calibrate_drift<'py>(
+    py: Python<'py>,
+    rig: &Rig,
+    frames: Vec<Vec<PyReadonlyArray3<'py, u8>>>,
+    max_uncertainty_deg: Option<f64>,
+) -> PyResult<(Rig, Bound<'py, PyDict>)> {
+    let mut bytes = Vec::with_capacity(frames.len());
+    for (f, frame) in frames.iter().enumerate() {
+        bytes.push(
+            frame_bytes(&rig.inner, frame)
+                .map_err(|e| err(format!("frame {f}: {e}")))?
+                .into_iter()
+                .map(|c| c.into_owned())
+                .collect::<Vec<_>>(),
+        );
+    }
+    let mut opts = hemicam_calib::drift::DriftOptions::default();
+    if let Some(m) = max_uncertainty_deg {
+        opts.max_uncertainty_deg = m;
+    }
+    let inner = &rig.inner;
+    let d = py
+        .detach(|| {
+            let lum = hemicam_calib::drift::luminance_frames(inner, &bytes);
+            hemicam_calib::drift::estimate_drift(inner, &lum, &opts)
+        })
+        .map_err(err)?;
+    let report = PyDict::new(py);
+    let cams = PyList::empty(py);
+    for c in &d.cameras {
+        let e = PyDict::new(py);
+        e.set_item("camera", &inner.cameras[c.camera].name)?;
+        e.set_item(
+            "rotation_deg",
+            [
+                c.rotation.x.to_degrees(),
+                c.rotation.y.to_degrees(),
+                c.rotation.z.to_degrees(),
+            ],
+        )?;
+        e.set_item("uncertainty_deg", c.uncertainty_deg)?;
+        e.set_item("frames_used", c.frames_used)?;
+        cams.append(e)?;
+    }
+    report.set_item("cameras", cams)?;
+    report.set_item("seam_residual_before", d.seam_residual_before)?;
+    report.set_item("seam_residual_after", d.seam_residual_after)?;
+    report.set_item("absolute", d.absolute)?;
+    Ok((
+        Rig {
+            inner: d.rig,
+            path: rig.path.clone(),
+        },
+        report,
+    ))
+}
+
 /// An output projection (docs/architecture.md): its size and the maps between its
 /// pixels (centres at integers) and directions from O in the rig frame.
 #[pyclass(module = "hemicam", frozen)]
@@ -987,6 +1051,7 @@ fn _hemicam(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(simulate, m)?)?;
     m.add_function(wrap_pyfunction!(calibrate_intrinsics, m)?)?;
     m.add_function(wrap_pyfunction!(calibrate_placement, m)?)?;
+    m.add_function(wrap_pyfunction!(calibrate_drift, m)?)?;
     m.add_function(wrap_pyfunction!(mirrored_frame, m)?)?;
     Ok(())
 }

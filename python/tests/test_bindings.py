@@ -149,6 +149,25 @@ def test_calibrate_placement_matches_the_cli(tmp):
         assert np.linalg.norm(c - truth.camera(k)["rig_from_cam"][:3, 3]) < 0.5, k
 
 
+def test_calibrate_drift_matches_the_cli(tmp):
+    cli("rig", "--out", "rig.toml", cwd=tmp)
+    cli("simulate", "--rig", "rig.toml", "--scene", "builtin:lobby", "--pinhole", "--samples", "4", "--seed", "5",
+        "--noise", "--perturb-rot-deg", "0.4", "--frames", "2", "--no-truth", "--out", "seq", cwd=tmp)
+    cli("calibrate", "drift", "--rig", "rig.toml", "--video", "seq", "--out", "drifted.toml", cwd=tmp)
+    frames = [[read_rgb(tmp / "seq" / f"cam{k}" / f"{f:06}.png") for k in range(7)] for f in range(2)]
+    drifted, report = hemicam.calibrate_drift(hemicam.Rig.load(tmp / "rig.toml"), frames)
+    assert drifted.to_toml() == (tmp / "drifted.toml").read_text()
+    assert report["absolute"] and report["seam_residual_after"] < report["seam_residual_before"]
+    # Near the truth the simulator rendered.
+    truth = hemicam.Rig.load(tmp / "seq" / "rig-actual.toml")
+    for k in range(7):
+        r = drifted.camera(k)["rig_from_cam"][:3, :3] @ truth.camera(k)["rig_from_cam"][:3, :3].T
+        angle = np.degrees(np.arccos(np.clip((np.trace(r) - 1) / 2, -1, 1)))
+        assert angle < 0.05, (k, angle)
+    with pytest.raises(hemicam.HemicamError, match="frame 0"):
+        hemicam.calibrate_drift(hemicam.Rig.load(tmp / "rig.toml"), [frames[0][:6]])
+
+
 def test_projection_maps_invert_each_other_and_follow_the_rig():
     rig = hemicam.Rig.preset()
     for p in [hemicam.Projection.equirect(rig, 1200), hemicam.Projection.perspective(320, 240, 70, 10, 40, 5),

@@ -4,8 +4,7 @@
 //! the rig as calibrated and as updated (docs/drift.md).
 
 use anyhow::Result;
-use hemicam_calib::drift::{estimate_drift, DriftOptions};
-use hemicam_core::image::Image;
+use hemicam_calib::drift::{estimate_drift, luminance_frames, DriftOptions};
 use hemicam_core::Rig;
 use hemicam_sim::perturb::{perturb, Perturbation};
 use hemicam_sim::render::record_frames;
@@ -93,34 +92,7 @@ pub fn run(
             record_frames(&knocked, &World::Scene(scene.clone()), &settings)
         })
         .collect();
-    // Each camera's codes back to linear luminance through its response.
-    let tables: Vec<[f64; 256]> = calibrated
-        .cameras
-        .iter()
-        .map(|c| c.photometric.response.decode8_table())
-        .collect();
-    let luminance: Vec<Vec<Image<f32>>> = recorded
-        .iter()
-        .map(|frame| {
-            frame
-                .iter()
-                .zip(&calibrated.cameras)
-                .zip(&tables)
-                .map(|((b, cam), t)| Image {
-                    width: cam.intrinsics.width,
-                    height: cam.intrinsics.height,
-                    data: b
-                        .chunks_exact(3)
-                        .map(|p| {
-                            (0.2126 * t[p[0] as usize]
-                                + 0.7152 * t[p[1] as usize]
-                                + 0.0722 * t[p[2] as usize]) as f32
-                        })
-                        .collect(),
-                })
-                .collect()
-        })
-        .collect();
+    let luminance = luminance_frames(calibrated, &recorded);
     let est = estimate_drift(calibrated, &luminance, &DriftOptions::default())?;
     let angle = |a: &hemicam_core::rig::Camera, b: &hemicam_core::rig::Camera| {
         (a.rig_from_cam.rotation.inverse() * b.rig_from_cam.rotation)

@@ -349,12 +349,6 @@ fn drift(a: DriftArgs) -> Result<()> {
     let rig = crate::files::read_rig(&a.rig)?;
     let mut source = hemicam_live::open_source(&a.video, &rig, 30.0)
         .with_context(|| format!("--video {}", a.video))?;
-    // Each camera's codes back to linear light, then luminance (Rec. 709).
-    let tables: Vec<[f64; 256]> = rig
-        .cameras
-        .iter()
-        .map(|c| c.photometric.response.decode8_table())
-        .collect();
     let indices: Vec<u64> = match source.len() {
         Some(len) if len > a.frames => (0..a.frames).map(|i| i * len / a.frames).collect(),
         Some(len) => (0..len).collect(),
@@ -366,24 +360,7 @@ fn drift(a: DriftArgs) -> Result<()> {
         if !source.read(i, i as f64 / source.fps(), &mut bufs)? {
             break;
         }
-        frames.push(
-            bufs.iter()
-                .zip(&rig.cameras)
-                .zip(&tables)
-                .map(|((b, cam), t)| hemicam_core::image::Image {
-                    width: cam.intrinsics.width,
-                    height: cam.intrinsics.height,
-                    data: b
-                        .chunks_exact(3)
-                        .map(|p| {
-                            (0.2126 * t[p[0] as usize]
-                                + 0.7152 * t[p[1] as usize]
-                                + 0.0722 * t[p[2] as usize]) as f32
-                        })
-                        .collect(),
-                })
-                .collect::<Vec<_>>(),
-        );
+        frames.push(bufs.clone());
     }
     if frames.is_empty() {
         bail!("--video {}: no frames", a.video);
@@ -392,7 +369,8 @@ fn drift(a: DriftArgs) -> Result<()> {
         max_uncertainty_deg: a.max_uncertainty_deg,
         ..Default::default()
     };
-    let d = hemicam_calib::drift::estimate_drift(&rig, &frames, &opts)
+    let luminance = hemicam_calib::drift::luminance_frames(&rig, &frames);
+    let d = hemicam_calib::drift::estimate_drift(&rig, &luminance, &opts)
         .with_context(|| format!("--video {}", a.video))?;
     hemicam_io::atomic::write_rig(&a.out, &d.rig)?;
     let cams: Vec<serde_json::Value> = d

@@ -295,6 +295,39 @@ fn fit_rotation(rig: &Rig, k: usize, edges: &[FittedEdge]) -> (Vector3<f64>, lm:
     )
 }
 
+/// Frames as cameras record them (per frame, every camera's interleaved 8-bit RGB on
+/// its own pixel grid) as [`estimate_drift`] reads them: linear luminance (Rec. 709),
+/// each camera's codes decoded through its own response.
+pub fn luminance_frames(rig: &Rig, frames: &[Vec<Vec<u8>>]) -> Vec<Vec<Image<f32>>> {
+    let tables: Vec<[f64; 256]> = rig
+        .cameras
+        .iter()
+        .map(|c| c.photometric.response.decode8_table())
+        .collect();
+    frames
+        .iter()
+        .map(|frame| {
+            frame
+                .iter()
+                .zip(&rig.cameras)
+                .zip(&tables)
+                .map(|((b, cam), t)| Image {
+                    width: cam.intrinsics.width,
+                    height: cam.intrinsics.height,
+                    data: b
+                        .chunks_exact(3)
+                        .map(|p| {
+                            (0.2126 * t[p[0] as usize]
+                                + 0.7152 * t[p[1] as usize]
+                                + 0.0722 * t[p[2] as usize]) as f32
+                        })
+                        .collect(),
+                })
+                .collect()
+        })
+        .collect()
+}
+
 /// The tears' RMS (px).
 fn rms_tear(tears: &[crossings::Tear]) -> f64 {
     (tears
