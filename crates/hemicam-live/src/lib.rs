@@ -14,6 +14,7 @@
 //! where it sits.
 #![deny(missing_docs)]
 
+pub mod drift;
 pub mod live;
 pub mod load;
 mod pipeline;

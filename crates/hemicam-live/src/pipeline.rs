@@ -68,6 +68,7 @@ pub struct Pipeline<'a> {
     looping: bool,
     cancel: Cancel,
     on_frame: Option<&'a (dyn Fn(u64) + Sync)>,
+    drift: Option<&'a crate::drift::DriftTracking>,
 }
 
 /// Seconds spent per stage, summed over frames.
@@ -170,7 +171,15 @@ impl<'a> Pipeline<'a> {
             looping: false,
             cancel: Cancel::new(),
             on_frame: None,
+            drift: None,
         }
+    }
+
+    /// Track the cameras' drift in the background and swap the updated rig's stitcher
+    /// in between frames (`--track-drift`, [`crate::drift`]).
+    pub fn track_drift(mut self, t: &'a crate::drift::DriftTracking) -> Self {
+        self.drift = Some(t);
+        self
     }
 
     /// Stop after this many frames.
@@ -226,7 +235,9 @@ impl<'a> Pipeline<'a> {
             looping,
             cancel,
             on_frame,
+            drift,
         } = self;
+        let mut drift = drift.map(crate::drift::DriftRun::new);
         let cancel = &cancel;
         const POOL: usize = 3;
         let (w, h) = (stitcher.table().width(), stitcher.table().height());
@@ -340,6 +351,11 @@ impl<'a> Pipeline<'a> {
             // The stitcher runs here, on the rayon pool.
             while let Ok(mut c) = from_reader.recv() {
                 let Ok(mut pano) = free_out.recv() else { break };
+                if let Some(d) = drift.as_mut() {
+                    d.between_frames(stitcher);
+                    // As read: the stitch corrects the frames in place.
+                    d.keep(c.index, &c.frames);
+                }
                 let s0 = Instant::now();
                 stitcher.stitch(&mut c.frames, &mut pano);
                 let stitch = s0.elapsed().as_secs_f64();
@@ -357,6 +373,9 @@ impl<'a> Pipeline<'a> {
                 {
                     break;
                 }
+            }
+            if let Some(d) = drift.as_mut() {
+                d.end();
             }
             drop(to_sink);
             drop(free_in_tx);

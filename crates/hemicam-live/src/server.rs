@@ -13,7 +13,7 @@
 //! | `/api/frame.jpg[?after=N]` | the latest panorama (waits for one newer than N) |
 //! | `/api/stream.mjpg` | MJPEG (`multipart/x-mixed-replace`) |
 //! | `/api/stream.mp4` | H.264 in fragmented MP4, for Media Source Extensions ([`crate::video`]); its type in `X-Mime` |
-//! | `/api/stats` | frames per second, latency, clients and their bandwidth, tracked exposure gains (JSON) |
+//! | `/api/stats` | frames per second, latency, clients and their bandwidth, tracked exposure gains, drift estimates (JSON) |
 //!
 //! Limits: a request head of at most [`MAX_REQUEST_HEAD`] bytes, read within
 //! [`HEAD_TIMEOUT`] (a slow-loris client is dropped then, idle keep-alive connections
@@ -91,6 +91,8 @@ pub struct Hub {
     exposure: Mutex<Option<Vec<[f64; 3]>>>,
     /// The live cameras' frame sync, when the source has one.
     sync: Mutex<Option<crate::live::SyncStats>>,
+    /// What drift tracking found (`--track-drift`).
+    drift: Mutex<Option<Arc<Mutex<crate::drift::DriftStatus>>>>,
     /// The compressed stream, when it is on.
     video: Mutex<Option<Arc<crate::video::VideoHub>>>,
     /// The stream clients now connected, with what they were sent.
@@ -170,9 +172,15 @@ impl Hub {
             rig_json,
             exposure: Mutex::new(None),
             sync: Mutex::new(None),
+            drift: Mutex::new(None),
             video: Mutex::new(None),
             meters: Mutex::new(Vec::new()),
         })
+    }
+
+    /// Reports what drift tracking finds in `/api/stats`.
+    pub fn set_drift(&self, status: Arc<Mutex<crate::drift::DriftStatus>>) {
+        *self.drift.lock().expect("drift") = Some(status);
     }
 
     /// Reports the live cameras' frame sync in `/api/stats`.
@@ -250,6 +258,12 @@ impl Hub {
         let fps = self.fps();
         let exposure = self.exposure.lock().expect("exposure").clone();
         let sync = self.sync.lock().expect("sync").as_ref().map(|s| s.json());
+        let drift = self
+            .drift
+            .lock()
+            .expect("drift")
+            .as_ref()
+            .map(|d| d.lock().expect("drift status").json());
         let clients: Vec<serde_json::Value> = self
             .meters
             .lock()
@@ -278,6 +292,7 @@ impl Hub {
             "latency_ms_p95": latency.p95,
             "latency_ms_max": latency.max,
             "sync": sync,
+            "drift": drift,
             "encode_ms": w.encode_ms,
             "connections": self.connections.load(Ordering::SeqCst),
             "stream_clients": self.streams.load(Ordering::SeqCst),

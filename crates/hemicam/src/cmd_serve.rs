@@ -58,6 +58,8 @@ pub struct ServeArgs {
     /// (cameras with auto-exposure); the gains show in /api/stats.
     #[arg(long)]
     track_exposure: bool,
+    #[command(flatten)]
+    drift: crate::cmd_stitch::DriftFlags,
     /// Live cameras (a source file): what a camera silent for the file's timeout does
     /// — `error` stops, naming it; `black` shows its cell black with a warning.
     #[arg(long, value_enum)]
@@ -96,6 +98,14 @@ pub fn run(a: ServeArgs) -> Result<()> {
     let choice = crate::cmd_stitch::mixing_choice(a.mixing, 3, a.unmix_depth_mm)?;
     let mut stitcher =
         hemicam_live::stitcher::build(&rig_path, &rig, choice, table, a.track_exposure, true)?;
+    let drift = a.drift.tracking(&rig, {
+        let (rig_path, projection, track) =
+            (rig_path.clone(), projection.clone(), a.track_exposure);
+        std::sync::Arc::new(move |r: &hemicam_core::Rig| {
+            let table = RemapTable::build(r, &projection);
+            hemicam_live::stitcher::build(&rig_path, r, choice, table, track, true)
+        })
+    });
     let (bound, sink) = hemicam_live::server::start_live(
         &a.addr,
         &rig,
@@ -132,6 +142,9 @@ pub fn run(a: ServeArgs) -> Result<()> {
     if let Some(s) = &sync {
         sink.hub().set_sync(s.clone());
     }
+    if let Some(d) = &drift {
+        sink.hub().set_drift(d.status.clone());
+    }
     if !bound.ip().is_loopback() {
         eprintln!("hemicam: note: listening on {bound}, reachable from other machines");
     }
@@ -145,11 +158,15 @@ pub fn run(a: ServeArgs) -> Result<()> {
         stream.1
     );
     let sink = Box::new(sink);
-    let pipeline = hemicam_live::Pipeline::new(source, &mut stitcher, sink)
+    let mut pipeline = hemicam_live::Pipeline::new(source, &mut stitcher, sink)
         .max_frames(a.max_frames)
         .realtime(true)
         .looping(true);
+    if let Some(d) = &drift {
+        pipeline = pipeline.track_drift(d);
+    }
     let report = crate::progress::run_pipeline(pipeline, true)?;
+    crate::cmd_stitch::report_drift(drift.as_ref());
     eprintln!(
         "{}: {:.1} frames/s (per frame: {})",
         report.output,

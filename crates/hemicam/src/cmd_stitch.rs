@@ -112,10 +112,66 @@ pub struct StitchArgs {
     /// the seams (cameras with auto-exposure), on top of the rig's photometric model.
     #[arg(long)]
     track_exposure: bool,
+    #[command(flatten)]
+    drift: DriftFlags,
     /// Output image: .png, .jpg (equirectangular JPEGs carry GPano XMP for 360°
     /// viewers) or .exr (linear).
     #[arg(long)]
     out: PathBuf,
+}
+
+/// Drift tracking's flags (`stitch --video`, `serve`).
+#[derive(Args, Clone, Copy, Debug)]
+pub struct DriftFlags {
+    /// Video: estimate the cameras' drift in the background from the frames (their
+    /// mirror edges and the seams' tears, docs/drift.md) and swap the updated rig in
+    /// between frames; the estimates show in /api/stats and the run's summary.
+    #[arg(long)]
+    pub track_drift: bool,
+    /// --track-drift: keep one frame in this many for the estimate.
+    #[arg(long, default_value_t = 30, value_parser = clap::value_parser!(u64).range(1..))]
+    pub drift_every: u64,
+    /// --track-drift: frames per estimate.
+    #[arg(long, default_value_t = 5, value_parser = clap::value_parser!(u64).range(1..=100))]
+    pub drift_frames: u64,
+}
+
+impl DriftFlags {
+    /// The tracking these flags ask for, rebuilding the stitcher as `build` does.
+    pub fn tracking(
+        &self,
+        rig: &hemicam_core::Rig,
+        rebuild: hemicam_live::drift::Rebuild,
+    ) -> Option<hemicam_live::drift::DriftTracking> {
+        self.track_drift
+            .then(|| hemicam_live::drift::DriftTracking {
+                every: self.drift_every,
+                frames: self.drift_frames as usize,
+                rig: rig.clone(),
+                rebuild,
+                status: Default::default(),
+            })
+    }
+}
+
+/// The end of a run's drift tracking, for the summary.
+pub fn report_drift(t: Option<&hemicam_live::drift::DriftTracking>) {
+    let Some(t) = t else { return };
+    let s = t.status.lock().expect("drift status");
+    eprintln!("drift: {} estimate(s), {} applied", s.estimates, s.updates);
+    if let Some(v) = &s.last {
+        for c in v["cameras"].as_array().into_iter().flatten() {
+            eprintln!(
+                "{}: turned by {:.4}° since the start (95 % bound {:.4}°)",
+                c["camera"].as_str().unwrap_or("?"),
+                c["angle_deg"].as_f64().unwrap_or(f64::NAN),
+                c["uncertainty_deg"].as_f64().unwrap_or(f64::NAN)
+            );
+        }
+    }
+    if let Some(r) = &s.refused {
+        eprintln!("drift: the last estimate was refused: {r}");
+    }
 }
 
 #[derive(Clone, Copy, PartialEq, Eq, ValueEnum)]
@@ -188,6 +244,9 @@ pub fn run(a: StitchArgs) -> Result<()> {
     let mut frames = crate::files::read_frames(&rig, frames_dir)?;
     if a.track_exposure {
         bail!("--track-exposure follows a video (--video); one set of frames has nothing to track");
+    }
+    if a.drift.track_drift {
+        bail!("--track-drift follows a video (--video); for one set of frames use `hemicam calibrate drift`");
     }
     let table = RemapTable::build(&rig, &projection);
     let (w, h) = (table.width(), table.height());
@@ -430,6 +489,13 @@ fn run_video(
     let choice = mixing_choice(a.mixing, a.window, a.unmix_depth_mm)?;
     let mut stitcher =
         hemicam_live::stitcher::build(&a.rig, rig, choice, table, a.track_exposure, wrap)?;
+    let drift = a.drift.tracking(rig, {
+        let (rig_path, projection, track) = (a.rig.clone(), projection.clone(), a.track_exposure);
+        std::sync::Arc::new(move |r: &hemicam_core::Rig| {
+            let table = RemapTable::build(r, &projection);
+            hemicam_live::stitcher::build(&rig_path, r, choice, table, track, wrap)
+        })
+    });
     let gpano = gpano_of(&projection);
     let live = matches!(kind, SinkKind::Server(_) | SinkKind::Push(_));
     let sink: Box<dyn Sink> = match &kind {
@@ -457,6 +523,9 @@ fn run_video(
             if let Some(s) = &sync {
                 sink.hub().set_sync(s.clone());
             }
+            if let Some(d) = &drift {
+                sink.hub().set_drift(d.status.clone());
+            }
             // The compressed stream too, where ffmpeg is there (serve sets its rate).
             let sink = if hemicam_live::has_ffmpeg() {
                 sink.with_video(a.fps, 4_000_000)?
@@ -471,10 +540,13 @@ fn run_video(
         src.describe(),
         a.out.display()
     );
-    let pipeline = Pipeline::new(src, &mut stitcher, sink)
+    let mut pipeline = Pipeline::new(src, &mut stitcher, sink)
         .max_frames(a.max_frames)
         .realtime(a.realtime || live)
         .looping(live);
+    if let Some(d) = &drift {
+        pipeline = pipeline.track_drift(d);
+    }
     let report = crate::progress::run_pipeline(pipeline, true)?;
     eprintln!(
         "{}{}: {:.1} frames/s (per frame: {})",
@@ -488,6 +560,7 @@ fn run_video(
         report.stages("decode")
     );
     report_sync(sync.as_ref(), &report);
+    report_drift(drift.as_ref());
     if let Some(gains) = stitcher.tracked_gains() {
         for (cam, g) in rig.cameras.iter().zip(gains) {
             eprintln!(

@@ -4,7 +4,7 @@
 use std::path::Path;
 
 mod common;
-use common::{fails, hemicam, ok};
+use common::{fails, hemicam, http, ok, serve};
 
 fn rig_of(path: &Path) -> hemicam_core::Rig {
     hemicam_core::rig_file::rig_from_toml(&std::fs::read_to_string(path).unwrap()).unwrap()
@@ -122,4 +122,101 @@ fn recovers_turned_cameras_from_a_frame_sequence() {
         ],
     );
     assert!(!d.join("x.toml").exists());
+    // The same frames as a video: the estimate runs beside the stitch and is reported.
+    let out = hemicam(
+        &[
+            "stitch",
+            "--rig",
+            "ideal.toml",
+            "--video",
+            "seq",
+            "--track-drift",
+            "--drift-every",
+            "1",
+            "--drift-frames",
+            "3",
+            "--out",
+            "pano",
+        ],
+        d,
+    );
+    let text = ok(&out) + &String::from_utf8_lossy(&out.stderr);
+    assert!(text.contains("drift: 1 estimate(s)"), "{text}");
+    assert!(text.contains("cam3: turned by"), "{text}");
+}
+
+#[test]
+fn serve_tracks_drift_in_the_background_and_swaps_the_rig_in() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    ok(&hemicam(&["rig", "--out", "ideal.toml"], d));
+    ok(&hemicam(
+        &[
+            "simulate",
+            "--rig",
+            "ideal.toml",
+            "--scene",
+            "builtin:lobby",
+            "--perturb-rot-deg",
+            "0.3",
+            "--seed",
+            "8",
+            "--pinhole",
+            "--samples",
+            "4",
+            "--noise",
+            "--frames",
+            "2",
+            "--no-truth",
+            "--out",
+            "seq",
+        ],
+        d,
+    ));
+    // The frames loop; an estimate every two frames kept, one kept per frame.
+    let server = serve(
+        &[
+            "--rig",
+            "ideal.toml",
+            "--source",
+            "seq",
+            "--stream-codec",
+            "off",
+            "--track-drift",
+            "--drift-every",
+            "1",
+            "--drift-frames",
+            "2",
+        ],
+        d,
+    );
+    let (actual, ideal) = (
+        rig_of(&d.join("seq/rig-actual.toml")),
+        rig_of(&d.join("ideal.toml")),
+    );
+    let start = std::time::Instant::now();
+    let stats = loop {
+        let (_, _, body) = http(server.addr, "GET", "/api/stats", None);
+        let v: serde_json::Value = serde_json::from_slice(&body).unwrap();
+        if v["drift"]["updates"].as_u64().unwrap_or(0) >= 1 {
+            break v;
+        }
+        assert!(
+            start.elapsed().as_secs() < 120,
+            "no drift update in 120 s: {v}"
+        );
+        std::thread::sleep(std::time::Duration::from_millis(250));
+    };
+    let last = &stats["drift"]["last"];
+    for (k, (t, i)) in actual.cameras.iter().zip(&ideal.cameras).enumerate() {
+        let turned = (i.rig_from_cam.rotation.inverse() * t.rig_from_cam.rotation)
+            .angle()
+            .to_degrees();
+        let found = last["cameras"][k]["angle_deg"].as_f64().unwrap();
+        assert!(
+            (found - turned).abs() <= 0.05,
+            "cam{k}: turned {turned:.4}°, found {found:.4}°"
+        );
+    }
+    assert!(stats["drift"]["refused"].is_null(), "{stats}");
 }
