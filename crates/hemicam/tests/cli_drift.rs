@@ -10,12 +10,10 @@ fn rig_of(path: &Path) -> hemicam_core::Rig {
     hemicam_core::rig_file::rig_from_toml(&std::fs::read_to_string(path).unwrap()).unwrap()
 }
 
-#[test]
-fn recovers_turned_cameras_from_a_frame_sequence() {
-    let dir = tempfile::tempdir().unwrap();
-    let d = dir.path();
+/// An ideal rig in `d`, and `frames` frames of the lobby through it with every camera
+/// turned by up to `rot_deg` (sharp lenses, sensor noise) in `d/seq`.
+fn turned_sequence(d: &Path, rot_deg: &str, seed: &str, frames: &str) {
     ok(&hemicam(&["rig", "--out", "ideal.toml"], d));
-    // Sharp lenses (the drift needs sharp mirror edges), sensor noise, three frames.
     ok(&hemicam(
         &[
             "simulate",
@@ -24,21 +22,29 @@ fn recovers_turned_cameras_from_a_frame_sequence() {
             "--scene",
             "builtin:lobby",
             "--perturb-rot-deg",
-            "0.4",
+            rot_deg,
             "--seed",
-            "5",
+            seed,
             "--pinhole",
             "--samples",
             "4",
             "--noise",
             "--frames",
-            "3",
+            frames,
             "--no-truth",
             "--out",
             "seq",
         ],
         d,
     ));
+}
+
+#[test]
+fn recovers_turned_cameras_from_a_frame_sequence() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    // Sharp lenses (the drift needs sharp mirror edges), sensor noise, three frames.
+    turned_sequence(d, "0.4", "5", "3");
     let out = ok(&hemicam(
         &[
             "calibrate",
@@ -149,30 +155,7 @@ fn recovers_turned_cameras_from_a_frame_sequence() {
 fn serve_tracks_drift_in_the_background_and_swaps_the_rig_in() {
     let dir = tempfile::tempdir().unwrap();
     let d = dir.path();
-    ok(&hemicam(&["rig", "--out", "ideal.toml"], d));
-    ok(&hemicam(
-        &[
-            "simulate",
-            "--rig",
-            "ideal.toml",
-            "--scene",
-            "builtin:lobby",
-            "--perturb-rot-deg",
-            "0.3",
-            "--seed",
-            "8",
-            "--pinhole",
-            "--samples",
-            "4",
-            "--noise",
-            "--frames",
-            "2",
-            "--no-truth",
-            "--out",
-            "seq",
-        ],
-        d,
-    ));
+    turned_sequence(d, "0.3", "8", "2");
     // The frames loop; an estimate every two frames kept, one kept per frame.
     let server = serve(
         &[

@@ -27,13 +27,16 @@
 //!
 //! Both are solved together by Gauss–Newton over the seven rotations (a rotation vector
 //! ω per camera in the rig frame about its optical centre: rig_from_cam ←
-//! exp(ω)·rig_from_cam, the convention of `simulate --perturb-rot-deg`): the tears
-//! with Huber weights, each sharp camera's edge fit as a prior with its covariance.
-//! Where no camera's edges are sharp, the rig's mean rotation is held as given and the
-//! answer says so ([`Drift::absolute`]). Each camera's 95 % bound comes from the
-//! solve's covariance; still frames repeat one measurement, so the tears count as one
-//! frame's worth however many frames there are. A camera whose bound exceeds
-//! [`DriftOptions::max_uncertainty_deg`] is refused, not returned.
+//! exp(ω)·rig_from_cam, the convention of `simulate --perturb-rot-deg`). A camera with
+//! sharp edges is pinned to what they say (the tears carry the scene's own small breaks,
+//! 0.6–1.5 px RMS per seam on the lobby, the edges do not), and its bound is its edge
+//! fit's; the others are placed by the tears (Huber weights) relative to them, each
+//! held faintly (1°) to where it was so that what nothing measures shows as an
+//! unbounded uncertainty. Where no camera's edges are sharp, the rig's mean rotation is
+//! held as given and the answer says so ([`Drift::absolute`]). Still frames repeat one
+//! measurement, so the tears count as one frame's worth however many frames there are.
+//! A camera whose 95 % bound exceeds [`DriftOptions::max_uncertainty_deg`] is refused,
+//! not returned.
 
 mod crossings;
 
