@@ -407,6 +407,7 @@ pub fn estimate_drift(
     }
     let start = x.clone();
     let absolute = priors.iter().any(|p| p.is_some());
+    let all_pinned = priors.iter().all(|p| p.is_some());
     let grid = crossings::Grid::new(rig);
     let seams = crossings::seam_lines(rig, &grid);
     let before = crossings::tears(
@@ -511,7 +512,8 @@ pub fn estimate_drift(
         };
         let step = chol.solve(&b);
         x += &step;
-        if iteration >= 4 && step.amax() < 1e-8 {
+        // Every camera pinned to its edges: the tears measure, they do not move them.
+        if all_pinned || (iteration >= 4 && step.amax() < 1e-8) {
             break;
         }
     }
