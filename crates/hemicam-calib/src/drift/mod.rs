@@ -158,16 +158,28 @@ fn frame_edges(rig: &Rig, image: &Image<f32>, k: usize) -> (Vec<FittedEdge>, Vec
     let points = refine_to_local_level(image, &rough, LEVEL_REACH_PX, 0.5);
     let edges = fit_edges(rig, k, &rig.cameras[k].rig_from_cam, &points, 10.0);
     let k_px = &rig.cameras[k].intrinsics;
+    // The edge points by pixel, to find the one each fitted point came from.
+    let cell = |p: Point2<f64>| (p.x.floor() as i64, p.y.floor() as i64);
+    let mut by_pixel: std::collections::HashMap<(i64, i64), Vec<usize>> = Default::default();
+    for (i, pt) in points.iter().enumerate() {
+        by_pixel.entry(cell(pt.pos)).or_default().push(i);
+    }
     let widths = edges
         .iter()
         .flat_map(|e| &e.points)
         .filter_map(|q| {
             let p = k_px.pixel_from_normalized(q.coords);
-            let pt = points.iter().min_by(|a, b| {
-                (a.pos - p)
-                    .norm_squared()
-                    .total_cmp(&(b.pos - p).norm_squared())
-            })?;
+            let (cx, cy) = cell(p);
+            let pt = (-1..=1)
+                .flat_map(|dy| (-1..=1).map(move |dx| (cx + dx, cy + dy)))
+                .filter_map(|c| by_pixel.get(&c))
+                .flatten()
+                .map(|&i| &points[i])
+                .min_by(|a, b| {
+                    (a.pos - p)
+                        .norm_squared()
+                        .total_cmp(&(b.pos - p).norm_squared())
+                })?;
             rise_width(image, pt)
         })
         .collect();
