@@ -289,6 +289,13 @@ fn refine(
             }
         },
     );
+    let dispersion = edge_dispersion(edges, &res);
+    (unpack(&res.params), res, dispersion)
+}
+
+/// The edges' dispersion of a fit whose residuals are the edges' points in order:
+/// Σₑ nₑ·r̄ₑ² / (E·σ̂²), see [`refine`].
+pub(crate) fn edge_dispersion(edges: &[FittedEdge], res: &lm::LmResult) -> f64 {
     let r = &res.final_residuals;
     let mut at = 0;
     let mut excess = 0.0;
@@ -298,9 +305,7 @@ fn refine(
         excess += n as f64 * mean * mean;
         at += n;
     }
-    let sigma2 = res.residual_variance();
-    let dispersion = excess / (edges.len().max(1) as f64 * sigma2.max(1e-300));
-    (unpack(&res.params), res, dispersion)
+    excess / (edges.len().max(1) as f64 * res.residual_variance().max(1e-300))
 }
 
 /// Estimates camera `index`'s pose from an image of its lit mirror face (linear

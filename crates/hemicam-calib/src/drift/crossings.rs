@@ -341,14 +341,7 @@ pub(super) fn tear_jacobian(
             let mut xp = x.clone();
             xp[3 * k + j] += h;
             let moved = rotated(rig, &xp);
-            let u = pixel_of(rig, k, &moved.virtual_pose(k).rotation, &d0).or_else(|| {
-                let v = moved.virtual_pose(k).rotation.inverse() * d0;
-                let v = match rig.cameras[k].role {
-                    CameraRole::Side { .. } => Vector3::new(-v.x, v.y, v.z),
-                    CameraRole::Centre => v,
-                };
-                rig.cameras[k].intrinsics.project(&v)
-            })?;
+            let u = project_dir(rig, k, &moved.virtual_pose(k).rotation, &d0)?;
             let shown = turned.pixel_dir(k, u.x, u.y)?.normalize();
             let delta = shown - d0;
             let dt = -delta.dot(&tau) / tau.norm_squared() / h;

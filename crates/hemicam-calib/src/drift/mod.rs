@@ -46,7 +46,7 @@ use hemicam_core::Pose;
 use nalgebra::{DVector, Point2, Rotation3, Vector3};
 
 use crate::edges::{bilinear, canny, refine_to_local_level};
-use crate::placement::{fit_edges, FittedEdge};
+use crate::placement::{edge_dispersion, fit_edges, FittedEdge};
 use crate::{lm, CalibError};
 
 /// Margin (px) a sample keeps from its camera's image border.
@@ -124,9 +124,14 @@ fn rotated(rig: &Rig, w: &DVector<f64>) -> Rig {
     out
 }
 
-/// Where direction `d` (from O) lands in camera k's image, with its virtual camera's
-/// rotation `virt`; `None` off the image (with a margin).
-fn pixel_of(rig: &Rig, k: usize, virt: &Rotation3<f64>, d: &Vector3<f64>) -> Option<Point2<f64>> {
+/// Where direction `d` (from O) lands in camera k's image (its sensor plane, unbounded),
+/// with its virtual camera's rotation `virt`.
+fn project_dir(
+    rig: &Rig,
+    k: usize,
+    virt: &Rotation3<f64>,
+    d: &Vector3<f64>,
+) -> Option<Point2<f64>> {
     let v = virt.inverse() * d;
     if v.z <= 0.0 {
         return None;
@@ -135,11 +140,16 @@ fn pixel_of(rig: &Rig, k: usize, virt: &Rotation3<f64>, d: &Vector3<f64>) -> Opt
         CameraRole::Side { .. } => Vector3::new(-v.x, v.y, v.z),
         CameraRole::Centre => v,
     };
+    rig.cameras[k].intrinsics.project(&v)
+}
+
+/// [`project_dir`], `None` off the image (with a margin).
+fn pixel_of(rig: &Rig, k: usize, virt: &Rotation3<f64>, d: &Vector3<f64>) -> Option<Point2<f64>> {
     let i = &rig.cameras[k].intrinsics;
-    let p = i.project(&v)?;
     let m = BORDER_PX;
-    (p.x >= m && p.y >= m && p.x <= i.width as f64 - 1.0 - m && p.y <= i.height as f64 - 1.0 - m)
-        .then_some(p)
+    project_dir(rig, k, virt, d).filter(|p| {
+        p.x >= m && p.y >= m && p.x <= i.width as f64 - 1.0 - m && p.y <= i.height as f64 - 1.0 - m
+    })
 }
 
 /// How far (px) to either side of an edge point its two levels are read when it is
@@ -294,15 +304,7 @@ fn fit_rotation(rig: &Rig, k: usize, edges: &[FittedEdge]) -> (Vector3<f64>, lm:
         fit = Some(res);
     }
     let res = fit.expect("four rounds ran");
-    let r = &res.final_residuals;
-    let (mut at, mut excess) = (0, 0.0);
-    for e in edges {
-        let n = e.points.len();
-        let mean = r[at..at + n].iter().sum::<f64>() / n.max(1) as f64;
-        excess += n as f64 * mean * mean;
-        at += n;
-    }
-    let dispersion = excess / (edges.len().max(1) as f64 * res.residual_variance().max(1e-300));
+    let dispersion = edge_dispersion(edges, &res);
     (
         Vector3::new(res.params[0], res.params[1], res.params[2]),
         res,
