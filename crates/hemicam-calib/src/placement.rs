@@ -392,17 +392,10 @@ pub fn estimate_placement(
 /// taken for the conservative isotropic case of its largest eigenvalue (χ²₃ at 95 %:
 /// 7.81).
 fn fit_uncertainty(res: &lm::LmResult, cam_from_rig: &Pose, dispersion: f64) -> (f64, f64) {
-    const CHI2_3_95: f64 = 7.815;
     let Some(cov) = res.covariance() else {
         return (f64::INFINITY, f64::INFINITY);
     };
     let cov = cov * dispersion.max(1.0);
-    let largest = |m: nalgebra::Matrix3<f64>| {
-        m.symmetric_eigenvalues()
-            .iter()
-            .copied()
-            .fold(0.0f64, f64::max)
-    };
     let rot: nalgebra::Matrix3<f64> = cov.fixed_view::<3, 3>(0, 0).into_owned();
     let t = cam_from_rig.translation;
     let skew = t.cross_matrix();
@@ -413,10 +406,19 @@ fn fit_uncertainty(res: &lm::LmResult, cam_from_rig: &Pose, dispersion: f64) -> 
     jc.fixed_view_mut::<3, 3>(0, 3).copy_from(&(-rt));
     let c6: nalgebra::Matrix6<f64> = cov.fixed_view::<6, 6>(0, 0).into_owned();
     let pos = jc * c6 * jc.transpose();
-    (
-        (CHI2_3_95 * largest(rot)).sqrt().to_degrees(),
-        (CHI2_3_95 * largest(pos)).sqrt(),
-    )
+    (bound_95(&rot).to_degrees(), bound_95(&pos))
+}
+
+/// The radius holding 95 % of a 3-D Gaussian with covariance `cov`, taken for the
+/// conservative isotropic case of its largest eigenvalue (χ²₃ at 95 %: 7.815).
+pub(crate) fn bound_95(cov: &nalgebra::Matrix3<f64>) -> f64 {
+    const CHI2_3_95: f64 = 7.815;
+    let largest = cov
+        .symmetric_eigenvalues()
+        .iter()
+        .copied()
+        .fold(0.0f64, f64::max);
+    (CHI2_3_95 * largest).sqrt()
 }
 
 /// A camera on its mount, for [`move_and_measure`]: it takes pictures of its lit mirror

@@ -54,8 +54,6 @@ const BORDER_PX: f64 = 3.0;
 /// How much more a camera's sharp mirror edges weigh than their covariance says, in
 /// the joint solve: they pin it.
 const PIN: f64 = 1e6;
-/// χ² of three degrees of freedom at 95 %.
-const CHI2_3_95: f64 = 7.815;
 
 /// How [`estimate_drift`] works.
 #[derive(Clone, Debug)]
@@ -424,19 +422,13 @@ pub fn estimate_drift(
     let all_pinned = priors.iter().all(|p| p.is_some());
     let grid = crossings::Grid::new(rig);
     let seams = crossings::seam_lines(rig, &grid);
-    let before = crossings::tears(
-        rig,
-        &grid,
-        &seams,
-        frames,
-        &DVector::zeros(3 * n),
-        crossings::GAP_PX,
-    );
+    // Coarse to fine: the lines first well clear of what the drift moves, then as
+    // near the boundary as the mixing bands allow. The tears before and after are
+    // both measured on the fine lines, so that the two figures compare alike.
+    let fine_gap = (blur_px.ceil() + 2.0).clamp(4.0, crossings::GAP_PX);
+    let before = crossings::tears(rig, &grid, &seams, frames, &DVector::zeros(3 * n), fine_gap);
     let mut normal = nalgebra::DMatrix::<f64>::zeros(3 * n, 3 * n);
     let mut tear_count = vec![0usize; n];
-    // Coarse to fine: the lines first well clear of what the drift moves, then as
-    // near the boundary as the mixing bands allow.
-    let fine_gap = (blur_px.ceil() + 2.0).clamp(4.0, crossings::GAP_PX);
     for iteration in 0..12 {
         let gap = if iteration < 4 {
             crossings::GAP_PX
@@ -544,12 +536,7 @@ pub fn estimate_drift(
             Some(c) => c,
             None => cov.fixed_view::<3, 3>(3 * k, 3 * k).into_owned(),
         };
-        let largest = c
-            .symmetric_eigenvalues()
-            .iter()
-            .copied()
-            .fold(0.0f64, f64::max);
-        let bound = (CHI2_3_95 * largest).sqrt().to_degrees();
+        let bound = crate::placement::bound_95(&c).to_degrees();
         if bound.is_nan() || bound > opts.max_uncertainty_deg {
             return Err(CalibError::IllConditioned(format!(
                 "{}: too little structure across its seams ({} edge crossings) and {} to tell its rotation (95 % bound {bound:.3}°, more than {}°)",
