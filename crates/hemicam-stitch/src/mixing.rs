@@ -58,8 +58,18 @@ struct BandPixel {
 /// The window of a band pixel at the image's edge.
 const BORDER: u32 = u32::MAX;
 
-/// Entries of the linear → 8-bit sRGB table (over [0, 1]).
-pub(crate) const ENCODE_STEPS: usize = 1 << 16;
+/// Entries of the linear → 8-bit sRGB table, evenly spaced in √v over [0, 1]: finest
+/// where sRGB is steepest, so 4096 entries (4 KiB, in L1 beside the sums) place every
+/// value within 0.045 codes of its exact encoding, as 65 536 evenly spaced in v would
+/// within 0.025.
+const ENCODE_STEPS: usize = 1 << 12;
+
+/// The linear → 8-bit sRGB table that [`encode_index`] indexes.
+pub(crate) fn encode_table() -> Box<[u8]> {
+    (0..ENCODE_STEPS)
+        .map(|i| srgb8_from_linear((i as f32 / (ENCODE_STEPS - 1) as f32).powi(2)))
+        .collect()
+}
 
 /// A run of consecutive pixels in one row of a frame that the 3 × 3 windows cover.
 #[derive(Clone, Copy, Debug)]
@@ -322,9 +332,7 @@ impl Compensator {
             band,
             half,
             lut: linear_from_srgb8_table(),
-            encode: (0..ENCODE_STEPS)
-                .map(|i| srgb8_from_linear(i as f32 / (ENCODE_STEPS - 1) as f32))
-                .collect(),
+            encode: encode_table(),
             windows,
             longest_run: runs.iter().map(|r| r.len as usize).max().unwrap_or(0),
             runs,
@@ -521,10 +529,11 @@ fn window_value(win: &Window3, sum: &[f32], alpha_sum: &[f32]) -> [f32; 3] {
     })
 }
 
-/// Index into the linear → sRGB8 table of a linear value (negative ones are 0).
+/// Index into the linear → sRGB8 table ([`encode_table`]) of a linear value
+/// (negative ones are 0).
 #[inline(always)]
 pub(crate) fn encode_index(v: f32) -> usize {
-    ((v.max(0.0) * (ENCODE_STEPS - 1) as f32 + 0.5) as usize).min(ENCODE_STEPS - 1)
+    ((v.max(0.0).sqrt() * (ENCODE_STEPS - 1) as f32 + 0.5) as usize).min(ENCODE_STEPS - 1)
 }
 
 #[cfg(target_arch = "x86_64")]
@@ -705,7 +714,7 @@ mod simd {
                 _mm_mul_ps(_mm_set1_ps(win.k[0]), three(sums)),
                 _mm_mul_ps(_mm_set1_ps(win.k[1]), three(alpha_sums)),
             );
-            let v = _mm_max_ps(v, _mm_setzero_ps());
+            let v = _mm_sqrt_ps(_mm_max_ps(v, _mm_setzero_ps()));
             let v = _mm_min_ps(_mm_add_ps(_mm_mul_ps(v, top), half), top);
             let idx = _mm_cvttps_epi32(v);
             // The indices are clamped to 0 … ENCODE_STEPS − 1, the table's length.
@@ -812,6 +821,37 @@ mod tests {
                 .map(|i| f((i % w) as f32, (i / w) as f32))
                 .collect(),
         }
+    }
+
+    /// The √v-spaced table against sRGB's exact encoding (f64): every value's code is
+    /// the correctly rounded one except where the exact code lies within 0.045 of a
+    /// rounding boundary (the table's spacing), over values evenly spaced in v and in √v.
+    #[test]
+    fn encode_table_rounds_within_its_spacing() {
+        let table = encode_table();
+        let exact = |v: f64| {
+            255.0
+                * if v <= 0.0031308 {
+                    12.92 * v
+                } else {
+                    1.055 * v.powf(1.0 / 2.4) - 0.055
+                }
+        };
+        let n = 200_000;
+        let mut checked = 0;
+        for i in 0..=n {
+            let f = i as f64 / n as f64;
+            for v in [f, f * f] {
+                let c = exact(v);
+                if (c.fract() - 0.5).abs() <= 0.045 {
+                    continue;
+                }
+                let got = table[encode_index(v as f32)];
+                assert_eq!(got as f64, c.round(), "v = {v}: code {got}, exact {c:.4}");
+                checked += 1;
+            }
+        }
+        assert!(checked > 2 * n * 9 / 10);
     }
 
     #[test]

@@ -31,12 +31,12 @@
 // indices say that more plainly than zipped iterators.
 #![allow(clippy::needless_range_loop)]
 
-use hemicam_core::image::{linear_from_srgb8_table, srgb8_from_linear, Image};
+use hemicam_core::image::{linear_from_srgb8_table, Image};
 use hemicam_core::rig::{CameraRole, Rig};
 use nalgebra::{Point2, Vector3};
 use rayon::prelude::*;
 
-use crate::mixing::{encode_index, ENCODE_STEPS};
+use crate::mixing::{encode_index, encode_table};
 
 /// How to unmix.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -498,9 +498,7 @@ impl Unmixer {
             iterations: s.iterations,
             rounds: s.rounds.max(1),
             lut: linear_from_srgb8_table(),
-            encode: (0..ENCODE_STEPS)
-                .map(|i| srgb8_from_linear(i as f32 / (ENCODE_STEPS - 1) as f32))
-                .collect(),
+            encode: encode_table(),
         }
     }
 
@@ -1023,7 +1021,7 @@ impl Unmixer {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use hemicam_core::image::linear_from_srgb;
+    use hemicam_core::image::{linear_from_srgb, srgb8_from_linear};
     use hemicam_core::RigSpec;
 
     /// A band that sees the dark body past its edge (the centre camera's rim): every

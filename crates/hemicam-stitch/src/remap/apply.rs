@@ -98,7 +98,7 @@ impl RemapTable {
     fn apply_blocks(&self, frames: &[&[u8]], background: [u8; 3], out: &mut [u8], kernel: Kernel) {
         self.check_frames(frames, out);
         let width = self.width as usize;
-        let (luts, identity) = (&self.luts[..], &self.identity[..]);
+        let (luts, lines, identity) = (&self.luts[..], &self.lines[..], &self.identity[..]);
         let blocks = &self.blocks;
         out.par_chunks_mut(width * 3 * BLOCK as usize)
             .enumerate()
@@ -155,7 +155,7 @@ impl RemapTable {
                                     for r in group {
                                         left[r.row as usize] &= !r.pixels;
                                     }
-                                    let lut = (!identity[cam]).then_some(&luts[cam]);
+                                    let gained = !identity[cam];
                                     let (src, stride) =
                                         (frames[cam], self.sources[cam].0 as usize * 3);
                                     let out = &mut orows[x0 * 3..];
@@ -164,12 +164,27 @@ impl RemapTable {
                                     // its camera's image; orows holds the block's rows from
                                     // x0 (all eight columns of each for AVX2).
                                     unsafe {
-                                        let rows_kernel = if kernel == Kernel::Avx512 {
-                                            simd::packed_rows_vbmi
+                                        if kernel == Kernel::Avx512 {
+                                            let lut = gained.then_some(&luts[cam]);
+                                            simd::packed_rows_vbmi(
+                                                src,
+                                                stride,
+                                                group,
+                                                lut,
+                                                out,
+                                                width * 3,
+                                            )
                                         } else {
-                                            simd::packed_rows_avx2
-                                        };
-                                        rows_kernel(src, stride, group, lut, out, width * 3)
+                                            let gain = gained.then_some(&lines[cam]);
+                                            simd::packed_rows_avx2(
+                                                src,
+                                                stride,
+                                                group,
+                                                gain,
+                                                out,
+                                                width * 3,
+                                            )
+                                        }
                                     };
                                 }
                             }
@@ -223,7 +238,7 @@ impl RemapTable {
                                         stride,
                                         &corners,
                                         todo,
-                                        gain,
+                                        gain.map(|_| &lines[cam]),
                                         &mut orows[x0 * 3..],
                                         width * 3,
                                     )

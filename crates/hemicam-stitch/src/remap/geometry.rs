@@ -239,6 +239,7 @@ impl RemapTable {
                 .collect(),
             gains: Vec::new(),
             luts: Vec::new(),
+            lines: Vec::new(),
             identity: Vec::new(),
             taps,
             blocks,

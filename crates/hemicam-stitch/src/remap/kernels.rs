@@ -53,7 +53,7 @@ pub(super) fn fixed_tap(px: i32, py: i32) -> ((usize, usize), [u32; 4]) {
 /// bytes (the blocked table's test compares every kernel with the taps bit for bit).
 #[cfg(target_arch = "x86_64")]
 pub(super) mod simd {
-    use super::Layout;
+    use super::{GainLines, Layout};
     use std::arch::x86_64::*;
 
     /// Per-lane constants of [`blend8`]. A row's 24 values (channel v % 3 of pixel
@@ -159,8 +159,8 @@ pub(super) mod simd {
     /// top-left sample at byte `offs[i]` of `src`, its weights (w00, w01) as the two
     /// 16-bit halves of lane i of `top` and (w10, w11) of `bottom` — the same integer
     /// arithmetic as [`super::blend`] (each weighted sum is the same integer, rounded
-    /// the same way). Returns the 24 bytes in the low 24 bytes, for [`store24`] (which
-    /// also applies the camera's gain table).
+    /// the same way), then through the camera's `gain` where there is one. Returns the
+    /// 24 bytes in the low 24 bytes, for [`store24`].
     ///
     /// Each pixel's six top bytes (its sample and the one to the right) and six bottom
     /// ones are read with two 8-byte loads, the bottom one ending where the block's
@@ -177,6 +177,7 @@ pub(super) mod simd {
         offs: &[i32; 8],
         top: __m256i,
         bottom: __m256i,
+        gain: Option<&GainLines>,
     ) -> __m256i {
         debug_assert!(offs
             .iter()
@@ -194,7 +195,12 @@ pub(super) mod simd {
                 blend_values(p, stride, [o[5], o[6], o[6], o[7]], top, bottom, lanes, 2),
             ]
         };
-        // To bytes: each half's four values of the three registers, then in order.
+        let values = match gain {
+            Some(g) => values.map(|v| gain_lines8(v, g)),
+            None => values,
+        };
+        // To bytes (clamped to 0..=255): each half's four values of the three
+        // registers, then in order.
         let words = _mm256_packus_epi32(values[0], values[1]);
         let last = _mm256_packus_epi32(values[2], values[2]);
         let bytes = _mm256_packus_epi16(words, last);
@@ -215,53 +221,22 @@ pub(super) mod simd {
         }
     }
 
-    /// Every byte of `v` through the 256-entry table `lut`, 32 at a time: the table's
-    /// sixteen rows of 16 bytes each looked up by the low nibble (`vpshufb`), then
-    /// chosen by the high nibble's four bits, one `vpblendvb` level per bit (which
-    /// reads a byte's top bit: the bits are shifted there).
-    ///
-    /// # Safety
-    /// AVX2.
+    /// The codes `v` (eight 32-bit lanes, each at most 255) through the camera's gain
+    /// ([`GainLines::value`], before its clamp, which the packing to bytes does).
     #[target_feature(enable = "avx2")]
     #[inline]
-    unsafe fn lut256(v: __m256i, lut: &[u8; 256]) -> __m256i {
-        let low = _mm256_and_si256(v, _mm256_set1_epi8(0x0f));
-        macro_rules! row {
-            ($h:expr) => {{
-                // SAFETY: 16 bytes at 16h, inside the 256-byte table (h < 16).
-                let r = unsafe { _mm_loadu_si128(lut.as_ptr().add(16 * $h).cast()) };
-                _mm256_shuffle_epi8(_mm256_broadcastsi128_si256(r), low)
-            }};
-        }
-        let pick = |a, b, bit| _mm256_blendv_epi8(a, b, bit);
-        let (b4, b5, b6) = (
-            _mm256_slli_epi16::<3>(v),
-            _mm256_slli_epi16::<2>(v),
-            _mm256_slli_epi16::<1>(v),
+    fn gain_lines8(v: __m256i, g: &GainLines) -> __m256i {
+        let p = _mm256_add_epi32(
+            _mm256_mullo_epi32(v, _mm256_set1_epi32(g.slope)),
+            _mm256_set1_epi32(g.offset),
         );
-        let q0 = pick(pick(row!(0), row!(1), b4), pick(row!(2), row!(3), b4), b5);
-        let q1 = pick(pick(row!(4), row!(5), b4), pick(row!(6), row!(7), b4), b5);
-        let q2 = pick(pick(row!(8), row!(9), b4), pick(row!(10), row!(11), b4), b5);
-        let q3 = pick(
-            pick(row!(12), row!(13), b4),
-            pick(row!(14), row!(15), b4),
-            b5,
-        );
-        pick(pick(q0, q1, b6), pick(q2, q3, b6), v)
-    }
-
-    /// `v` through the gain table where there is one.
-    ///
-    /// # Safety
-    /// AVX2.
-    #[target_feature(enable = "avx2")]
-    #[inline]
-    unsafe fn gain8(v: __m256i, lut: Option<&[u8; 256]>) -> __m256i {
-        match lut {
-            // SAFETY: the caller's contract.
-            Some(l) => unsafe { lut256(v, l) },
-            None => v,
-        }
+        let t = _mm256_mullo_epi32(v, _mm256_set1_epi32(g.toe));
+        let q = if g.lower {
+            _mm256_min_epi32(p, t)
+        } else {
+            _mm256_max_epi32(p, t)
+        };
+        _mm256_srai_epi32::<12>(_mm256_add_epi32(q, _mm256_set1_epi32(2048)))
     }
 
     /// The offsets and weights [`blend8`] takes for the eight pixels at 16.16
@@ -306,7 +281,7 @@ pub(super) mod simd {
     /// [`super::row_start_step`]), eight pixels each through [`blend8`]. Every row's
     /// offsets and weights are worked out first, so that each row's loads wait on
     /// nothing but its own: a row's blend is a long chain of latencies (loads,
-    /// shuffles, multiplies, the gain table), and the core then overlaps the rows'
+    /// shuffles, multiplies, the gain), and the core then overlaps the rows'
     /// chains instead of running them one after another. Row j goes to
     /// `out[j * row_bytes..][..24]`.
     ///
@@ -320,7 +295,7 @@ pub(super) mod simd {
         stride: usize,
         corners: &[[i32; 2]; 4],
         todo: u32,
-        lut: Option<&[u8; 256]>,
+        gain: Option<&GainLines>,
         out: &mut [u8],
         row_bytes: usize,
     ) {
@@ -342,8 +317,8 @@ pub(super) mod simd {
         for j in rows() {
             // SAFETY: the caller's contract (blend8's, and out holds row j).
             unsafe {
-                let v = blend8(src, stride, &offs[j], top[j], bottom[j]);
-                store24(out.add(j * row_bytes), gain8(v, lut));
+                let v = blend8(src, stride, &offs[j], top[j], bottom[j], gain);
+                store24(out.add(j * row_bytes), v);
             }
         }
     }
@@ -361,7 +336,7 @@ pub(super) mod simd {
         src: &[u8],
         stride: usize,
         rows: &[super::PackedRow],
-        lut: Option<&[u8; 256]>,
+        gain: Option<&GainLines>,
         out: &mut [u8],
         row_bytes: usize,
     ) {
@@ -395,8 +370,8 @@ pub(super) mod simd {
                     &offs,
                     _mm256_loadu_si256(top.as_ptr().cast()),
                     _mm256_loadu_si256(bottom.as_ptr().cast()),
+                    gain,
                 );
-                let v = gain8(v, lut);
                 let o = out.as_mut_ptr().add(j * row_bytes);
                 let old = _mm256_inserti128_si256::<1>(
                     _mm256_castsi128_si256(_mm_loadu_si128(o.cast())),

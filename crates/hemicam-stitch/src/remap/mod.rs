@@ -11,7 +11,7 @@
 //! remaining ones are renormalised), so a sample never mixes in another camera's
 //! content or the direct view beside the mirror's trapezoid.
 
-use hemicam_core::image::{linear_from_srgb, srgb8_from_linear, Image, Rgb};
+use hemicam_core::image::{Image, Rgb};
 use hemicam_core::rig::{CameraRole, Rig};
 use hemicam_core::Pose;
 use nalgebra::{Point2, Vector3};
@@ -50,9 +50,11 @@ pub struct RemapTable {
     /// Per-camera radiometric gain (1/ρ for side cameras: the mirror's loss undone), as
     /// 8.8 fixed point; see [`RemapTable::set_gains`].
     gains: Vec<u16>,
-    /// The gains as tables on 8-bit sRGB values, and whether each is the identity (the
-    /// centre camera's, skipped per frame).
+    /// The gains as tables on 8-bit sRGB values ([`GainLines::value`] of every code),
+    /// their lines (which the AVX2 kernel evaluates instead of looking the table up),
+    /// and whether each is the identity (the centre camera's, skipped per frame).
     luts: Vec<[u8; 256]>,
+    lines: Vec<GainLines>,
     identity: Vec<bool>,
     /// One tap per output pixel, row by row: the exact table.
     taps: Vec<Tap>,
@@ -69,6 +71,52 @@ pub struct RemapTable {
     blind: Vec<(u32, Vec<(u32, f32)>)>,
     /// Whether an output pixel is such a fill (one flag per pixel; empty: none).
     filled: Vec<bool>,
+}
+
+/// A linear gain on 8-bit sRGB codes as arithmetic: the lower (for gains of at least
+/// one; the upper below one) of two lines in the code v, in 20.12 fixed point. sRGB's
+/// curve is linear below code 10 (slope 12.92), and above it 1.055·x^(1/2.4) − 0.055,
+/// on which a linear gain g is, exactly, the line g^(1/2.4)·v + 0.055·255·(g^(1/2.4) − 1);
+/// the toe's line is g·v. Either line holds where it is the nearer one to the
+/// identity, so the pair gives the decode–scale–encode of each code to within its
+/// rounding for gains of 1–1.4 (0.55 codes: a mirror's 1/ρ for ρ above 0.7), and near
+/// it for others, the knee between the two falling among the darkest codes (0.8 codes
+/// for 0.5–2, 2.3 for 0.3–4; `gain_lines_follow_the_srgb_curve`). A table of these
+/// values is what every kernel applies (the scalar and AVX-512 ones look it up, the
+/// AVX2 one evaluates the lines: two multiplies where a look-up of 256 entries would
+/// take sixteen shuffles and fifteen blends), so all give the same bytes.
+#[derive(Clone, Copy, Debug)]
+pub(crate) struct GainLines {
+    /// The power segment's slope, 20.12.
+    slope: i32,
+    /// Its offset, 20.12.
+    offset: i32,
+    /// The toe's slope, 20.12.
+    toe: i32,
+    /// Whether the lower line holds (gains of at least one), else the upper.
+    lower: bool,
+}
+
+impl GainLines {
+    /// The lines of the 8.8 gain `gain`.
+    fn new(gain: u16) -> Self {
+        let g = gain as f64 / 256.0;
+        let a = g.powf(1.0 / 2.4);
+        let fixed = |v: f64| (v * 4096.0).round() as i32;
+        GainLines {
+            slope: fixed(a),
+            offset: fixed(0.055 * 255.0 * (a - 1.0)),
+            toe: fixed(g),
+            lower: gain >= 256,
+        }
+    }
+
+    /// The gained code of `v` (0..=255).
+    pub(crate) fn value(&self, v: i32) -> u8 {
+        let (p, t) = (self.slope * v + self.offset, self.toe * v);
+        let q = if self.lower { p.min(t) } else { p.max(t) };
+        ((q + 2048) >> 12).clamp(0, 255) as u8
+    }
 }
 
 mod apply;
@@ -113,14 +161,11 @@ impl RemapTable {
     /// If there is not one gain per camera.
     pub fn set_gains(&mut self, gains: Vec<u16>) {
         assert_eq!(gains.len(), self.sources.len(), "one gain per camera");
-        self.luts = gains
+        self.lines = gains.iter().map(|&g| GainLines::new(g)).collect();
+        self.luts = self
+            .lines
             .iter()
-            .map(|&g| {
-                let g = g as f32 / 256.0;
-                std::array::from_fn(|v| {
-                    srgb8_from_linear((linear_from_srgb(v as f32 / 255.0) * g).min(1.0))
-                })
-            })
+            .map(|l| std::array::from_fn(|v| l.value(v as i32)))
             .collect();
         self.identity = self
             .luts
@@ -156,7 +201,7 @@ impl RemapTable {
     }
 
     /// Per camera, the gain as a table on 8-bit sRGB values: decoded, multiplied by the
-    /// (linear) gain, encoded again.
+    /// (linear) gain, encoded again, to within rounding ([`GainLines`]).
     pub fn gain_tables(&self) -> &[[u8; 256]] {
         &self.luts
     }
@@ -193,5 +238,73 @@ impl RemapTable {
             .filter(|b| matches!(b, Block::Smooth { .. }))
             .count();
         (n * (BLOCK * BLOCK) as usize) as f64 / (self.width * self.height) as f64
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::GainLines;
+    use hemicam_core::image::{linear_from_srgb, srgb8_from_linear};
+
+    /// sRGB's decode and encode in f64, unrounded.
+    fn decode(v: f64) -> f64 {
+        let c = v / 255.0;
+        if c <= 0.04045 {
+            c / 12.92
+        } else {
+            ((c + 0.055) / 1.055).powf(2.4)
+        }
+    }
+
+    fn encode(x: f64) -> f64 {
+        let x = x.clamp(0.0, 1.0);
+        255.0
+            * if x <= 0.0031308 {
+                12.92 * x
+            } else {
+                1.055 * x.powf(1.0 / 2.4) - 0.055
+            }
+    }
+
+    /// The lines against the decode–scale–encode they stand for, every code of every
+    /// 8.8 gain: for gains 1–1.4 (a mirror's 1/ρ for ρ above 0.7) within 0.55 codes
+    /// (rounding's 0.5 and the fixed point's); further out the curve's knee, which
+    /// neither line follows, falls among the lowest codes: 0.65 for 0.5–1, 0.8 for
+    /// 1.4–2, 1.1 for 0.3–0.5, 2.3 for 2–4. The identity exact, and at most one code
+    /// from the 8-bit decode–scale–encode table they replaced.
+    #[test]
+    fn gain_lines_follow_the_srgb_curve() {
+        for (gains, bound) in [
+            (256..=358u16, 0.55),
+            (128..=256, 0.65),
+            (358..=512, 0.8),
+            (77..=128, 1.1),
+            (512..=1024, 2.3),
+        ] {
+            let mut worst = (0.0f64, 0u16, 0i32);
+            for gain in gains {
+                let lines = GainLines::new(gain);
+                for v in 0..256 {
+                    let exact = encode(gain as f64 / 256.0 * decode(v as f64));
+                    let e = (lines.value(v) as f64 - exact).abs();
+                    if e > worst.0 {
+                        worst = (e, gain, v);
+                    }
+                }
+            }
+            let (e, gain, v) = worst;
+            assert!(e <= bound, "gain {gain}/256, code {v}: off by {e:.3}");
+        }
+        let identity = GainLines::new(256);
+        assert!((0..256).all(|v| identity.value(v) == v as u8));
+        for gain in [200u16, 243, 269, 284, 301, 400] {
+            let lines = GainLines::new(gain);
+            for v in 0..256 {
+                let old = srgb8_from_linear(
+                    (linear_from_srgb(v as f32 / 255.0) * gain as f32 / 256.0).min(1.0),
+                );
+                assert!((lines.value(v) as i32 - old as i32).abs() <= 1);
+            }
+        }
     }
 }
