@@ -546,7 +546,11 @@ fn every_bad_input_gets_its_one_line_and_exit_code_and_changes_nothing() {
     for c in CASES {
         let out = hemicam(c.args, d);
         let err = String::from_utf8_lossy(&out.stderr);
-        let lines: Vec<&str> = err.lines().filter(|l| !l.trim().is_empty()).collect();
+        // Notes about optional software (ffmpeg missing, say) are not errors.
+        let lines: Vec<&str> = err
+            .lines()
+            .filter(|l| !l.trim().is_empty() && !l.starts_with("hemicam: note: "))
+            .collect();
         let line = lines.last().copied().unwrap_or_default();
         let mut wrong = Vec::new();
         if out.status.code() != Some(c.code) {
