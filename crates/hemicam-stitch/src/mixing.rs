@@ -829,14 +829,7 @@ mod tests {
     #[test]
     fn encode_table_rounds_within_its_spacing() {
         let table = encode_table();
-        let exact = |v: f64| {
-            255.0
-                * if v <= 0.0031308 {
-                    12.92 * v
-                } else {
-                    1.055 * v.powf(1.0 / 2.4) - 0.055
-                }
-        };
+        let exact = crate::remap::tests::encode;
         let n = 200_000;
         let mut checked = 0;
         for i in 0..=n {

@@ -242,12 +242,13 @@ impl RemapTable {
 }
 
 #[cfg(test)]
-mod tests {
+pub(crate) mod tests {
     use super::GainLines;
     use hemicam_core::image::{linear_from_srgb, srgb8_from_linear};
 
-    /// sRGB's decode and encode in f64, unrounded.
-    fn decode(v: f64) -> f64 {
+    /// sRGB's decode and encode in f64, unrounded, on codes 0…255 (the reference the
+    /// crate's 8-bit tables are tested against).
+    pub(crate) fn decode(v: f64) -> f64 {
         let c = v / 255.0;
         if c <= 0.04045 {
             c / 12.92
@@ -256,7 +257,7 @@ mod tests {
         }
     }
 
-    fn encode(x: f64) -> f64 {
+    pub(crate) fn encode(x: f64) -> f64 {
         let x = x.clamp(0.0, 1.0);
         255.0
             * if x <= 0.0031308 {
