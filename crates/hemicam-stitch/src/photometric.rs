@@ -14,7 +14,8 @@
 //! V^(−1/2.4) maps over the pixels. [`CameraCorrection::apply_exact`] is the oracle in
 //! `f64`; the per-frame loop agrees with it to one code (tested).
 //!
-//! Exposure tracking from the seams lives in [`ExposureTracker`].
+//! Exposure tracking, from each camera's own frames and the seams, lives in
+//! [`ExposureTracker`].
 
 use hemicam_core::photometric::{vignetting_at, Photometric};
 use hemicam_core::rig::{Camera, Rig};
@@ -206,6 +207,21 @@ impl CameraCorrection {
         }
     }
 
+    /// f⁻¹ of every code of the camera's response.
+    pub fn decode_table(&self) -> &[f64; 256] {
+        &self.decode
+    }
+
+    /// The light that reached the lens at source pixel `pixel` in channel `ch` (up to
+    /// the tracked gains) where the camera recorded code `z`, and the size of one code
+    /// step there: f⁻¹(z) / (g_c · V(p)), and half the span of the codes either side.
+    fn linear(&self, z: u8, pixel: usize, ch: usize) -> (f64, f64) {
+        let scale = self.inv_v.get(pixel).map_or(1.0, |&v| v as f64) / self.model.gain(ch);
+        let z = z as usize;
+        let step = (self.decode[(z + 1).min(255)] - self.decode[z.saturating_sub(1)]) / 2.0;
+        (self.decode[z] * scale, step * scale)
+    }
+
     /// The tracked gains on top of the model's.
     pub fn gains(&self) -> [f64; 3] {
         self.gains
@@ -389,63 +405,87 @@ impl Correction {
     }
 }
 
-/// The darkest output code the tracker reads (the sums over many places average the
-/// coarse steps of dark codes out; darker still is mostly noise).
-const TRACK_MIN_CODE: u8 = 4;
+/// The darkest raw code the tracker reads: every code but black (which is clipped).
+/// The seams' sums weigh a place by its light, so dark places count little, and
+/// excluding them by a threshold would keep, at a dark and flat seam, the places
+/// rounded up and drop those rounded down: a bias of several per cent (12 here gave
+/// 13 % on the studio's centre camera, 4 gave 3.8 %).
+const TRACK_MIN_CODE: u8 = 1;
 /// How much a side may change over [`SLOPE_SPAN`] px (relative) and still count as
-/// flat: steeper means an edge between the samples.
+/// flat: steeper means an edge between the samples. Where one code step is coarser
+/// than that (the darkest codes), the steps of its two samples are the bound instead.
 const FLAT_TOLERANCE: f64 = 0.1;
 
-/// The brightest output code the tracker reads: a camera whose exposure runs 50 % over
-/// the ideal one clips at full scale where the panorama shows about this code, and a
-/// clipped value would read as a low gain.
-const TRACK_MAX_CODE: u8 = 200;
+/// The brightest raw code the tracker reads: below clipping, which would read as a low
+/// gain.
+const TRACK_MAX_CODE: u8 = 250;
 
 /// How far beyond its near sample each side's far sample lies (px).
 pub const SLOPE_SPAN: u32 = 3;
 
 /// One boundary between two cameras' cells: camera a, camera b (a < b), and per place
-/// along it the output pixel indices [a far, a near, b near, b far] on the line across
-/// it ([`ExposureTracker::new`]).
-type Seam = (u8, u8, Vec<[u32; 4]>);
+/// along it the remap's taps of the output pixels [a far, a near, b near, b far] on the
+/// line across it, with how far (in units of [`SLOPE_SPAN`]) the point midway between
+/// the near pixels lies beyond each ([`ExposureTracker::new`]).
+type Seam = (u8, u8, Vec<SeamPlace>);
 
-/// Per-frame exposure and white-balance gains from the seams: both sides of a cell
-/// boundary see (nearly) the same scene, so the ratio of their values there is the
-/// ratio of the cameras' gains.
+/// One place of a [`Seam`]: its four taps and its reach.
+type SeamPlace = ([crate::remap::Tap; 4], f32);
+
+/// Per-frame exposure and white-balance gains of every camera, from two measurements
+/// (docs/photometric.md, "Following auto-exposure"):
 ///
-/// Samples across each boundary are collected once from the remap table: on each side
-/// a near pixel `gap` px from the boundary and a far one [`SLOPE_SPAN`] px beyond it.
-/// Per place along the seam and per channel, each side's linear value is extrapolated
-/// to the boundary (so that the scene's own gradient across the seam does not read as a
-/// gain ratio); over the places where all four samples are well exposed and no edge lies
-/// between them, the middle half by ratio is kept and the seam's ratio is that of the
-/// two sides' sums over it (a mean of log ratios would be biased by the coarser 8-bit
-/// steps of the darker side). Each seam gives a brightness ratio (the channels summed)
-/// and per channel a colour ratio relative to it; the cameras' log exposures and log
-/// white balances are the least-squares solutions of "y_a − y_b = ratio" over all seams
-/// with a faint pull toward no change, their mean over cameras then re-centred at 0 (the
-/// seams fix ratios only, and auto-exposure loops swing about their set point); a
-/// camera no seam measures in a frame keeps its estimate. Exposure goes through an α–β
-/// filter per camera (it follows a ramping auto-exposure without lag and predicts the
-/// next frame's), white balance through a slow running mean (auto white balance moves
-/// slowly, and the per-channel ratios are the noisier). It measures on the output the
-/// stitcher made with the predicted gains, so each update corrects what they left.
+/// - **Each camera's own frames.** Most of a camera's view is the same scene from one
+///   frame to the next, so the ratio of a pixel's light between them is the change of
+///   the camera's gain: per channel, over a sparse grid of pixels well exposed in both
+///   frames, the median log ratio, then the ratio of the sums of light over the pixels
+///   near it ([`temporal_change`]; what moved differs by more and drops out). It is
+///   precise (many pixels, bright ones among them) but says nothing of where a camera
+///   started, and it adds up its small errors.
+/// - **The seams.** Both sides of a cell boundary see (nearly) the same scene, so the
+///   ratio of their light there is the ratio of the cameras' gains. Samples across each
+///   boundary are collected once from the remap table: on each side a near pixel `gap`
+///   px from the boundary and a far one [`SLOPE_SPAN`] px beyond it. Every frame they are
+///   read from the raw frames through the remap's taps, decoded by each camera's model
+///   (the codes rounded once, as recorded, not again by the correction). Per place and
+///   channel each side is extrapolated to the point midway between the near samples (so
+///   that the scene's gradient across the seam does not read as a gain); over the
+///   places where no edge lies between the samples, the middle half by ratio is kept and
+///   the seam's ratio is that of the sides' sums. Its variance is a floor plus what its
+///   code steps leave uncertain (a dark, flat seam reads the same one-code step at every
+///   place). Least squares over all seams, weighted by those variances, gives each
+///   camera's brightness ratio and, per channel, colour ratio, with a faint pull toward
+///   no change.
+///
+/// Per camera the estimate is carried forward by its own frames' change, then moved
+/// toward what the seams say by a Kalman update (its variance against theirs): it
+/// starts loose (auto-exposure may sit ±20 % off the calibrated exposure), converges
+/// as the seams accumulate, and the frames' own change keeps it from lagging a ramping
+/// exposure. The means over cameras are held at 0 (the seams fix ratios only, and
+/// auto-exposure loops swing about their set point). A camera no seam measures in a
+/// frame keeps its estimate; one whose own change cannot be read (a cut) goes on at its
+/// recent change per frame, which dies away.
 #[derive(Clone, Debug)]
 pub struct ExposureTracker {
     cameras: usize,
-    gap: u32,
+    /// Per camera, the remap's gain (1/ρ for a side camera) and its image size.
+    source_gain: Vec<f64>,
+    sources: Vec<(u32, u32)>,
     seams: Vec<Seam>,
     /// Per camera, its log exposure and its change per frame.
     exposure: Vec<ExposureState>,
     /// Per camera and channel, the log white balance relative to the exposure.
     balance: Vec<[f64; 3]>,
-    /// Weight of a frame's exposure measurement in the estimate (α of the α–β filter).
-    pub alpha: f64,
-    /// Weight of it in the estimated change per frame (β).
-    pub beta: f64,
-    /// Weight of a frame's white-balance measurement (white balance drifts slowly;
-    /// averaging over frames takes out the measurement's noise).
-    pub balance_smoothing: f64,
+    /// Per camera, the variance of its log exposure estimate and of its log white
+    /// balances.
+    var_exposure: Vec<f64>,
+    var_balance: Vec<f64>,
+    /// Per camera, its raw codes at the sampled pixels ([`TEMPORAL_STRIDE`]) in the
+    /// previous frame.
+    previous: Vec<Vec<u8>>,
+    /// Per camera, whether [`Self::track`] measured its change from its own frames
+    /// this frame.
+    temporal: Vec<bool>,
     /// Frames tracked.
     pub frames: u64,
 }
@@ -472,7 +512,7 @@ impl ExposureTracker {
         };
         let idx = |x: i64, y: i64| (y * w + x.rem_euclid(w)) as u32;
         let d = SLOPE_SPAN as i64;
-        let mut map: std::collections::BTreeMap<(u8, u8), Vec<[u32; 4]>> = Default::default();
+        let mut map: std::collections::BTreeMap<(u8, u8), Vec<SeamPlace>> = Default::default();
         for y in 0..h {
             for x in 0..w {
                 let c = cam(x, y);
@@ -510,19 +550,25 @@ impl ExposureTracker {
                     {
                         continue;
                     }
-                    let i = |p: (i64, i64)| idx(p.0, p.1);
+                    let i = |p: (i64, i64)| table.taps()[idx(p.0, p.1) as usize];
                     let (a, b, v) = if c < o {
                         (c, o, [i(cf), i(cn), i(on), i(of)])
                     } else {
                         (o, c, [i(of), i(on), i(cn), i(cf)])
                     };
-                    map.entry((a, b)).or_default().push(v);
+                    // Both sides are extrapolated to the point midway between their
+                    // near samples (past a fill, that is not the boundary pixel).
+                    let reach = (to - tn) as f32 / 2.0 / SLOPE_SPAN as f32;
+                    map.entry((a, b)).or_default().push((v, reach));
                 }
             }
         }
         ExposureTracker {
             cameras,
-            gap,
+            source_gain: (0..cameras)
+                .map(|k| table.gains().get(k).map_or(1.0, |&g| g as f64 / 256.0))
+                .collect(),
+            sources: table.sources().to_vec(),
             seams: map
                 .into_iter()
                 .filter(|(_, v)| v.len() >= 16)
@@ -530,10 +576,270 @@ impl ExposureTracker {
                 .collect(),
             exposure: vec![ExposureState::default(); cameras],
             balance: vec![[0.0; 3]; cameras],
-            alpha: 0.8,
-            beta: 0.3,
-            balance_smoothing: 0.2,
+            var_exposure: vec![PRIOR_EXPOSURE_SD * PRIOR_EXPOSURE_SD; cameras],
+            var_balance: vec![PRIOR_BALANCE_SD * PRIOR_BALANCE_SD; cameras],
+            previous: vec![Vec::new(); cameras],
+            temporal: vec![false; cameras],
             frames: 0,
+        }
+    }
+
+    /// Tracks one set of frames, before they are corrected, and returns the gains to
+    /// correct them with (per camera and channel, on top of each camera's model).
+    ///
+    /// First each camera's change since its previous frame, measured on its own
+    /// pixels ([`temporal_change`]), is added to its estimate; a camera whose change
+    /// cannot be measured (its first frame, a cut, a view that moved too much) goes on
+    /// at its estimated change per frame. Then the seams are measured on the raw
+    /// frames, decoded with each camera's model (so the 8-bit codes are rounded once,
+    /// as recorded, not again by the correction), and each camera's estimate moves
+    /// toward what they say by the weight of their information against its own (a
+    /// Kalman update).
+    pub fn track(&mut self, frames: &[Vec<u8>], correction: &Correction) -> Vec<[f64; 3]> {
+        let cams: Vec<Option<&CameraCorrection>> =
+            correction.cameras.iter().map(Option::as_ref).collect();
+        for (k, frame) in frames.iter().enumerate().take(self.cameras) {
+            let Some(cam) = cams.get(k).copied().flatten() else {
+                continue;
+            };
+            let ln_decode = cam.decode.map(|v| v.max(1e-12).ln());
+            let current: Vec<u8> = frame
+                .chunks_exact(3)
+                .step_by(TEMPORAL_STRIDE)
+                .flatten()
+                .copied()
+                .collect();
+            let change = (self.previous[k].len() == current.len())
+                .then(|| temporal_change(&self.previous[k], &current, &ln_decode))
+                .flatten();
+            self.previous[k] = current;
+            let e = &mut self.exposure[k];
+            self.temporal[k] = change.is_some();
+            match change {
+                Some(d) => {
+                    let lum = (d[0] + d[1] + d[2]) / 3.0;
+                    e.x = (e.x + lum).clamp(-MAX_LOG_GAIN, MAX_LOG_GAIN);
+                    e.v = 0.5 * e.v + 0.5 * lum;
+                    for (w, dc) in self.balance[k].iter_mut().zip(d) {
+                        *w = (*w + dc - lum).clamp(-MAX_LOG_GAIN, MAX_LOG_GAIN);
+                    }
+                    self.var_exposure[k] += TEMPORAL_SD * TEMPORAL_SD;
+                    self.var_balance[k] += TEMPORAL_SD * TEMPORAL_SD;
+                }
+                None => {
+                    e.x = (e.x + e.v).clamp(-MAX_LOG_GAIN, MAX_LOG_GAIN);
+                    e.v *= 0.5;
+                    self.var_exposure[k] += DRIFT_SD * DRIFT_SD;
+                    self.var_balance[k] += 0.25 * DRIFT_SD * DRIFT_SD;
+                }
+            }
+        }
+        self.recentre();
+        let measured = self.measure_seams(frames, &cams);
+        self.correct(&measured);
+        self.recentre();
+        self.frames += 1;
+        self.gains()
+    }
+
+    /// The seams of a set of raw frames: per seam, the sides' light per channel summed
+    /// over the places kept, divided by the gains estimated so far, and how uncertain
+    /// the codes leave its ratios.
+    fn measure_seams(
+        &self,
+        frames: &[Vec<u8>],
+        cams: &[Option<&CameraCorrection>],
+    ) -> Vec<Measured> {
+        let gains = self.gains();
+        let one = crate::remap::WEIGHT_ONE as f64;
+        // A tap's light and code step in channel ch (divided by the gains so far), or
+        // `None` where a code it reads is black or near clipping.
+        let read = |t: &crate::remap::Tap, ch: usize| -> Option<(f64, f64)> {
+            let k = t.camera as usize;
+            let (cam, frame) = (cams.get(k).copied().flatten()?, frames.get(k)?);
+            let w = self.sources[k].0 as usize;
+            let (mut v, mut st) = (0.0, 0.0);
+            for (j, &wt) in t.weights.iter().enumerate() {
+                if wt == 0 {
+                    continue;
+                }
+                let px = t.index as usize + (j & 1) + (j >> 1) * w;
+                let z = *frame.get(3 * px + ch)?;
+                if !(TRACK_MIN_CODE..=TRACK_MAX_CODE).contains(&z) {
+                    return None;
+                }
+                let (l, s) = cam.linear(z, px, ch);
+                v += wt as f64 * l;
+                st += wt as f64 * s;
+            }
+            let scale = self.source_gain[k] / (one * gains[k][ch]);
+            Some((v * scale, st * scale))
+        };
+        // Whether a side changes little enough from its far sample to its near one to
+        // count as flat: by 10 %, or where the codes are coarser than that (the dark),
+        // by their steps.
+        let flat = |d: f64, v: f64, s_far: f64, s_near: f64| {
+            d.abs() <= (FLAT_TOLERANCE * v).max(s_far + s_near)
+        };
+        let mut measured = Vec::new();
+        for (a, b, samples) in &self.seams {
+            // Per place: both sides' light per channel, extrapolated to the boundary.
+            let mut places: Vec<Place> = samples
+                .iter()
+                .filter_map(|(p, reach)| {
+                    let reach = *reach as f64;
+                    let (mut ea, mut eb) = ([0.0f64; 3], [0.0f64; 3]);
+                    let mut steps = [[0.0f64; 3]; 2];
+                    for ch in 0..3 {
+                        let (mut l, mut st) = ([0.0f64; 4], [0.0f64; 4]);
+                        for ((li, si), t) in l.iter_mut().zip(&mut st).zip(p) {
+                            (*li, *si) = read(t, ch)?;
+                        }
+                        // No edge: each side nearly flat.
+                        let (sa, sb) = (l[1] - l[0], l[2] - l[3]);
+                        if !flat(sa, l[1], st[0], st[1]) || !flat(sb, l[2], st[3], st[2]) {
+                            return None;
+                        }
+                        ea[ch] = l[1] + sa * reach;
+                        eb[ch] = l[2] + sb * reach;
+                        if ea[ch] <= 0.0 || eb[ch] <= 0.0 {
+                            return None;
+                        }
+                        steps[0][ch] = st[1];
+                        steps[1][ch] = st[2];
+                    }
+                    let r = (ea.iter().sum::<f64>() / eb.iter().sum::<f64>()).ln();
+                    (r.abs() < 0.5).then_some(Place {
+                        ratio: r,
+                        a: ea,
+                        b: eb,
+                        steps,
+                    })
+                })
+                .collect();
+            if places.len() < 16 {
+                continue;
+            }
+            // The middle half by ratio (robust to the scene's edges), then the ratio of
+            // the sides' sums over it: a mean of logs would read the darker side's
+            // coarser 8-bit steps as a lower gain (E ln(x + n) < ln x).
+            places.sort_unstable_by(|x, y| x.ratio.total_cmp(&y.ratio));
+            let q = places.len() / 4;
+            let (mut sa, mut sb) = ([0.0f64; 3], [0.0f64; 3]);
+            let mut steps = [[0.0f64; 3]; 2];
+            for p in &places[q..places.len() - q] {
+                for ch in 0..3 {
+                    sa[ch] += p.a[ch];
+                    sb[ch] += p.b[ch];
+                    steps[0][ch] += p.steps[0][ch];
+                    steps[1][ch] += p.steps[1][ch];
+                }
+            }
+            // How far the seam's 8-bit codes alone leave its ratios uncertain: a seam
+            // across a flat, dark region reads the same one-code step at every place,
+            // so many places do not average it out (uniform within ± half a step: a
+            // variance of step² / 12 per side), per channel and for their sum.
+            let floor = SEAM_SD * SEAM_SD / (places.len() as f64 / 64.0).max(1.0);
+            let coded = |num: [f64; 2], den: [f64; 2]| {
+                let rel = [num[0] / den[0], num[1] / den[1]];
+                floor + (rel[0] * rel[0] + rel[1] * rel[1]) / 12.0
+            };
+            let total = |x: &[f64; 3]| x.iter().sum::<f64>();
+            let variance = coded(
+                [total(&steps[0]), total(&steps[1])],
+                [total(&sa), total(&sb)],
+            );
+            let channel = [0, 1, 2]
+                .map(|ch| coded([steps[0][ch], steps[1][ch]], [sa[ch], sb[ch]]) + variance);
+            measured.push(Measured {
+                a: *a as usize,
+                b: *b as usize,
+                weight: 1.0 / variance,
+                channel_weight: channel.map(|v| 1.0 / v),
+                a_sums: sa,
+                b_sums: sb,
+            });
+        }
+        measured
+    }
+
+    /// Moves the estimates toward what the measured seams say.
+    fn correct(&mut self, measured: &[Measured]) {
+        let n = self.cameras;
+        // The brightness ratio of each seam, and each channel's ratio relative to it.
+        let lum: Vec<f64> = measured
+            .iter()
+            .map(|m| (m.a_sums.iter().sum::<f64>() / m.b_sums.iter().sum::<f64>()).ln())
+            .collect();
+        let exposure_r = solve_ratios(n, measured, |_, m| m.weight, |i, _| lum[i]);
+        let balance_r: Vec<Option<Vec<f64>>> = (0..3)
+            .map(|ch| {
+                solve_ratios(
+                    n,
+                    measured,
+                    |_, m| m.channel_weight[ch],
+                    |i, m| (m.a_sums[ch] / m.b_sums[ch]).ln() - lum[i],
+                )
+            })
+            .collect();
+        // Per camera, the information the seams measured this frame carry about it
+        // (the sum of its seams' weights), for the brightness and per channel.
+        let mut information = vec![0.0f64; n];
+        let mut channel_information = vec![[0.0f64; 3]; n];
+        for m in measured {
+            for k in [m.a, m.b] {
+                information[k] += m.weight;
+                for (ci, cw) in channel_information[k].iter_mut().zip(m.channel_weight) {
+                    *ci += cw;
+                }
+            }
+        }
+        for k in 0..n {
+            // What remains of camera k's exposure after the gains it was corrected with
+            // (this frame's prediction): the measurement is the prediction plus r,
+            // weighed against the prediction by their variances (a Kalman update). A
+            // camera no seam measured this frame keeps its prediction.
+            if information[k] <= 0.0 {
+                continue;
+            }
+            let noise = 1.0 / information[k];
+            let gain = self.var_exposure[k] / (self.var_exposure[k] + noise);
+            let innovation = exposure_r.as_ref().map_or(0.0, |r| r[k]);
+            let e = &mut self.exposure[k];
+            e.x = (e.x + gain * innovation).clamp(-MAX_LOG_GAIN, MAX_LOG_GAIN);
+            if !self.temporal[k] {
+                // Without the camera's own frames, the seams also tell its change per
+                // frame.
+                e.v = (e.v + 0.3 * gain * innovation).clamp(-MAX_LOG_STEP, MAX_LOG_STEP);
+            }
+            self.var_exposure[k] *= 1.0 - gain;
+            // Per channel, weighed by how finely that channel's codes resolve it.
+            let mut shrink = 0.0;
+            for (ch, (w, r)) in self.balance[k].iter_mut().zip(&balance_r).enumerate() {
+                let noise = 1.0 / channel_information[k][ch];
+                let gain = self.var_balance[k] / (self.var_balance[k] + noise);
+                *w = (*w + gain * r.as_ref().map_or(0.0, |r| r[k]))
+                    .clamp(-MAX_LOG_GAIN, MAX_LOG_GAIN);
+                shrink += gain / 3.0;
+            }
+            self.var_balance[k] *= 1.0 - shrink;
+        }
+    }
+
+    /// Keeps the means over cameras at zero (the seams fix ratios only).
+    fn recentre(&mut self) {
+        let n = self.cameras as f64;
+        let mean = self.exposure.iter().map(|e| e.x).sum::<f64>() / n;
+        let mean_v = self.exposure.iter().map(|e| e.v).sum::<f64>() / n;
+        for e in &mut self.exposure {
+            e.x -= mean;
+            e.v -= mean_v;
+        }
+        for ch in 0..3 {
+            let mean = self.balance.iter().map(|w| w[ch]).sum::<f64>() / n;
+            for w in &mut self.balance {
+                w[ch] -= mean;
+            }
         }
     }
 
@@ -551,130 +857,101 @@ impl ExposureTracker {
             .map(|(e, w)| w.map(|wc| (e.x + wc).exp()))
             .collect()
     }
-
-    /// The gains to correct the next frame with: exposure predicted one frame on.
-    pub fn next_gains(&self) -> Vec<[f64; 3]> {
-        self.exposure
-            .iter()
-            .zip(&self.balance)
-            .map(|(e, w)| w.map(|wc| (e.x + e.v + wc).exp()))
-            .collect()
-    }
-
-    /// Measures the seams of a stitched frame (corrected with [`Self::next_gains`] of
-    /// the previous frame) and updates the estimates; returns [`Self::next_gains`].
-    pub fn update(&mut self, pano: &[u8]) -> Vec<[f64; 3]> {
-        let lin = hemicam_core::image::linear_from_srgb8_table();
-        let n = self.cameras;
-        let reach = (self.gap as f64 + 0.5) / SLOPE_SPAN as f64;
-        // Per seam: (a, b, weight, the sides' sums per channel over the kept places).
-        let mut measured: Vec<Measured> = Vec::new();
-        for (a, b, samples) in &self.seams {
-            // Per place: both sides' linear values per channel, extrapolated to the
-            // boundary.
-            let mut places: Vec<(f64, [f64; 3], [f64; 3])> = samples
-                .iter()
-                .filter_map(|p| {
-                    let (mut ea, mut eb) = ([0.0f64; 3], [0.0f64; 3]);
-                    for ch in 0..3 {
-                        let mut l = [0.0f64; 4];
-                        for (li, &pi) in l.iter_mut().zip(p) {
-                            let v = pano[3 * pi as usize + ch];
-                            // Well exposed everywhere.
-                            if !(TRACK_MIN_CODE..=TRACK_MAX_CODE).contains(&v) {
-                                return None;
-                            }
-                            *li = lin[v as usize] as f64;
-                        }
-                        // No edge: each side nearly flat.
-                        let (sa, sb) = (l[1] - l[0], l[2] - l[3]);
-                        if sa.abs() > FLAT_TOLERANCE * l[1] || sb.abs() > FLAT_TOLERANCE * l[2] {
-                            return None;
-                        }
-                        ea[ch] = l[1] + sa * reach;
-                        eb[ch] = l[2] + sb * reach;
-                        if ea[ch] <= 0.0 || eb[ch] <= 0.0 {
-                            return None;
-                        }
-                    }
-                    let r = (ea.iter().sum::<f64>() / eb.iter().sum::<f64>()).ln();
-                    (r.abs() < 0.5).then_some((r, ea, eb))
-                })
-                .collect();
-            if places.len() < 16 {
-                continue;
-            }
-            // The middle half by ratio (robust to the scene's edges), then the ratio of
-            // the sides' sums over it: a mean of logs would read the darker side's
-            // coarser 8-bit steps as a lower gain (E ln(x + n) < ln x).
-            places.sort_unstable_by(|x, y| x.0.total_cmp(&y.0));
-            let q = places.len() / 4;
-            let (mut sa, mut sb) = ([0.0f64; 3], [0.0f64; 3]);
-            for p in &places[q..places.len() - q] {
-                for ch in 0..3 {
-                    sa[ch] += p.1[ch];
-                    sb[ch] += p.2[ch];
-                }
-            }
-            measured.push((
-                *a as usize,
-                *b as usize,
-                (samples.len() as f64).sqrt(),
-                sa,
-                sb,
-            ));
-        }
-        // The brightness ratio of each seam, and each channel's ratio relative to it.
-        let lum: Vec<f64> = measured
-            .iter()
-            .map(|m| (m.3.iter().sum::<f64>() / m.4.iter().sum::<f64>()).ln())
-            .collect();
-        let exposure_r = solve_ratios(n, &measured, |i, _| lum[i]);
-        let balance_r: Vec<Option<Vec<f64>>> = (0..3)
-            .map(|ch| solve_ratios(n, &measured, |i, m| (m.3[ch] / m.4[ch]).ln() - lum[i]))
-            .collect();
-        // Cameras with a measured seam this frame.
-        let mut seen = vec![false; n];
-        for m in &measured {
-            seen[m.0] = true;
-            seen[m.1] = true;
-        }
-        for k in 0..n {
-            // What remains of camera k's exposure after the gains it was corrected with
-            // (its prediction x + v): the measurement is x + v + r. A camera no seam
-            // measured this frame (too dark, clipped, all edges) keeps its estimate and
-            // lets its change per frame die away, so it never drifts on its own.
-            let e = &mut self.exposure[k];
-            if !seen[k] {
-                e.v *= 0.5;
-                continue;
-            }
-            let innovation = exposure_r.as_ref().map_or(0.0, |r| r[k]);
-            let predicted = e.x + e.v;
-            e.x = (predicted + self.alpha * innovation).clamp(-MAX_LOG_GAIN, MAX_LOG_GAIN);
-            e.v = (e.v + self.beta * innovation).clamp(-MAX_LOG_STEP, MAX_LOG_STEP);
-            for (w, r) in self.balance[k].iter_mut().zip(&balance_r) {
-                *w = (*w + self.balance_smoothing * r.as_ref().map_or(0.0, |r| r[k]))
-                    .clamp(-MAX_LOG_GAIN, MAX_LOG_GAIN);
-            }
-        }
-        // Keep the means at zero (the seams fix ratios only).
-        let mean = self.exposure.iter().map(|e| e.x).sum::<f64>() / n as f64;
-        let mean_v = self.exposure.iter().map(|e| e.v).sum::<f64>() / n as f64;
-        for e in &mut self.exposure {
-            e.x -= mean;
-            e.v -= mean_v;
-        }
-        for ch in 0..3 {
-            let mean = self.balance.iter().map(|w| w[ch]).sum::<f64>() / n as f64;
-            for w in &mut self.balance {
-                w[ch] -= mean;
-            }
-        }
-        self.frames += 1;
-        self.next_gains()
-    }
 }
+
+/// One place along a seam: the log ratio of the sides' brightness, their light per
+/// channel extrapolated to the boundary, and per side and channel the size of one code
+/// step at the near sample.
+struct Place {
+    ratio: f64,
+    a: [f64; 3],
+    b: [f64; 3],
+    steps: [[f64; 3]; 2],
+}
+
+/// The spread of a camera's log exposure the tracker starts from (auto-exposure moves
+/// it by some ±20 % about the calibrated exposure).
+const PRIOR_EXPOSURE_SD: f64 = 0.2;
+/// The spread of its log white balance (calibrated; auto white balance moves it a
+/// little).
+const PRIOR_BALANCE_SD: f64 = 0.03;
+/// How much a frame-to-frame change measured on a camera's own pixels may be off (log).
+const TEMPORAL_SD: f64 = 0.01;
+/// How much a camera's exposure may change unmeasured in a frame (log).
+const DRIFT_SD: f64 = 0.03;
+/// The spread of a seam's brightness ratio from all but its codes' steps (the scene's
+/// own change across the boundary, the cameras' different blur), for 64 places kept.
+const SEAM_SD: f64 = 0.01;
+
+/// Every how many pixels a camera's frame is sampled for its change from frame to frame.
+const TEMPORAL_STRIDE: usize = 11;
+/// The raw codes the frame-to-frame change reads: above the darkest (coarse steps,
+/// noise) and below clipping.
+const TEMPORAL_CODES: std::ops::RangeInclusive<u8> = 16..=250;
+
+/// The change of a camera's log gain per channel from one frame to the next, from its
+/// raw codes at the same pixels (`previous`, `current`: interleaved RGB) and its f⁻¹
+/// in logs: per channel, over the pixels well exposed in both frames, the median of
+/// the log ratios, then the ratio of the sums of light over the pixels whose ratio lies
+/// within [`TEMPORAL_INLIER`] (plus their codes' steps) of it — moving objects, which
+/// differ by more, drop out, and a ratio of sums does not let each pixel's rounding
+/// weigh itself, as a mean of logs weighted by the codes' precision would (that drifted
+/// by 0.2 % a frame). `None` where too few pixels agree (a cut, a large motion, a dark
+/// view).
+pub fn temporal_change(
+    previous: &[u8],
+    current: &[u8],
+    ln_decode: &[f64; 256],
+) -> Option<[f64; 3]> {
+    let step = |z: u8| {
+        let z = z as usize;
+        (ln_decode[(z + 1).min(255)] - ln_decode[z.saturating_sub(1)]) / 2.0
+    };
+    let mut out = [0.0; 3];
+    let mut ratios: Vec<(f64, u8, u8)> = Vec::with_capacity(previous.len() / 3);
+    for (ch, o) in out.iter_mut().enumerate() {
+        ratios.clear();
+        for (&p, &c) in previous[ch..]
+            .iter()
+            .step_by(3)
+            .zip(current[ch..].iter().step_by(3))
+        {
+            if TEMPORAL_CODES.contains(&p) && TEMPORAL_CODES.contains(&c) {
+                ratios.push((ln_decode[c as usize] - ln_decode[p as usize], p, c));
+            }
+        }
+        let total = ratios.len();
+        if total < TEMPORAL_MIN_PIXELS {
+            return None;
+        }
+        let mid = total / 2;
+        let median = ratios
+            .select_nth_unstable_by(mid, |a, b| a.0.total_cmp(&b.0))
+            .1
+             .0;
+        // The ratio of the sums of the linear values over the inliers: a mean of logs
+        // would weigh each pixel's rounding into its own weight.
+        let (mut sp, mut sc, mut kept) = (0.0, 0.0, 0usize);
+        for &(r, p, c) in &ratios {
+            if (r - median).abs() <= TEMPORAL_INLIER + step(p) + step(c) {
+                sp += ln_decode[p as usize].exp();
+                sc += ln_decode[c as usize].exp();
+                kept += 1;
+            }
+        }
+        if 2 * kept < total {
+            return None;
+        }
+        *o = (sc / sp).ln();
+    }
+    Some(out)
+}
+
+/// How far a pixel's log change may lie from the median and count as the camera's
+/// (beyond: the scene moved there).
+const TEMPORAL_INLIER: f64 = 0.05;
+/// The fewest well-exposed pixels (per channel) the frame-to-frame change is read from.
+const TEMPORAL_MIN_PIXELS: usize = 200;
 
 /// The largest log gain the tracker reaches (a factor of 2 either way: beyond, a
 /// camera is not auto-exposing but broken, and the seams say something else).
@@ -682,9 +959,18 @@ const MAX_LOG_GAIN: f64 = std::f64::consts::LN_2;
 /// The largest change of log exposure per frame it follows (10 %).
 const MAX_LOG_STEP: f64 = 0.1;
 
-/// One seam as measured in a frame: cameras a and b, its weight, and the sides' sums
-/// per channel over the places kept.
-type Measured = (usize, usize, f64, [f64; 3], [f64; 3]);
+/// One seam as measured in a frame.
+struct Measured {
+    /// Its cameras.
+    a: usize,
+    b: usize,
+    /// The inverse variance of its brightness ratio (log), and of each channel's ratio.
+    weight: f64,
+    channel_weight: [f64; 3],
+    /// The sides' sums per channel over the places kept.
+    a_sums: [f64; 3],
+    b_sums: [f64; 3],
+}
 
 /// One camera's log exposure estimate and its change per frame (an α–β filter: it
 /// follows an exposure that ramps, as an auto-exposure loop's does, without lag).
@@ -699,6 +985,7 @@ struct ExposureState {
 fn solve_ratios(
     n: usize,
     measured: &[Measured],
+    weight: impl Fn(usize, &Measured) -> f64,
     value: impl Fn(usize, &Measured) -> f64,
 ) -> Option<Vec<f64>> {
     if measured.is_empty() {
@@ -707,7 +994,7 @@ fn solve_ratios(
     let mut ata = nalgebra::DMatrix::<f64>::zeros(n, n);
     let mut atb = nalgebra::DVector::<f64>::zeros(n);
     for (i, m) in measured.iter().enumerate() {
-        let (a, b, w) = (m.0, m.1, m.2);
+        let (a, b, w) = (m.a, m.b, weight(i, m));
         let r = value(i, m);
         ata[(a, a)] += w;
         ata[(b, b)] += w;
@@ -810,6 +1097,54 @@ mod tests {
             .map(|k| k.name())
             .collect();
         println!("photometric kernels compared: {ran:?}; not on this CPU: {skipped:?}");
+    }
+
+    #[test]
+    fn a_cameras_change_is_read_from_its_own_frames_past_what_moved() {
+        // A textured view (smooth shading plus fine detail, dark to bright), recorded
+        // in sRGB at one exposure and then at 7 % more, with a block of the view
+        // replaced by something else (an object that moved in) in the second frame.
+        let (w, h) = (400usize, 300usize);
+        let mut rng = hemicam_sim::rng::Rng::new(5, 1, 2);
+        let light: Vec<[f32; 3]> = (0..w * h)
+            .map(|i| {
+                let (x, y) = ((i % w) as f64, (i / w) as f64);
+                let base = 0.02 + 0.5 * (0.5 + 0.5 * (x / 37.0).sin() * (y / 23.0).cos());
+                [0.9, 1.0, 0.7].map(|c| (c * base * (0.8 + 0.4 * rng.uniform())) as f32)
+            })
+            .collect();
+        let record = |gain: f32, moved: bool| -> Vec<u8> {
+            light
+                .iter()
+                .enumerate()
+                .flat_map(|(i, l)| {
+                    let inside = moved && (i % w) < w / 3 && (i / w) < h / 2;
+                    l.map(|v| {
+                        let v = if inside { 0.9 - v } else { v };
+                        hemicam_core::image::srgb8_from_linear(v * gain)
+                    })
+                })
+                .collect()
+        };
+        let ln_decode = Response::Srgb.decode8_table().map(|v| v.max(1e-12).ln());
+        let truth = 1.07f64.ln();
+        let d = temporal_change(&record(1.0, false), &record(1.07, true), &ln_decode)
+            .expect("most of the view is the same scene");
+        for (ch, dc) in d.iter().enumerate() {
+            assert!(
+                (dc - truth).abs() < 0.002,
+                "channel {ch}: {dc:.4} against {truth:.4}"
+            );
+        }
+        // Where every pixel changed (a cut), it says nothing rather than something wrong.
+        let other: Vec<u8> = record(1.0, false)
+            .iter()
+            .map(|&v| v.wrapping_mul(37).wrapping_add(11))
+            .collect();
+        assert_eq!(
+            temporal_change(&record(1.0, false), &other, &ln_decode),
+            None
+        );
     }
 
     #[test]

@@ -1,5 +1,5 @@
-//! The per-frame stitch: photometric correction, mixing compensation, remap, and
-//! (optionally) exposure tracking from the seams of the result.
+//! The per-frame stitch: (optionally) exposure tracking from the raw frames, then
+//! photometric correction, mixing compensation and the remap.
 
 use rayon::prelude::*;
 
@@ -96,6 +96,16 @@ impl Stitcher {
 
     /// Stitches one set of frames (corrected and compensated in place) into `out`.
     pub fn stitch(&mut self, frames: &mut [Vec<u8>], out: &mut [u8]) {
+        if let (Some(tracker), Some(corr)) = (&mut self.tracker, &mut self.photometric) {
+            // This frame's gains, from each camera's change since its last frame and the
+            // seams of the raw frames.
+            let gains = tracker.track(frames, corr);
+            for (c, g) in corr.cameras.iter_mut().zip(gains) {
+                if let Some(c) = c {
+                    c.set_gains(g);
+                }
+            }
+        }
         if let Some(corr) = &self.photometric {
             corr.cameras
                 .par_iter()
@@ -118,14 +128,6 @@ impl Stitcher {
             .for_each(|((comp, frame), scratch)| comp.apply_rgb8(frame, scratch));
         let refs: Vec<&[u8]> = frames.iter().map(|f| f.as_slice()).collect();
         self.table.apply_into(&refs, [0, 0, 0], out);
-        if let (Some(tracker), Some(corr)) = (&mut self.tracker, &mut self.photometric) {
-            let gains = tracker.update(out);
-            for (c, g) in corr.cameras.iter_mut().zip(gains) {
-                if let Some(c) = c {
-                    c.set_gains(g);
-                }
-            }
-        }
     }
 
     /// Whether stitching leaves the frames as they are (no photometric correction, mixing
