@@ -19,6 +19,7 @@
 
 use hemicam_core::photometric::{vignetting_at, Photometric};
 use hemicam_core::rig::{Camera, Rig};
+use rayon::prelude::*;
 
 use crate::kernel::Kernel;
 
@@ -212,11 +213,11 @@ impl CameraCorrection {
         &self.decode
     }
 
-    /// The light that reached the lens at source pixel `pixel` in channel `ch` (up to
+    /// The light that reached the lens at source pixel `pixel` (up to the model's and
     /// the tracked gains) where the camera recorded code `z`, and the size of one code
-    /// step there: f⁻¹(z) / (g_c · V(p)), and half the span of the codes either side.
-    fn linear(&self, z: u8, pixel: usize, ch: usize) -> (f64, f64) {
-        let scale = self.inv_v.get(pixel).map_or(1.0, |&v| v as f64) / self.model.gain(ch);
+    /// step there: f⁻¹(z) / V(p), and half the span of the codes either side.
+    fn linear(&self, z: u8, pixel: usize) -> (f64, f64) {
+        let scale = self.inv_v.get(pixel).map_or(1.0, |&v| v as f64);
         let z = z as usize;
         let step = (self.decode[(z + 1).min(255)] - self.decode[z.saturating_sub(1)]) / 2.0;
         (self.decode[z] * scale, step * scale)
@@ -598,21 +599,31 @@ impl ExposureTracker {
     pub fn track(&mut self, frames: &[Vec<u8>], correction: &Correction) -> Vec<[f64; 3]> {
         let cams: Vec<Option<&CameraCorrection>> =
             correction.cameras.iter().map(Option::as_ref).collect();
-        for (k, frame) in frames.iter().enumerate().take(self.cameras) {
-            let Some(cam) = cams.get(k).copied().flatten() else {
+        // Each camera's change since its previous frame, the cameras in parallel.
+        let changes: Vec<Option<[f64; 3]>> = self
+            .previous
+            .par_iter_mut()
+            .zip(frames.par_iter())
+            .zip(cams.par_iter())
+            .map(|((previous, frame), cam)| {
+                let cam = (*cam)?;
+                let current: Vec<u8> = frame
+                    .chunks_exact(3)
+                    .step_by(TEMPORAL_STRIDE)
+                    .flatten()
+                    .copied()
+                    .collect();
+                let change = (previous.len() == current.len())
+                    .then(|| temporal_change(previous, &current, &cam.decode))
+                    .flatten();
+                *previous = current;
+                change
+            })
+            .collect();
+        for (k, change) in changes.into_iter().enumerate() {
+            if cams.get(k).copied().flatten().is_none() {
                 continue;
-            };
-            let ln_decode = cam.decode.map(|v| v.max(1e-12).ln());
-            let current: Vec<u8> = frame
-                .chunks_exact(3)
-                .step_by(TEMPORAL_STRIDE)
-                .flatten()
-                .copied()
-                .collect();
-            let change = (self.previous[k].len() == current.len())
-                .then(|| temporal_change(&self.previous[k], &current, &ln_decode))
-                .flatten();
-            self.previous[k] = current;
+            }
             let e = &mut self.exposure[k];
             self.temporal[k] = change.is_some();
             match change {
@@ -652,6 +663,20 @@ impl ExposureTracker {
     ) -> Vec<Measured> {
         let gains = self.gains();
         let one = crate::remap::WEIGHT_ONE as f64;
+        // Per camera and channel, what a tap's weighted sum is multiplied by: the
+        // remap's gain over the weights' unit, the model's gain and the gains so far.
+        let scales: Vec<[f64; 3]> = (0..self.cameras)
+            .map(|k| {
+                std::array::from_fn(|ch| {
+                    let model = cams
+                        .get(k)
+                        .copied()
+                        .flatten()
+                        .map_or(1.0, |c| c.model.gain(ch));
+                    self.source_gain[k] / (one * gains[k][ch] * model)
+                })
+            })
+            .collect();
         // A tap's light and code step in channel ch (divided by the gains so far), or
         // `None` where a code it reads is black or near clipping.
         let read = |t: &crate::remap::Tap, ch: usize| -> Option<(f64, f64)> {
@@ -668,11 +693,11 @@ impl ExposureTracker {
                 if !(TRACK_MIN_CODE..=TRACK_MAX_CODE).contains(&z) {
                     return None;
                 }
-                let (l, s) = cam.linear(z, px, ch);
+                let (l, s) = cam.linear(z, px);
                 v += wt as f64 * l;
                 st += wt as f64 * s;
             }
-            let scale = self.source_gain[k] / (one * gains[k][ch]);
+            let scale = scales[k][ch];
             Some((v * scale, st * scale))
         };
         // Whether a side changes little enough from its far sample to its near one to
@@ -681,86 +706,89 @@ impl ExposureTracker {
         let flat = |d: f64, v: f64, s_far: f64, s_near: f64| {
             d.abs() <= (FLAT_TOLERANCE * v).max(s_far + s_near)
         };
-        let mut measured = Vec::new();
-        for (a, b, samples) in &self.seams {
-            // Per place: both sides' light per channel, extrapolated to the boundary.
-            let mut places: Vec<Place> = samples
-                .iter()
-                .filter_map(|(p, reach)| {
-                    let reach = *reach as f64;
-                    let (mut ea, mut eb) = ([0.0f64; 3], [0.0f64; 3]);
-                    let mut steps = [[0.0f64; 3]; 2];
-                    for ch in 0..3 {
-                        let (mut l, mut st) = ([0.0f64; 4], [0.0f64; 4]);
-                        for ((li, si), t) in l.iter_mut().zip(&mut st).zip(p) {
-                            (*li, *si) = read(t, ch)?;
+        // The seams in parallel (each summed in order: the same result on any number of
+        // threads).
+        self.seams
+            .par_iter()
+            .filter_map(|(a, b, samples)| {
+                // Per place: both sides' light per channel, extrapolated to the boundary.
+                let mut places: Vec<Place> = samples
+                    .iter()
+                    .filter_map(|(p, reach)| {
+                        let reach = *reach as f64;
+                        let (mut ea, mut eb) = ([0.0f64; 3], [0.0f64; 3]);
+                        let mut steps = [[0.0f64; 3]; 2];
+                        for ch in 0..3 {
+                            let (mut l, mut st) = ([0.0f64; 4], [0.0f64; 4]);
+                            for ((li, si), t) in l.iter_mut().zip(&mut st).zip(p) {
+                                (*li, *si) = read(t, ch)?;
+                            }
+                            // No edge: each side nearly flat.
+                            let (sa, sb) = (l[1] - l[0], l[2] - l[3]);
+                            if !flat(sa, l[1], st[0], st[1]) || !flat(sb, l[2], st[3], st[2]) {
+                                return None;
+                            }
+                            ea[ch] = l[1] + sa * reach;
+                            eb[ch] = l[2] + sb * reach;
+                            if ea[ch] <= 0.0 || eb[ch] <= 0.0 {
+                                return None;
+                            }
+                            steps[0][ch] = st[1];
+                            steps[1][ch] = st[2];
                         }
-                        // No edge: each side nearly flat.
-                        let (sa, sb) = (l[1] - l[0], l[2] - l[3]);
-                        if !flat(sa, l[1], st[0], st[1]) || !flat(sb, l[2], st[3], st[2]) {
-                            return None;
-                        }
-                        ea[ch] = l[1] + sa * reach;
-                        eb[ch] = l[2] + sb * reach;
-                        if ea[ch] <= 0.0 || eb[ch] <= 0.0 {
-                            return None;
-                        }
-                        steps[0][ch] = st[1];
-                        steps[1][ch] = st[2];
-                    }
-                    let r = (ea.iter().sum::<f64>() / eb.iter().sum::<f64>()).ln();
-                    (r.abs() < 0.5).then_some(Place {
-                        ratio: r,
-                        a: ea,
-                        b: eb,
-                        steps,
+                        let r = (ea.iter().sum::<f64>() / eb.iter().sum::<f64>()).ln();
+                        (r.abs() < 0.5).then_some(Place {
+                            ratio: r,
+                            a: ea,
+                            b: eb,
+                            steps,
+                        })
                     })
-                })
-                .collect();
-            if places.len() < 16 {
-                continue;
-            }
-            // The middle half by ratio (robust to the scene's edges), then the ratio of
-            // the sides' sums over it: a mean of logs would read the darker side's
-            // coarser 8-bit steps as a lower gain (E ln(x + n) < ln x).
-            places.sort_unstable_by(|x, y| x.ratio.total_cmp(&y.ratio));
-            let q = places.len() / 4;
-            let (mut sa, mut sb) = ([0.0f64; 3], [0.0f64; 3]);
-            let mut steps = [[0.0f64; 3]; 2];
-            for p in &places[q..places.len() - q] {
-                for ch in 0..3 {
-                    sa[ch] += p.a[ch];
-                    sb[ch] += p.b[ch];
-                    steps[0][ch] += p.steps[0][ch];
-                    steps[1][ch] += p.steps[1][ch];
+                    .collect();
+                if places.len() < 16 {
+                    return None;
                 }
-            }
-            // How far the seam's 8-bit codes alone leave its ratios uncertain: a seam
-            // across a flat, dark region reads the same one-code step at every place,
-            // so many places do not average it out (uniform within ± half a step: a
-            // variance of step² / 12 per side), per channel and for their sum.
-            let floor = SEAM_SD * SEAM_SD / (places.len() as f64 / 64.0).max(1.0);
-            let coded = |num: [f64; 2], den: [f64; 2]| {
-                let rel = [num[0] / den[0], num[1] / den[1]];
-                floor + (rel[0] * rel[0] + rel[1] * rel[1]) / 12.0
-            };
-            let total = |x: &[f64; 3]| x.iter().sum::<f64>();
-            let variance = coded(
-                [total(&steps[0]), total(&steps[1])],
-                [total(&sa), total(&sb)],
-            );
-            let channel = [0, 1, 2]
-                .map(|ch| coded([steps[0][ch], steps[1][ch]], [sa[ch], sb[ch]]) + variance);
-            measured.push(Measured {
-                a: *a as usize,
-                b: *b as usize,
-                weight: 1.0 / variance,
-                channel_weight: channel.map(|v| 1.0 / v),
-                a_sums: sa,
-                b_sums: sb,
-            });
-        }
-        measured
+                // The middle half by ratio (robust to the scene's edges), then the ratio of
+                // the sides' sums over it: a mean of logs would read the darker side's
+                // coarser 8-bit steps as a lower gain (E ln(x + n) < ln x).
+                places.sort_unstable_by(|x, y| x.ratio.total_cmp(&y.ratio));
+                let q = places.len() / 4;
+                let (mut sa, mut sb) = ([0.0f64; 3], [0.0f64; 3]);
+                let mut steps = [[0.0f64; 3]; 2];
+                for p in &places[q..places.len() - q] {
+                    for ch in 0..3 {
+                        sa[ch] += p.a[ch];
+                        sb[ch] += p.b[ch];
+                        steps[0][ch] += p.steps[0][ch];
+                        steps[1][ch] += p.steps[1][ch];
+                    }
+                }
+                // How far the seam's 8-bit codes alone leave its ratios uncertain: a seam
+                // across a flat, dark region reads the same one-code step at every place,
+                // so many places do not average it out (uniform within ± half a step: a
+                // variance of step² / 12 per side), per channel and for their sum.
+                let floor = SEAM_SD * SEAM_SD / (places.len() as f64 / 64.0).max(1.0);
+                let coded = |num: [f64; 2], den: [f64; 2]| {
+                    let rel = [num[0] / den[0], num[1] / den[1]];
+                    floor + (rel[0] * rel[0] + rel[1] * rel[1]) / 12.0
+                };
+                let total = |x: &[f64; 3]| x.iter().sum::<f64>();
+                let variance = coded(
+                    [total(&steps[0]), total(&steps[1])],
+                    [total(&sa), total(&sb)],
+                );
+                let channel = [0, 1, 2]
+                    .map(|ch| coded([steps[0][ch], steps[1][ch]], [sa[ch], sb[ch]]) + variance);
+                Some(Measured {
+                    a: *a as usize,
+                    b: *b as usize,
+                    weight: 1.0 / variance,
+                    channel_weight: channel.map(|v| 1.0 / v),
+                    a_sums: sa,
+                    b_sums: sb,
+                })
+            })
+            .collect()
     }
 
     /// Moves the estimates toward what the measured seams say.
@@ -884,67 +912,78 @@ const DRIFT_SD: f64 = 0.03;
 const SEAM_SD: f64 = 0.01;
 
 /// Every how many pixels a camera's frame is sampled for its change from frame to frame.
-const TEMPORAL_STRIDE: usize = 11;
+const TEMPORAL_STRIDE: usize = 29;
 /// The raw codes the frame-to-frame change reads: above the darkest (coarse steps,
 /// noise) and below clipping.
 const TEMPORAL_CODES: std::ops::RangeInclusive<u8> = 16..=250;
 
 /// The change of a camera's log gain per channel from one frame to the next, from its
 /// raw codes at the same pixels (`previous`, `current`: interleaved RGB) and its f⁻¹
-/// in logs: per channel, over the pixels well exposed in both frames, the median of
+/// per code: per channel, over the pixels well exposed in both frames, the median of
 /// the log ratios, then the ratio of the sums of light over the pixels whose ratio lies
 /// within [`TEMPORAL_INLIER`] (plus their codes' steps) of it — moving objects, which
 /// differ by more, drop out, and a ratio of sums does not let each pixel's rounding
 /// weigh itself, as a mean of logs weighted by the codes' precision would (that drifted
 /// by 0.2 % a frame). `None` where too few pixels agree (a cut, a large motion, a dark
 /// view).
-pub fn temporal_change(
-    previous: &[u8],
-    current: &[u8],
-    ln_decode: &[f64; 256],
-) -> Option<[f64; 3]> {
-    let step = |z: u8| {
-        let z = z as usize;
+pub fn temporal_change(previous: &[u8], current: &[u8], decode: &[f64; 256]) -> Option<[f64; 3]> {
+    let ln_decode = decode.map(|v| v.max(1e-12).ln());
+    // Per code: whether it is read, its log light, and half its step's span in logs.
+    let usable: [bool; 256] = std::array::from_fn(|z| TEMPORAL_CODES.contains(&(z as u8)));
+    let step: [f64; 256] = std::array::from_fn(|z| {
         (ln_decode[(z + 1).min(255)] - ln_decode[z.saturating_sub(1)]) / 2.0
-    };
-    let mut out = [0.0; 3];
-    let mut ratios: Vec<(f64, u8, u8)> = Vec::with_capacity(previous.len() / 3);
-    for (ch, o) in out.iter_mut().enumerate() {
-        ratios.clear();
-        for (&p, &c) in previous[ch..]
-            .iter()
-            .step_by(3)
-            .zip(current[ch..].iter().step_by(3))
-        {
-            if TEMPORAL_CODES.contains(&p) && TEMPORAL_CODES.contains(&c) {
-                ratios.push((ln_decode[c as usize] - ln_decode[p as usize], p, c));
+    });
+    // The median is read from a histogram of the log ratios (bins of 1/400 over ±1):
+    // its precision is far inside the inlier window, and it costs a pass, not a sort.
+    const BINS: usize = 800;
+    const PER_UNIT: f64 = BINS as f64 / 2.0;
+    let mut histogram = vec![[0u32; 3]; BINS];
+    let mut total = [0usize; 3];
+    let pixels = || previous.chunks_exact(3).zip(current.chunks_exact(3));
+    for (p, c) in pixels() {
+        for ch in 0..3 {
+            let (zp, zc) = (p[ch] as usize, c[ch] as usize);
+            if usable[zp] && usable[zc] {
+                let r = ln_decode[zc] - ln_decode[zp];
+                histogram[((r + 1.0) * PER_UNIT).clamp(0.0, (BINS - 1) as f64) as usize][ch] += 1;
+                total[ch] += 1;
             }
         }
-        let total = ratios.len();
-        if total < TEMPORAL_MIN_PIXELS {
-            return None;
-        }
-        let mid = total / 2;
-        let median = ratios
-            .select_nth_unstable_by(mid, |a, b| a.0.total_cmp(&b.0))
-            .1
-             .0;
-        // The ratio of the sums of the linear values over the inliers: a mean of logs
-        // would weigh each pixel's rounding into its own weight.
-        let (mut sp, mut sc, mut kept) = (0.0, 0.0, 0usize);
-        for &(r, p, c) in &ratios {
-            if (r - median).abs() <= TEMPORAL_INLIER + step(p) + step(c) {
-                sp += ln_decode[p as usize].exp();
-                sc += ln_decode[c as usize].exp();
-                kept += 1;
-            }
-        }
-        if 2 * kept < total {
-            return None;
-        }
-        *o = (sc / sp).ln();
     }
-    Some(out)
+    if total.iter().any(|&t| t < TEMPORAL_MIN_PIXELS) {
+        return None;
+    }
+    let median: [f64; 3] = std::array::from_fn(|ch| {
+        let mut seen = 0usize;
+        let bin = histogram
+            .iter()
+            .position(|n| {
+                seen += n[ch] as usize;
+                2 * seen > total[ch]
+            })
+            .unwrap_or(BINS / 2);
+        (bin as f64 + 0.5) / PER_UNIT - 1.0
+    });
+    // The ratio of the sums of the light over the inliers: a mean of logs would weigh
+    // each pixel's rounding into its own weight.
+    let (mut sp, mut sc, mut kept) = ([0.0f64; 3], [0.0f64; 3], [0usize; 3]);
+    for (p, c) in pixels() {
+        for ch in 0..3 {
+            let (zp, zc) = (p[ch] as usize, c[ch] as usize);
+            if usable[zp] && usable[zc] {
+                let r = ln_decode[zc] - ln_decode[zp];
+                if (r - median[ch]).abs() <= TEMPORAL_INLIER + step[zp] + step[zc] {
+                    sp[ch] += decode[zp];
+                    sc[ch] += decode[zc];
+                    kept[ch] += 1;
+                }
+            }
+        }
+    }
+    if (0..3).any(|ch| 2 * kept[ch] < total[ch]) {
+        return None;
+    }
+    Some(std::array::from_fn(|ch| (sc[ch] / sp[ch]).ln()))
 }
 
 /// How far a pixel's log change may lie from the median and count as the camera's
@@ -1126,9 +1165,9 @@ mod tests {
                 })
                 .collect()
         };
-        let ln_decode = Response::Srgb.decode8_table().map(|v| v.max(1e-12).ln());
+        let decode = Response::Srgb.decode8_table();
         let truth = 1.07f64.ln();
-        let d = temporal_change(&record(1.0, false), &record(1.07, true), &ln_decode)
+        let d = temporal_change(&record(1.0, false), &record(1.07, true), &decode)
             .expect("most of the view is the same scene");
         for (ch, dc) in d.iter().enumerate() {
             assert!(
@@ -1141,10 +1180,7 @@ mod tests {
             .iter()
             .map(|&v| v.wrapping_mul(37).wrapping_add(11))
             .collect();
-        assert_eq!(
-            temporal_change(&record(1.0, false), &other, &ln_decode),
-            None
-        );
+        assert_eq!(temporal_change(&record(1.0, false), &other, &decode), None);
     }
 
     #[test]
