@@ -264,7 +264,7 @@ pub fn run(a: &DemoOptions, bars: &dyn Bars) -> Result<Demo> {
     })?;
 
     // 7. Photometry: cameras that disagree, calibrated from flat fields; auto-exposure
-    // followed from the seams.
+    // followed from the cameras' own frames and the seams.
     let photometric = t.time("photometry", || {
         crate::photometric::run(&scene, &actual, &calibrated, a.quick, a.seed, &out, bars)
     })?;

@@ -1,7 +1,8 @@
 //! The demo's photometric section: the placed rig given seven cameras that disagree
 //! (jittered response, exposure, white balance, vignetting), calibrated from simulated
 //! flat fields, the scene stitched before and after against the same scene recorded by
-//! ideal cameras; then auto-exposure followed from the seams (docs/photometric.md).
+//! ideal cameras; then auto-exposure followed from the cameras' own frames and the
+//! seams (docs/photometric.md).
 
 use anyhow::Result;
 use hemicam_calib::photometric::{calibrate_cameras, PhotometricSettings};
@@ -166,8 +167,9 @@ pub fn run(
     }
 
     // Auto-exposure: ±20 % per camera over 60 frames, on top of the calibrated models,
-    // followed from the seams. Exposure is a linear gain before the response, so each
-    // frame is the same linear render scaled, then encoded.
+    // followed from the cameras' own frames and the seams. Exposure is a linear gain
+    // before the response, so each frame is the same linear render scaled, then
+    // encoded.
     let world = World::Scene(scene.clone());
     let settings = RenderSettings {
         samples: 1,

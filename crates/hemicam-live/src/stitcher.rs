@@ -1,5 +1,5 @@
 //! The per-frame stitcher of a rig file: its photometric correction, the mixing
-//! compensation chosen, exposure tracking from the seams.
+//! compensation chosen, exposure tracking.
 
 use std::path::Path;
 

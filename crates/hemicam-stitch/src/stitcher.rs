@@ -16,7 +16,7 @@ pub struct Stitcher {
     compensators: Vec<Compensator>,
     /// The photometric correction of the cameras, if any camera needs one.
     photometric: Option<Correction>,
-    /// Per-frame exposure tracking from the seams, if on.
+    /// Per-frame exposure tracking, if on.
     tracker: Option<ExposureTracker>,
     /// The unmixing of the bands from the rig's geometry (`--mixing unmix`), instead
     /// of `compensators`.
@@ -84,9 +84,10 @@ impl Stitcher {
         }
     }
 
-    /// Tracks each camera's exposure and white balance from the seams of every stitched
-    /// frame and corrects the next frames by it (needs a photometric correction of
-    /// every camera, [`Correction::every_camera`]).
+    /// Tracks each camera's exposure and white balance in every set of frames (from
+    /// each camera's own change since its last frame and the seams of the raw frames)
+    /// and corrects the frames by it (needs a photometric correction of every camera,
+    /// [`Correction::every_camera`]).
     pub fn with_tracker(mut self, tracker: ExposureTracker, mut correction: Correction) -> Self {
         self.restrict(&mut correction);
         self.tracker = Some(tracker);

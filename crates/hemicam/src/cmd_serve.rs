@@ -54,8 +54,8 @@ pub struct ServeArgs {
     /// camera sees past its mirror (default: far).
     #[arg(long, value_parser = check::positive(1e12))]
     unmix_depth_mm: Option<f64>,
-    /// Track each camera's exposure and white balance from the seams, frame by frame
-    /// (cameras with auto-exposure); the gains show in /api/stats.
+    /// Track each camera's exposure and white balance frame by frame, from its own
+    /// frames and the seams (cameras with auto-exposure); the gains show in /api/stats.
     #[arg(long)]
     track_exposure: bool,
     #[command(flatten)]

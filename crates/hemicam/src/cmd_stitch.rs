@@ -108,8 +108,9 @@ pub struct StitchArgs {
     /// camera sees past its mirror (default: far, as an environment).
     #[arg(long, value_parser = check::positive(1e12))]
     unmix_depth_mm: Option<f64>,
-    /// Video: track each camera's exposure and white balance from frame to frame by
-    /// the seams (cameras with auto-exposure), on top of the rig's photometric model.
+    /// Video: track each camera's exposure and white balance from frame to frame, from
+    /// its own frames and the seams (cameras with auto-exposure), on top of the rig's
+    /// photometric model.
     #[arg(long)]
     track_exposure: bool,
     #[command(flatten)]
