@@ -117,7 +117,7 @@ fn auto_exposure_is_tracked_within_two_percent_after_ten_frames() {
 fn other_rigs_and_exposure_swings_are_tracked_too() {
     // The hardest scenes with other cameras and other auto-exposure phases. The
     // studio's seams run through a dark room (codes 6…12, where one 8-bit step is 8–
-    // 15 % of the value), and on seed 3 its centre camera ends up to 2.8 % off: bounded
+    // 15 % of the value), and on seed 3 its centre camera ends up to 2.6 % off: bounded
     // here at 3 % so that it cannot get worse unnoticed.
     for seed in [3, 11] {
         for (name, bound) in [("forest", 0.02), ("studio", 0.03)] {
