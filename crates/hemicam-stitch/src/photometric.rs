@@ -1011,8 +1011,8 @@ struct Measured {
     b_sums: [f64; 3],
 }
 
-/// One camera's log exposure estimate and its change per frame (an α–β filter: it
-/// follows an exposure that ramps, as an auto-exposure loop's does, without lag).
+/// One camera's log exposure estimate and its recent change per frame (what carries it
+/// forward through frames whose own change cannot be read).
 #[derive(Clone, Copy, Debug, Default)]
 struct ExposureState {
     x: f64,
