@@ -208,19 +208,15 @@ impl CameraCorrection {
         }
     }
 
-    /// f⁻¹ of every code of the camera's response.
-    pub fn decode_table(&self) -> &[f64; 256] {
-        &self.decode
-    }
-
     /// The light that reached the lens at source pixel `pixel` (up to the model's and
     /// the tracked gains) where the camera recorded code `z`, and the size of one code
     /// step there: f⁻¹(z) / V(p), and half the span of the codes either side.
     fn linear(&self, z: u8, pixel: usize) -> (f64, f64) {
         let scale = self.inv_v.get(pixel).map_or(1.0, |&v| v as f64);
-        let z = z as usize;
-        let step = (self.decode[(z + 1).min(255)] - self.decode[z.saturating_sub(1)]) / 2.0;
-        (self.decode[z] * scale, step * scale)
+        (
+            self.decode[z as usize] * scale,
+            half_step(&self.decode, z as usize) * scale,
+        )
     }
 
     /// The tracked gains on top of the model's.
@@ -484,9 +480,6 @@ pub struct ExposureTracker {
     /// Per camera, its raw codes at the sampled pixels ([`TEMPORAL_STRIDE`]) in the
     /// previous frame.
     previous: Vec<Vec<u8>>,
-    /// Per camera, whether [`Self::track`] measured its change from its own frames
-    /// this frame.
-    temporal: Vec<bool>,
     /// Frames tracked.
     pub frames: u64,
 }
@@ -580,7 +573,6 @@ impl ExposureTracker {
             var_exposure: vec![PRIOR_EXPOSURE_SD * PRIOR_EXPOSURE_SD; cameras],
             var_balance: vec![PRIOR_BALANCE_SD * PRIOR_BALANCE_SD; cameras],
             previous: vec![Vec::new(); cameras],
-            temporal: vec![false; cameras],
             frames: 0,
         }
     }
@@ -620,12 +612,11 @@ impl ExposureTracker {
                 change
             })
             .collect();
-        for (k, change) in changes.into_iter().enumerate() {
+        for (k, change) in changes.iter().enumerate() {
             if cams.get(k).copied().flatten().is_none() {
                 continue;
             }
             let e = &mut self.exposure[k];
-            self.temporal[k] = change.is_some();
             match change {
                 Some(d) => {
                     let lum = (d[0] + d[1] + d[2]) / 3.0;
@@ -647,7 +638,8 @@ impl ExposureTracker {
         }
         self.recentre();
         let measured = self.measure_seams(frames, &cams);
-        self.correct(&measured);
+        let temporal: Vec<bool> = changes.iter().map(Option::is_some).collect();
+        self.correct(&measured, &temporal);
         self.recentre();
         self.frames += 1;
         self.gains()
@@ -791,8 +783,9 @@ impl ExposureTracker {
             .collect()
     }
 
-    /// Moves the estimates toward what the measured seams say.
-    fn correct(&mut self, measured: &[Measured]) {
+    /// Moves the estimates toward what the measured seams say; `temporal[k]`: whether
+    /// camera k's change was read from its own frames this frame.
+    fn correct(&mut self, measured: &[Measured], temporal: &[bool]) {
         let n = self.cameras;
         // The brightness ratio of each seam, and each channel's ratio relative to it.
         let lum: Vec<f64> = measured
@@ -835,7 +828,7 @@ impl ExposureTracker {
             let innovation = exposure_r.as_ref().map_or(0.0, |r| r[k]);
             let e = &mut self.exposure[k];
             e.x = (e.x + gain * innovation).clamp(-MAX_LOG_GAIN, MAX_LOG_GAIN);
-            if !self.temporal[k] {
+            if !temporal[k] {
                 // Without the camera's own frames, the seams also tell its change per
                 // frame.
                 e.v = (e.v + 0.3 * gain * innovation).clamp(-MAX_LOG_STEP, MAX_LOG_STEP);
@@ -917,6 +910,12 @@ const TEMPORAL_STRIDE: usize = 29;
 /// noise) and below clipping.
 const TEMPORAL_CODES: std::ops::RangeInclusive<u8> = 16..=250;
 
+/// Half the span of a table's values at the codes either side of code `z` (clamped at
+/// the ends): the size of one code step there.
+fn half_step(table: &[f64; 256], z: usize) -> f64 {
+    (table[(z + 1).min(255)] - table[z.saturating_sub(1)]) / 2.0
+}
+
 /// The change of a camera's log gain per channel from one frame to the next, from its
 /// raw codes at the same pixels (`previous`, `current`: interleaved RGB) and its f⁻¹
 /// per code: per channel, over the pixels well exposed in both frames, the median of
@@ -930,9 +929,7 @@ pub fn temporal_change(previous: &[u8], current: &[u8], decode: &[f64; 256]) -> 
     let ln_decode = decode.map(|v| v.max(1e-12).ln());
     // Per code: whether it is read, its log light, and half its step's span in logs.
     let usable: [bool; 256] = std::array::from_fn(|z| TEMPORAL_CODES.contains(&(z as u8)));
-    let step: [f64; 256] = std::array::from_fn(|z| {
-        (ln_decode[(z + 1).min(255)] - ln_decode[z.saturating_sub(1)]) / 2.0
-    });
+    let step: [f64; 256] = std::array::from_fn(|z| half_step(&ln_decode, z));
     // The median is read from a histogram of the log ratios (bins of 1/400 over ±1):
     // its precision is far inside the inlier window, and it costs a pass, not a sort.
     const BINS: usize = 800;
