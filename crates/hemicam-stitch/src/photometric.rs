@@ -897,7 +897,10 @@ const PRIOR_EXPOSURE_SD: f64 = 0.2;
 /// little).
 const PRIOR_BALANCE_SD: f64 = 0.03;
 /// How much a frame-to-frame change measured on a camera's own pixels may be off (log).
-const TEMPORAL_SD: f64 = 0.01;
+/// Measured against the simulator's auto-exposure it is off by 1e-5 on average and adds
+/// up to at most 0.13 % over 60 frames; this leaves room for noise and motion, and
+/// still lets the seams' readings average over some tens of frames.
+const TEMPORAL_SD: f64 = 0.001;
 /// How much a camera's exposure may change unmeasured in a frame (log).
 const DRIFT_SD: f64 = 0.03;
 /// The spread of a seam's brightness ratio from all but its codes' steps (the scene's
@@ -906,9 +909,13 @@ const SEAM_SD: f64 = 0.01;
 
 /// Every how many pixels a camera's frame is sampled for its change from frame to frame.
 const TEMPORAL_STRIDE: usize = 29;
-/// The raw codes the frame-to-frame change reads: above the darkest (coarse steps,
-/// noise) and below clipping.
-const TEMPORAL_CODES: std::ops::RangeInclusive<u8> = 16..=250;
+/// The raw codes the frame-to-frame change reads: all but black and the code above it
+/// (clipped light) and near clipping. Dark codes weigh little in a ratio of sums, but a
+/// cut through the bulk of a dark view's codes biases it: pixels just above the cut
+/// are more often ones that rounded up. With the cut at 16 the studio's centre camera,
+/// whose ceiling lies at codes 10…19, drifted by 0.3 % a frame; at 2 its change adds up
+/// to under 0.1 % over 60 frames.
+const TEMPORAL_CODES: std::ops::RangeInclusive<u8> = 2..=250;
 
 /// Half the span of a table's values at the codes either side of code `z` (clamped at
 /// the ends): the size of one code step there.

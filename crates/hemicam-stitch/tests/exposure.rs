@@ -117,16 +117,25 @@ fn auto_exposure_is_tracked_within_two_percent_after_ten_frames() {
 fn other_rigs_and_exposure_swings_are_tracked_too() {
     // The hardest scenes with other cameras and other auto-exposure phases. The
     // studio's seams run through a dark room (codes 6…12, where one 8-bit step is 8–
-    // 15 % of the value), and on seed 3 its centre camera ends up to 2.6 % off: bounded
-    // here at 3 % so that it cannot get worse unnoticed.
+    // 15 % of the value).
     for seed in [3, 11] {
-        for (name, bound) in [("forest", 0.02), ("studio", 0.03)] {
+        for name in ["forest", "studio"] {
             let t = track(name, seed);
             assert!(
-                t.worst < bound,
+                t.worst < 0.02,
                 "{name}, seed {seed}: tracked gains off by {:.2} %",
                 100.0 * t.worst
             );
         }
     }
+    // Of the seeds tried, the one where the studio does not stay within 2 %: one
+    // camera's green reads 2.0–2.2 % low at frames 8…11 from its dark seams, and
+    // 1.3 % at most from frame 12 on. Bounded here so that it cannot get worse
+    // unnoticed (docs/photometric.md, "Limits").
+    let t = track("studio", 5);
+    assert!(
+        t.worst < 0.025,
+        "studio, seed 5: tracked gains off by {:.2} %",
+        100.0 * t.worst
+    );
 }
