@@ -75,6 +75,128 @@ fn seams_are_invisible() {
     assert!(seam_db >= 33.0, "seam band {seam_db} dB");
 }
 
+/// The 8-bit stitch of pinhole renders of `scene` through the ideal prototype and the
+/// truth, at 3396 × 661.
+fn stitch_and_truth(rig: &Rig, table: &RemapTable, scene: &Scene) -> (Vec<u8>, Vec<u8>) {
+    let world = World::Scene(scene.clone());
+    let settings = RenderSettings {
+        samples: 4,
+        thin_lens: false,
+        ..Default::default()
+    };
+    let frames: Vec<Image<Rgb>> = (0..rig.cameras.len())
+        .map(|k| render_camera(rig, k, &world, &settings).image)
+        .collect();
+    let out = table.apply_f32(&frames.iter().collect::<Vec<_>>());
+    let (w, h) = (table.width(), table.height());
+    (
+        out.srgb8_interleaved(),
+        truth_panorama_rows(scene, w, h, 2).srgb8_interleaved(),
+    )
+}
+
+#[test]
+fn the_seam_band_against_the_same_scene_away_from_the_seams() {
+    // The ±4 px band around the cell boundaries sees other parts of a scene than the
+    // rest of the panorama, so their PSNRs differ by what the scene holds there. Here
+    // the same light is stitched twice: once as it is, and once with the environment
+    // turned by 90° about the vertical axis (a whole number of the map's columns and of
+    // the panorama's), which moves every side seam to the middle of a cell (the cells
+    // are 60° wide). The band's pixels are compared with the same directions of the
+    // turned stitch, where no seam is; the truths of the two agree exactly there.
+    let rig = RigSpec::prototype().build().unwrap();
+    let proj = Projection::equirect(3396, 20f64.to_radians());
+    let table = RemapTable::build(&rig, &proj);
+    let (w, h) = (table.width() as usize, table.height() as usize);
+    let band = hemicam_stitch::quality::seam_mask(&table, 4);
+    // A cell's last pixels: next to another cell or to a fill across a gap.
+    let next_to_other = hemicam_stitch::quality::seam_mask(&table, 1);
+    let blind = |i: usize| table.seen_camera(i) == hemicam_stitch::remap::NO_CAMERA;
+    let ring: Vec<bool> = (0..w * h)
+        .map(|i| {
+            let (x, y) = ((i % w) as i64, (i / w) as i64);
+            next_to_other[i]
+                || (-1i64..=1).any(|dy| {
+                    (-1i64..=1).any(|dx| {
+                        let yy = y + dy;
+                        yy >= 0
+                            && yy < h as i64
+                            && blind((yy as usize) * w + (x + dx).rem_euclid(w as i64) as usize)
+                    })
+                })
+        })
+        .collect();
+    for name in ["city", "forest", "interior", "studio"] {
+        let path =
+            PathBuf::from(env!("CARGO_MANIFEST_DIR")).join(format!("../../data/hdri/{name}.exr"));
+        let map = hemicam_io::images::read_linear(&path).unwrap();
+        assert!(map.width % 4 == 0 && w % 4 == 0);
+        let mut turned = map.clone();
+        for y in 0..map.height {
+            for x in 0..map.width {
+                turned.set((x + map.width / 4) % map.width, y, map.get(x, y));
+            }
+        }
+        let (out, truth) = stitch_and_truth(&rig, &table, &Scene::from_environment(map));
+        let (out_t, truth_t) = stitch_and_truth(&rig, &table, &Scene::from_environment(turned));
+        // Where a direction lies in the turned panorama (the turn's sign as the map's
+        // columns run: the truths tell).
+        let moved =
+            |i: usize, s: i64| (i / w) * w + ((i % w) as i64 + s).rem_euclid(w as i64) as usize;
+        let shift = [w as i64 / 4, -(w as i64) / 4]
+            .into_iter()
+            .find(|&s| {
+                (0..w * h).step_by(97).all(|i| {
+                    truth[3 * i..3 * i + 3] == truth_t[3 * moved(i, s)..3 * moved(i, s) + 3]
+                })
+            })
+            .expect("the turned truth is the truth moved by a quarter turn");
+        // Per class of band pixel: the squared errors at the seam and away from it.
+        let mut sums = [[0.0f64; 3]; 3];
+        for i in (0..w * h).filter(|&i| band[i]) {
+            let j = moved(i, shift);
+            if band[j] || !table.covered(j) {
+                continue; // a top seam, which the turn does not move
+            }
+            assert_eq!(truth[3 * i..3 * i + 3], truth_t[3 * j..3 * j + 3]);
+            let class = if blind(i) {
+                2 // a fill across a gap no camera sees
+            } else if ring[i] {
+                1 // a cell's last pixel
+            } else {
+                0
+            };
+            for c in 0..3 {
+                sums[class][0] += (out[3 * i + c] as f64 - truth[3 * i + c] as f64).powi(2);
+                sums[class][1] += (out_t[3 * j + c] as f64 - truth_t[3 * j + c] as f64).powi(2);
+            }
+            sums[class][2] += 3.0;
+        }
+        let db = |e: f64, n: f64| 10.0 * (255.0f64.powi(2) / (e / n)).log10();
+        let all = |k: usize| sums.iter().map(|s| s[k]).sum::<f64>();
+        let (at, off) = (db(all(0), all(2)), db(all(1), all(2)));
+        let seen = |k| db(sums[0][k] + sums[1][k], sums[0][2] + sums[1][2]);
+        println!(
+            "{name}: ±4 px band {at:.2} dB at the seams, {off:.2} dB for the same directions away from them; seen pixels {:.2} / {:.2} dB (cells' last pixels {:.2} / {:.2}, the rest {:.2} / {:.2}), fills across gaps {:.2} / {:.2} dB",
+            seen(0), seen(1),
+            db(sums[1][0], sums[1][2]), db(sums[1][1], sums[1][2]),
+            db(sums[0][0], sums[0][2]), db(sums[0][1], sums[0][2]),
+            db(sums[2][0], sums[2][2]), db(sums[2][1], sums[2][2]),
+        );
+        // Past a cell's last pixel the band does as well as the same light away from
+        // the seams, to within how far the comparison itself scatters: the turned
+        // stitch reads those directions through another camera at another sampling
+        // phase, and on the studio a few bright pixels move a ring's figure by up to
+        // ±7 dB between neighbouring rings. The cells' last pixels (extrapolated from
+        // the pixels inside) and the fills across the gaps no camera sees are what the
+        // seams still lose (printed above; docs/unmixing.md, "What it does not do yet").
+        assert!(
+            db(sums[0][0], sums[0][2]) >= db(sums[0][1], sums[0][2]) - 2.0,
+            "{name}: the band past the last pixels loses more than 2 dB"
+        );
+    }
+}
+
 #[test]
 fn equirect_of_an_hdri_matches_the_truth() {
     let rig = RigSpec::prototype().build().unwrap();
