@@ -130,7 +130,7 @@ fn the_seam_band_against_the_same_scene_away_from_the_seams() {
         let path =
             PathBuf::from(env!("CARGO_MANIFEST_DIR")).join(format!("../../data/hdri/{name}.exr"));
         let map = hemicam_io::images::read_linear(&path).unwrap();
-        assert!(map.width % 4 == 0 && w % 4 == 0);
+        assert!(map.width.is_multiple_of(4) && w.is_multiple_of(4));
         let mut turned = map.clone();
         for y in 0..map.height {
             for x in 0..map.width {
