@@ -897,9 +897,10 @@ const PRIOR_EXPOSURE_SD: f64 = 0.2;
 /// little).
 const PRIOR_BALANCE_SD: f64 = 0.03;
 /// How much a frame-to-frame change measured on a camera's own pixels may be off (log).
-/// Measured against the simulator's auto-exposure it is off by 1e-5 on average and adds
-/// up to at most 0.13 % over 60 frames; this leaves room for noise and motion, and
-/// still lets the seams' readings average over some tens of frames.
+/// Measured against the simulator's auto-exposure (studio and forest, seeds 3, 5, 7) it
+/// is off by under 1e-5 a frame on average and adds up to at most 0.3 % over 60
+/// frames; this leaves room for noise and motion, and still lets the seams' readings
+/// average over some tens of frames.
 const TEMPORAL_SD: f64 = 0.001;
 /// How much a camera's exposure may change unmeasured in a frame (log).
 const DRIFT_SD: f64 = 0.03;
@@ -913,8 +914,8 @@ const TEMPORAL_STRIDE: usize = 29;
 /// (clipped light) and near clipping. Dark codes weigh little in a ratio of sums, but a
 /// cut through the bulk of a dark view's codes biases it: pixels just above the cut
 /// are more often ones that rounded up. With the cut at 16 the studio's centre camera,
-/// whose ceiling lies at codes 10…19, drifted by 0.3 % a frame; at 2 its change adds up
-/// to under 0.1 % over 60 frames.
+/// whose ceiling lies at codes 10…19, drifted by 0.3 % a frame; from code 2 on, its
+/// change adds up to under 0.1 % over 60 frames.
 const TEMPORAL_CODES: std::ops::RangeInclusive<u8> = 2..=250;
 
 /// Half the span of a table's values at the codes either side of code `z` (clamped at

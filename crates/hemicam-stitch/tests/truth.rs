@@ -75,8 +75,8 @@ fn seams_are_invisible() {
     assert!(seam_db >= 33.0, "seam band {seam_db} dB");
 }
 
-/// The 8-bit stitch of pinhole renders of `scene` through the ideal prototype and the
-/// truth, at 3396 × 661.
+/// The 8-bit stitch through `table` of pinhole renders of `scene` by `rig`, and the
+/// truth on the same grid.
 fn stitch_and_truth(rig: &Rig, table: &RemapTable, scene: &Scene) -> (Vec<u8>, Vec<u8>) {
     let world = World::Scene(scene.clone());
     let settings = RenderSettings {
@@ -156,7 +156,7 @@ fn the_seam_band_against_the_same_scene_away_from_the_seams() {
         for i in (0..w * h).filter(|&i| band[i]) {
             let j = moved(i, shift);
             if band[j] || !table.covered(j) {
-                continue; // a top seam, which the turn does not move
+                continue; // parts of the top seams, which the turn moves little
             }
             assert_eq!(truth[3 * i..3 * i + 3], truth_t[3 * j..3 * j + 3]);
             let class = if blind(i) {
@@ -186,10 +186,11 @@ fn the_seam_band_against_the_same_scene_away_from_the_seams() {
         // Past a cell's last pixel the band does as well as the same light away from
         // the seams, to within how far the comparison itself scatters: the turned
         // stitch reads those directions through another camera at another sampling
-        // phase, and on the studio a few bright pixels move a ring's figure by up to
-        // ±7 dB between neighbouring rings. The cells' last pixels (extrapolated from
-        // the pixels inside) and the fills across the gaps no camera sees are what the
-        // seams still lose (printed above; docs/unmixing.md, "What it does not do yet").
+        // phase, and on the studio single rings of pixels around the side seams score
+        // 8 dB better at the seams than away on one ring and 13 dB worse on another.
+        // The cells' last pixels (extrapolated from the pixels inside) and the fills
+        // across the gaps no camera sees are what the seams still lose (printed above;
+        // docs/unmixing.md, "What it does not do yet").
         assert!(
             db(sums[0][0], sums[0][2]) >= db(sums[0][1], sums[0][2]) - 2.0,
             "{name}: the band past the last pixels loses more than 2 dB"
