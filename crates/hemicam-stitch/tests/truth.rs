@@ -19,62 +19,6 @@ fn env_scene(name: &str) -> Scene {
     Scene::from_environment(hemicam_io::images::read_linear(&path).unwrap())
 }
 
-/// WS-PSNR of the stitched equirect of `rendered_rig`'s frames, stitched with
-/// `stitch_rig`, against the truth.
-fn equirect_psnr(rendered_rig: &Rig, stitch_rig: &Rig, scene: &Scene, width: u32) -> f64 {
-    let world = World::Scene(scene.clone());
-    let settings = RenderSettings {
-        samples: 4,
-        thin_lens: false,
-        ..Default::default()
-    };
-    let frames: Vec<Image<Rgb>> = (0..rendered_rig.cameras.len())
-        .map(|k| render_camera(rendered_rig, k, &world, &settings).image)
-        .collect();
-    let refs: Vec<&Image<Rgb>> = frames.iter().collect();
-    let proj = Projection::rig_equirect(stitch_rig, width);
-    let table = RemapTable::build(stitch_rig, &proj);
-    let out = table.apply_f32(&refs);
-    let (w, h) = proj.size();
-    let truth = truth_panorama_rows(scene, w, h, 2);
-    equirect_ws_psnr(
-        &table,
-        &proj,
-        &out.srgb8_interleaved(),
-        &truth.srgb8_interleaved(),
-    )
-}
-
-#[test]
-fn seams_are_invisible() {
-    let rig = RigSpec::prototype().build().unwrap();
-    let scene = env_scene("city");
-    let world = World::Scene(scene.clone());
-    let settings = RenderSettings {
-        samples: 4,
-        thin_lens: false,
-        ..Default::default()
-    };
-    let frames: Vec<Image<Rgb>> = (0..7)
-        .map(|k| render_camera(&rig, k, &world, &settings).image)
-        .collect();
-    let proj = Projection::equirect(3396, 20f64.to_radians());
-    let table = RemapTable::build(&rig, &proj);
-    let out = table.apply_f32(&frames.iter().collect::<Vec<_>>());
-    let (w, h) = proj.size();
-    let (out8, truth8) = (
-        out.srgb8_interleaved(),
-        truth_panorama_rows(&scene, w, h, 2).srgb8_interleaved(),
-    );
-    let seams = hemicam_stitch::quality::seam_mask(&table, 4);
-    let n = seams.iter().filter(|&&s| s).count();
-    let seam_db = hemicam_stitch::quality::psnr(&out8, &truth8, &|i| seams[i]);
-    let rest_db = hemicam_stitch::quality::psnr(&out8, &truth8, &|i| table.covered(i) && !seams[i]);
-    println!("seams: PSNR {seam_db:.2} dB in the ±4 px band around every cell boundary ({n} px), {rest_db:.2} dB elsewhere");
-    assert!(n > 10_000);
-    assert!(seam_db >= 33.0, "seam band {seam_db} dB");
-}
-
 /// The 8-bit stitch through `table` of pinhole renders of `scene` by `rig`, and the
 /// truth on the same grid.
 fn stitch_and_truth(rig: &Rig, table: &RemapTable, scene: &Scene) -> (Vec<u8>, Vec<u8>) {
@@ -93,6 +37,30 @@ fn stitch_and_truth(rig: &Rig, table: &RemapTable, scene: &Scene) -> (Vec<u8>, V
         out.srgb8_interleaved(),
         truth_panorama_rows(scene, w, h, 2).srgb8_interleaved(),
     )
+}
+
+/// WS-PSNR of the stitched equirect of `rendered_rig`'s frames, stitched with
+/// `stitch_rig`, against the truth.
+fn equirect_psnr(rendered_rig: &Rig, stitch_rig: &Rig, scene: &Scene, width: u32) -> f64 {
+    let proj = Projection::rig_equirect(stitch_rig, width);
+    let table = RemapTable::build(stitch_rig, &proj);
+    let (out, truth) = stitch_and_truth(rendered_rig, &table, scene);
+    equirect_ws_psnr(&table, &proj, &out, &truth)
+}
+
+#[test]
+fn seams_are_invisible() {
+    let rig = RigSpec::prototype().build().unwrap();
+    let proj = Projection::equirect(3396, 20f64.to_radians());
+    let table = RemapTable::build(&rig, &proj);
+    let (out8, truth8) = stitch_and_truth(&rig, &table, &env_scene("city"));
+    let seams = hemicam_stitch::quality::seam_mask(&table, 4);
+    let n = seams.iter().filter(|&&s| s).count();
+    let seam_db = hemicam_stitch::quality::psnr(&out8, &truth8, &|i| seams[i]);
+    let rest_db = hemicam_stitch::quality::psnr(&out8, &truth8, &|i| table.covered(i) && !seams[i]);
+    println!("seams: PSNR {seam_db:.2} dB in the ±4 px band around every cell boundary ({n} px), {rest_db:.2} dB elsewhere");
+    assert!(n > 10_000);
+    assert!(seam_db >= 33.0, "seam band {seam_db} dB");
 }
 
 #[test]
