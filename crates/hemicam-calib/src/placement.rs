@@ -204,10 +204,13 @@ pub(crate) fn fit_edges(
 
 /// Eq. (9) by Gauss–Newton on the rotation, then eq. (10) for the translation.
 fn solve_9_10(rig: &Rig, index: usize, edges: &[FittedEdge], start: &Pose) -> Pose {
+    // The edges as seen from where the camera is estimated to stand (which edge of the
+    // opening bounds the centre camera's view depends on it).
+    let seen = |e: &FittedEdge| rig.seen_edge_segment_from(index, e.edge, &start.inverse());
     let segs: Vec<(Vector3<f64>, Point3<f64>, Vector3<f64>)> = edges
         .iter()
         .map(|e| {
-            let (a, b) = rig.seen_edge_segment(index, e.edge);
+            let (a, b) = seen(e);
             (e.line, a, (b - a).normalize())
         })
         .collect();
@@ -235,7 +238,7 @@ fn solve_9_10(rig: &Rig, index: usize, edges: &[FittedEdge], start: &Pose) -> Po
     let mut ata = Matrix3::zeros();
     let mut atb = Vector3::zeros();
     for (e, (l, a, _)) in edges.iter().zip(&segs) {
-        let (_, b) = rig.seen_edge_segment(index, e.edge);
+        let (_, b) = seen(e);
         for p in [a, &b] {
             ata += l * l.transpose();
             atb += l * (-l.dot(&(r * p.coords)));
@@ -264,7 +267,7 @@ fn refine(
 ) -> (Pose, lm::LmResult, f64) {
     let segs: Vec<(Point3<f64>, Point3<f64>)> = edges
         .iter()
-        .map(|e| rig.seen_edge_segment(index, e.edge))
+        .map(|e| rig.seen_edge_segment_from(index, e.edge, &start.inverse()))
         .collect();
     let unpack = |x: &DVector<f64>| Pose {
         rotation: Rotation3::new(Vector3::new(x[0], x[1], x[2])) * start.rotation,

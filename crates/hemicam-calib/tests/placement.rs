@@ -83,6 +83,13 @@ fn perturbed_rigs_are_recovered_from_their_mirror_edges() {
         );
         assert!(mr <= 0.05, "cam{index}: median rotation error {mr}°");
         assert!(mp <= 0.1, "cam{index}: median position error {mp} mm");
+        // The worst of the 20. What is left is the renders' noise (16 samples of the
+        // f/2 aperture and sensor noise): with 64 samples and no sensor noise the worst
+        // is 0.015° / 0.015 mm (side) and 0.028° / 0.043 mm (centre). The centre camera
+        // was 0.22 mm off while its edge model took the top edge where, off O, the
+        // taper's lower edge bounds its view (`Prism::bounding_opening_edge`).
+        assert!(max_r <= 0.1, "cam{index}: worst rotation error {max_r}°");
+        assert!(max_p <= 0.1, "cam{index}: worst position error {max_p} mm");
     }
 }
 

@@ -193,6 +193,33 @@ impl Prism {
         (self.corner(k, a, z), self.corner(k - 1, a, z))
     }
 
+    /// The edge above face k where the hollow's vertical inner wall meets the taper
+    /// (the taper's lower edge, in the same plane through O as [`Prism::opening_edge`]).
+    pub fn taper_start_edge(&self, face: u32) -> (Point3<f64>, Point3<f64>) {
+        let k = face as i64;
+        let (a, z) = (self.inner_wall_apothem(), self.taper_start_mm());
+        (self.corner(k, a, z), self.corner(k - 1, a, z))
+    }
+
+    /// The edge of the opening above face k that bounds the view from `eye` (rig
+    /// frame): the top opening's edge from inside the taper's plane, the taper's lower
+    /// edge from outside it. The taper above face k lies in a plane through O and both
+    /// edges; an eye beyond that plane (toward face k) looks at the taper from behind,
+    /// so the body above the taper's lower edge hides the top edge, which it does not
+    /// from inside. An eye at O sees both on one line.
+    pub fn bounding_opening_edge(
+        &self,
+        face: u32,
+        eye: &Point3<f64>,
+    ) -> (Point3<f64>, Point3<f64>) {
+        let slope = self.inner_top_apothem() / self.mirror_top_mm;
+        if self.face_direction(face).dot(&eye.coords) > slope * eye.z {
+            self.taper_start_edge(face)
+        } else {
+            self.opening_edge(face)
+        }
+    }
+
     /// Apothem of the inner opening at the top, inside the flat transitions (mm).
     pub fn inner_top_apothem(&self) -> f64 {
         self.apothem_at(self.mirror_top_mm) - self.transition_mm
@@ -589,11 +616,23 @@ impl Rig {
     }
 
     /// The 3-D segment of the edge camera `index` sees as `edge`: for the centre camera
-    /// the edge of the top opening (inside the flat transition), for a side camera the
-    /// mirror's own edge.
+    /// the edge of the opening that bounds its view from where it stands
+    /// ([`Prism::bounding_opening_edge`]), for a side camera the mirror's own edge.
     pub fn seen_edge_segment(&self, index: usize, edge: MirrorEdge) -> (Point3<f64>, Point3<f64>) {
+        self.seen_edge_segment_from(index, edge, &self.cameras[index].rig_from_cam)
+    }
+
+    /// [`Rig::seen_edge_segment`] for camera `index` standing at `rig_from_cam`.
+    pub fn seen_edge_segment_from(
+        &self,
+        index: usize,
+        edge: MirrorEdge,
+        rig_from_cam: &Pose,
+    ) -> (Point3<f64>, Point3<f64>) {
         match (self.cameras.get(index).map(|c| c.role), edge.side) {
-            (Some(CameraRole::Centre), EdgeSide::Top) => self.prism.opening_edge(edge.face),
+            (Some(CameraRole::Centre), EdgeSide::Top) => self
+                .prism
+                .bounding_opening_edge(edge.face, &Point3::from(rig_from_cam.translation)),
             _ => self.edge_segment(edge),
         }
     }

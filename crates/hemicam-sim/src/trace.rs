@@ -349,6 +349,38 @@ mod tests {
     }
 
     #[test]
+    fn the_opening_edge_that_bounds_the_view_is_the_one_the_tracer_sees() {
+        // An eye off O toward face k looks at the taper above that face from behind: the
+        // body hides the top edge and the taper's lower edge bounds the view; an eye
+        // off O the other way sees the top edge (the calibration's edge model against
+        // the tracer).
+        let rig = RigSpec::prototype().build().unwrap();
+        let (prism, tr) = (&rig.prism, PrismTracer::new(&rig.prism));
+        for face in 0..prism.faces {
+            let toward = prism.face_direction(face);
+            for (eye, hidden) in [
+                (Point3::from(toward * 1.5), prism.opening_edge(face)),
+                (Point3::from(-toward * 1.5), prism.taper_start_edge(face)),
+            ] {
+                let seen = prism.bounding_opening_edge(face, &eye);
+                assert_ne!(seen, hidden, "face {face}, eye {eye}");
+                // Just inside the middle of the bounding edge (toward the axis, by 0.03 mm
+                // of the 0.12 mm between the two edges' lines here) the view runs out
+                // through the opening; just outside it, it ends on the body.
+                let ray = |(a, b): (Point3<f64>, Point3<f64>), scale: f64| {
+                    let m = nalgebra::center(&a, &b);
+                    let target = Point3::new(m.x * scale, m.y * scale, m.z);
+                    tr.follow(eye, target - eye)
+                };
+                assert!(ray(seen, 0.999).through_opening, "face {face}, eye {eye}");
+                assert!(ray(seen, 1.001).matte, "face {face}, eye {eye}");
+                // The other edge does not bound it: just inside it, the body is seen.
+                assert!(ray(hidden, 0.999).matte, "face {face}, eye {eye}");
+            }
+        }
+    }
+
+    #[test]
     fn below_the_mirror_is_the_matte_rim_and_above_it_the_scene() {
         let rig = RigSpec::prototype().build().unwrap();
         let tr = PrismTracer::new(&rig.prism);
