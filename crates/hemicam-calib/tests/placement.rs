@@ -44,6 +44,7 @@ fn perturbed_rigs_are_recovered_from_their_mirror_edges() {
         let (mut rot, mut pos) = (Vec::new(), Vec::new());
         // How often the true error lies within the fit's own 95 % bounds.
         let (mut rot_within, mut pos_within) = (0usize, 0usize);
+        let mut bounds = Vec::new();
         for seed in 0..rigs as u64 {
             let actual = perturb(
                 &ideal,
@@ -61,6 +62,7 @@ fn perturbed_rigs_are_recovered_from_their_mirror_edges() {
                     .to_degrees(),
             );
             pos.push((truth.translation - est.rig_from_cam.translation).norm());
+            bounds.push((est.rotation_uncertainty_deg, est.position_uncertainty_mm));
             rot_within += (*rot.last().unwrap() <= est.rotation_uncertainty_deg) as usize;
             pos_within += (*pos.last().unwrap() <= est.position_uncertainty_mm) as usize;
             let rep = report(&ideal, index, &est.rig_from_cam);
@@ -73,7 +75,14 @@ fn perturbed_rigs_are_recovered_from_their_mirror_edges() {
         let (mr, mp) = (median(rot.clone()), median(pos.clone()));
         let max_r = rot.iter().copied().fold(0.0, f64::max);
         let max_p = pos.iter().copied().fold(0.0, f64::max);
-        println!("cam{index}: {rigs} rigs, rotation error median {mr:.4}° max {max_r:.4}°, position error median {mp:.4} mm max {max_p:.4} mm; within the fit's 95 % bounds: rotation {rot_within}, position {pos_within} of {rigs}");
+        let spread = |v: Vec<f64>| {
+            let (lo, hi) = v
+                .iter()
+                .fold((f64::MAX, 0.0f64), |(l, h), &x| (l.min(x), h.max(x)));
+            format!("{lo:.3}–{hi:.3} (median {:.3})", median(v))
+        };
+        println!("cam{index}: {rigs} rigs, rotation error median {mr:.4}° max {max_r:.4}°, position error median {mp:.4} mm max {max_p:.4} mm; within the fit's 95 % bounds: rotation {rot_within}, position {pos_within} of {rigs}; bounds {}°, {} mm",
+            spread(bounds.iter().map(|b| b.0).collect()), spread(bounds.iter().map(|b| b.1).collect()));
         // The true errors lie within the fit's 95 % bounds as often as stated (19 of 20
         // expected; 17 allowed for the binomial spread).
         let (want_r, want_p) = (0.85, 0.85);
