@@ -14,22 +14,30 @@ fn median(mut v: Vec<f64>) -> f64 {
     v[v.len() / 2]
 }
 
-/// Renders camera `index` of `actual` under mirror light (16 samples, sensor noise) and
-/// places it against `ideal`.
+/// How many frames of the lit mirror a placement averages (as `calibrate rig` does with
+/// a folder of frames per camera): each is noisy (16 samples of the f/2 aperture and
+/// sensor noise), and one frame leaves the worst of 20 rigs 0.09° / 0.09 mm off.
+const FRAMES: u64 = 8;
+
+/// Renders `FRAMES` frames of camera `index` of `actual` under mirror light (16
+/// samples, sensor noise, each its own seed), averages them and places the camera
+/// against `ideal`.
 fn place_from_render(ideal: &Rig, actual: &Rig, index: usize, seed: u64) -> Placement {
     let world = World::Calibration(Illumination::MirrorLight { level: 0.9 });
-    let settings = RenderSettings {
-        samples: 16,
-        noise: Some(Noise::default()),
-        seed,
-        ..Default::default()
-    };
-    let r = render_camera(actual, index, &world, &settings);
-    let gray = Image {
-        width: r.image.width,
-        height: r.image.height,
-        data: r.image.data.iter().map(|c| c[1]).collect(),
-    };
+    let k = actual.cameras[index].intrinsics;
+    let mut gray = Image::filled(k.width, k.height, 0.0f32);
+    for frame in 0..FRAMES {
+        let settings = RenderSettings {
+            samples: 16,
+            noise: Some(Noise::default()),
+            seed: seed * FRAMES + frame,
+            ..Default::default()
+        };
+        let r = render_camera(actual, index, &world, &settings);
+        for (g, c) in gray.data.iter_mut().zip(&r.image.data) {
+            *g += c[1] / FRAMES as f32;
+        }
+    }
     estimate_placement(ideal, index, &gray).unwrap_or_else(|e| panic!("seed {seed}: {e}"))
 }
 
@@ -90,15 +98,12 @@ fn perturbed_rigs_are_recovered_from_their_mirror_edges() {
             rot_within as f64 >= want_r * rigs as f64 && pos_within as f64 >= want_p * rigs as f64,
             "cam{index}: within the 95 % bounds: rotation {rot_within}, position {pos_within} of {rigs}"
         );
-        assert!(mr <= 0.05, "cam{index}: median rotation error {mr}°");
-        assert!(mp <= 0.1, "cam{index}: median position error {mp} mm");
-        // The worst of the 20. What is left is the renders' noise (16 samples of the
-        // f/2 aperture and sensor noise): with 64 samples and no sensor noise the worst
-        // is 0.015° / 0.015 mm (side) and 0.028° / 0.043 mm (centre). The centre camera
-        // was 0.22 mm off while its edge model took the top edge where, off O, the
-        // taper's lower edge bounds its view (`Prism::bounding_opening_edge`).
-        assert!(max_r <= 0.1, "cam{index}: worst rotation error {max_r}°");
-        assert!(max_p <= 0.1, "cam{index}: worst position error {max_p} mm");
+        // Every one of the 20 within 0.05° and 0.05 mm. (From one frame the worst were
+        // 0.094° / 0.090 mm, the noise's; the centre camera was 0.22 mm off while its
+        // edge model took the top edge where, off O, the taper's lower edge bounds its
+        // view: `Prism::bounding_opening_edge`.)
+        assert!(max_r <= 0.05, "cam{index}: worst rotation error {max_r}°");
+        assert!(max_p <= 0.05, "cam{index}: worst position error {max_p} mm");
     }
 }
 

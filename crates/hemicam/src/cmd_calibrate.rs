@@ -208,7 +208,9 @@ struct PlacementArgs {
     /// Camera index (0 = centre camera).
     #[arg(long, value_parser = clap::builder::RangedU64ValueParser::<usize>::new().range(0..64))]
     camera: usize,
-    /// Image of the uniformly lit mirror face (builtin:mirror-light).
+    /// Image of the uniformly lit mirror face (builtin:mirror-light), or a folder of
+    /// frames of it, averaged (less noise: 8 frames place a camera about twice as
+    /// closely as one).
     #[arg(long)]
     image: PathBuf,
     /// Print JSON.
@@ -218,7 +220,10 @@ struct PlacementArgs {
 
 #[derive(Args)]
 struct RigCalArgs {
-    /// Folder of mirror-light images cam0.png … camN.png (`simulate --scene builtin:mirror-light`).
+    /// Folder of mirror-light images cam0.png … camN.png (`simulate --scene
+    /// builtin:mirror-light`), or of frame folders cam0/ … camN/ (`simulate --frames N`),
+    /// each camera's frames averaged (less noise: 8 frames place a camera about twice as
+    /// closely as one).
     #[arg(long)]
     images: PathBuf,
     /// The ideal rig.
@@ -510,6 +515,51 @@ fn gray_of(
     Ok(frame_of(path, k, name)?.map(hemicam_core::image::luma))
 }
 
+/// A camera's mirror-light picture from `path`: one image, or a folder of frames of the
+/// same still scene (`simulate --frames N` writes `camK/000000.png …`), averaged in
+/// linear light, which divides the noise's variance by their number.
+fn mirror_light_of(
+    path: &Path,
+    k: &hemicam_core::Intrinsics,
+    name: &str,
+) -> Result<hemicam_core::image::Image<f32>> {
+    if !path.is_dir() {
+        return gray_of(path, k, name);
+    }
+    let mut frames: Vec<PathBuf> = std::fs::read_dir(path)
+        .with_context(|| format!("{}: cannot list the folder", path.display()))?
+        .filter_map(|e| e.ok().map(|e| e.path()))
+        .filter(|p| p.extension().is_some_and(|x| x.eq_ignore_ascii_case("png")))
+        .collect();
+    frames.sort();
+    let Some((first, rest)) = frames.split_first() else {
+        bail!("{}: no .png frames of {name} in the folder", path.display());
+    };
+    let mut sum = gray_of(first, k, name)?;
+    for f in rest {
+        for (s, v) in sum.data.iter_mut().zip(gray_of(f, k, name)?.data) {
+            *s += v;
+        }
+    }
+    let n = frames.len() as f32;
+    Ok(sum.map(|v| v / n))
+}
+
+/// Camera `name`'s mirror-light picture in the folder `dir`: `camK.png`, or the frames in
+/// `camK/`.
+fn mirror_light_in(
+    dir: &Path,
+    k: &hemicam_core::Intrinsics,
+    name: &str,
+) -> Result<hemicam_core::image::Image<f32>> {
+    let (file, frames) = (dir.join(format!("{name}.png")), dir.join(name));
+    if !file.exists() && frames.is_dir() {
+        mirror_light_of(&frames, k, name)
+    } else {
+        gray_of(&file, k, name)
+    }
+}
+
 fn placement_json(
     rig: &hemicam_core::Rig,
     p: &hemicam_calib::placement::Placement,
@@ -571,7 +621,7 @@ fn placement(a: PlacementArgs) -> Result<()> {
             rig.cameras.len() - 1
         )
     })?;
-    let gray = gray_of(&a.image, &cam.intrinsics, &cam.name)?;
+    let gray = mirror_light_of(&a.image, &cam.intrinsics, &cam.name)?;
     let p = hemicam_calib::placement::estimate_placement(&rig, a.camera, &gray)?;
     let v = placement_json(&rig, &p);
     if a.json {
@@ -649,8 +699,7 @@ fn rig_calibration(a: RigCalArgs) -> Result<()> {
     let mut reports = Vec::new();
     let mut alpha_maps = Vec::new();
     for (i, cam) in ideal.cameras.iter().enumerate() {
-        let path = a.images.join(format!("{}.png", cam.name));
-        let gray = gray_of(&path, &cam.intrinsics, &cam.name)?;
+        let gray = mirror_light_in(&a.images, &cam.intrinsics, &cam.name)?;
         let p = hemicam_calib::placement::estimate_placement(&ideal, i, &gray)?;
         reports.push(placement_json(&ideal, &p));
         calibrated.cameras[i].rig_from_cam = p.rig_from_cam;

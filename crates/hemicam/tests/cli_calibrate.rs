@@ -294,3 +294,82 @@ fn calibrate_rig_recovers_a_perturbed_rig_with_alpha_maps() {
     assert!(String::from_utf8_lossy(&out.stderr).contains("cam3.png"));
     assert!(!d.join("again.toml").exists());
 }
+
+#[test]
+fn placement_averages_a_folder_of_frames() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    let run = |args: &[&str]| {
+        let out = hemicam(args, d);
+        assert!(
+            out.status.success(),
+            "{args:?}: {}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+        out
+    };
+    run(&["rig", "--out", "ideal.toml"]);
+    run(&[
+        "simulate",
+        "--rig",
+        "ideal.toml",
+        "--scene",
+        "builtin:mirror-light",
+        "--cameras",
+        "1",
+        "--perturb-rot-deg",
+        "0.5",
+        "--perturb-mm",
+        "1",
+        "--samples",
+        "16",
+        "--noise",
+        "--frames",
+        "4",
+        "--no-truth",
+        "--out",
+        "ml",
+    ]);
+    let place = |image: &str| -> serde_json::Value {
+        let out = run(&[
+            "calibrate",
+            "placement",
+            "--rig",
+            "ideal.toml",
+            "--camera",
+            "1",
+            "--image",
+            image,
+            "--json",
+        ]);
+        serde_json::from_slice(&out.stdout).unwrap()
+    };
+    // Four frames of the still, lit mirror, averaged: the noise's variance a quarter,
+    // so the fit's own bounds about half of one frame's.
+    let (one, four) = (place("ml/cam1/000000.png"), place("ml/cam1"));
+    let bound = |v: &serde_json::Value| v["rotation_uncertainty_deg"].as_f64().unwrap();
+    assert!(
+        bound(&four) < 0.7 * bound(&one),
+        "{} from four frames, {} from one",
+        bound(&four),
+        bound(&one)
+    );
+    // A folder without frames is refused, named.
+    std::fs::create_dir(d.join("empty")).unwrap();
+    fails(
+        &hemicam(
+            &[
+                "calibrate",
+                "placement",
+                "--rig",
+                "ideal.toml",
+                "--camera",
+                "1",
+                "--image",
+                "empty",
+            ],
+            d,
+        ),
+        &["empty", "no .png frames of cam1"],
+    );
+}
