@@ -3,7 +3,7 @@
 use std::path::{Path, PathBuf};
 
 mod common;
-use common::{fails, hemicam};
+use common::{fails, hemicam, ok};
 
 fn data() -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join("../../data/chessboard")
@@ -299,15 +299,7 @@ fn calibrate_rig_recovers_a_perturbed_rig_with_alpha_maps() {
 fn placement_averages_a_folder_of_frames() {
     let dir = tempfile::tempdir().unwrap();
     let d = dir.path();
-    let run = |args: &[&str]| {
-        let out = hemicam(args, d);
-        assert!(
-            out.status.success(),
-            "{args:?}: {}",
-            String::from_utf8_lossy(&out.stderr)
-        );
-        out
-    };
+    let run = |args: &[&str]| ok(&hemicam(args, d));
     run(&["rig", "--out", "ideal.toml"]);
     run(&[
         "simulate",
@@ -330,8 +322,8 @@ fn placement_averages_a_folder_of_frames() {
         "--out",
         "ml",
     ]);
-    let place = |image: &str| -> serde_json::Value {
-        let out = run(&[
+    let args = |image: &'static str| {
+        [
             "calibrate",
             "placement",
             "--rig",
@@ -340,9 +332,10 @@ fn placement_averages_a_folder_of_frames() {
             "1",
             "--image",
             image,
-            "--json",
-        ]);
-        serde_json::from_slice(&out.stdout).unwrap()
+        ]
+    };
+    let place = |image: &'static str| -> serde_json::Value {
+        serde_json::from_str(&run(&[&args(image)[..], &["--json"]].concat())).unwrap()
     };
     // Four frames of the still, lit mirror, averaged: the noise's variance a quarter,
     // so the fit's own bounds about half of one frame's.
@@ -357,19 +350,7 @@ fn placement_averages_a_folder_of_frames() {
     // A folder without frames is refused, named.
     std::fs::create_dir(d.join("empty")).unwrap();
     fails(
-        &hemicam(
-            &[
-                "calibrate",
-                "placement",
-                "--rig",
-                "ideal.toml",
-                "--camera",
-                "1",
-                "--image",
-                "empty",
-            ],
-            d,
-        ),
+        &hemicam(&args("empty"), d),
         &["empty", "no .png frames of cam1"],
     );
 }
