@@ -209,7 +209,7 @@ struct PlacementArgs {
     #[arg(long, value_parser = clap::builder::RangedU64ValueParser::<usize>::new().range(0..64))]
     camera: usize,
     /// Image of the uniformly lit mirror face (builtin:mirror-light), or a folder of
-    /// frames of it, averaged (less noise: 8 frames place a camera about twice as
+    /// frames of it, averaged (less noise: 8 frames place a camera 2–4 times as
     /// closely as one).
     #[arg(long)]
     image: PathBuf,
@@ -222,7 +222,7 @@ struct PlacementArgs {
 struct RigCalArgs {
     /// Folder of mirror-light images cam0.png … camN.png (`simulate --scene
     /// builtin:mirror-light`), or of frame folders cam0/ … camN/ (`simulate --frames N`),
-    /// each camera's frames averaged (less noise: 8 frames place a camera about twice as
+    /// each camera's frames averaged (less noise: 8 frames place a camera 2–4 times as
     /// closely as one).
     #[arg(long)]
     images: PathBuf,
