@@ -205,21 +205,23 @@ pub(crate) fn fit_edges(
 /// Eq. (9) by Gauss–Newton on the rotation, then eq. (10) for the translation.
 fn solve_9_10(rig: &Rig, index: usize, edges: &[FittedEdge], start: &Pose) -> Pose {
     // The edges as seen from where the camera is estimated to stand (which edge of the
-    // opening bounds the centre camera's view depends on it).
-    let seen = |e: &FittedEdge| rig.seen_edge_segment_from(index, e.edge, &start.inverse());
-    let segs: Vec<(Vector3<f64>, Point3<f64>, Vector3<f64>)> = edges
+    // opening bounds the centre camera's view depends on it): line and ends, and the
+    // edge's direction.
+    let rig_from_cam = start.inverse();
+    let segs: Vec<(Vector3<f64>, Point3<f64>, Point3<f64>)> = edges
         .iter()
         .map(|e| {
-            let (a, b) = seen(e);
-            (e.line, a, (b - a).normalize())
+            let (a, b) = rig.seen_edge_segment_from(index, e.edge, &rig_from_cam);
+            (e.line, a, b)
         })
         .collect();
+    let dirs: Vec<Vector3<f64>> = segs.iter().map(|(_, a, b)| (b - a).normalize()).collect();
     let mut r = start.rotation;
     for _ in 0..20 {
         // Residual lᵀ·R·D; R = exp([ω]×)·R₀ gives ∂/∂ω = lᵀ·[ω × (R₀D)] = (R₀D × l)ᵀ·ω.
         let mut jtj = Matrix3::zeros();
         let mut jtr = Vector3::zeros();
-        for (l, _, d) in &segs {
+        for ((l, _, _), d) in segs.iter().zip(&dirs) {
             let rd = r * d;
             let res = l.dot(&rd);
             let j = rd.cross(l);
@@ -237,9 +239,8 @@ fn solve_9_10(rig: &Rig, index: usize, edges: &[FittedEdge], start: &Pose) -> Po
     // lᵀ·S = −lᵀ·R·P for both ends of each edge.
     let mut ata = Matrix3::zeros();
     let mut atb = Vector3::zeros();
-    for (e, (l, a, _)) in edges.iter().zip(&segs) {
-        let (_, b) = seen(e);
-        for p in [a, &b] {
+    for (l, a, b) in &segs {
+        for p in [a, b] {
             ata += l * l.transpose();
             atb += l * (-l.dot(&(r * p.coords)));
         }
@@ -265,9 +266,10 @@ fn refine(
     edges: &[FittedEdge],
     start: &Pose,
 ) -> (Pose, lm::LmResult, f64) {
+    let rig_from_cam = start.inverse();
     let segs: Vec<(Point3<f64>, Point3<f64>)> = edges
         .iter()
-        .map(|e| rig.seen_edge_segment_from(index, e.edge, &start.inverse()))
+        .map(|e| rig.seen_edge_segment_from(index, e.edge, &rig_from_cam))
         .collect();
     let unpack = |x: &DVector<f64>| Pose {
         rotation: Rotation3::new(Vector3::new(x[0], x[1], x[2])) * start.rotation,

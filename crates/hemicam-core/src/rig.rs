@@ -212,12 +212,17 @@ impl Prism {
         face: u32,
         eye: &Point3<f64>,
     ) -> (Point3<f64>, Point3<f64>) {
-        let slope = self.inner_top_apothem() / self.mirror_top_mm;
-        if self.face_direction(face).dot(&eye.coords) > slope * eye.z {
+        if self.face_direction(face).dot(&eye.coords) > self.taper_slope() * eye.z {
             self.taper_start_edge(face)
         } else {
             self.opening_edge(face)
         }
+    }
+
+    /// The taper's apothem per mm of height: its planes through O meet the inner top
+    /// edges at the mirror's top.
+    pub fn taper_slope(&self) -> f64 {
+        self.inner_top_apothem() / self.mirror_top_mm
     }
 
     /// Apothem of the inner opening at the top, inside the flat transitions (mm).
@@ -619,7 +624,10 @@ impl Rig {
     /// the edge of the opening that bounds its view from where it stands
     /// ([`Prism::bounding_opening_edge`]), for a side camera the mirror's own edge.
     pub fn seen_edge_segment(&self, index: usize, edge: MirrorEdge) -> (Point3<f64>, Point3<f64>) {
-        self.seen_edge_segment_from(index, edge, &self.cameras[index].rig_from_cam)
+        match self.cameras.get(index) {
+            Some(cam) => self.seen_edge_segment_from(index, edge, &cam.rig_from_cam),
+            None => self.edge_segment(edge),
+        }
     }
 
     /// [`Rig::seen_edge_segment`] for camera `index` standing at `rig_from_cam`.

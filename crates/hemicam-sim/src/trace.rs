@@ -74,7 +74,7 @@ impl PrismTracer {
             inner_top: p.inner_top_apothem(),
             wall: p.inner_wall_apothem(),
             taper_start: p.taper_start_mm(),
-            taper_slope: p.inner_top_apothem() / p.mirror_top_mm,
+            taper_slope: p.taper_slope(),
             outer_a0: p.apothem_mm,
             outer_cot: psi.cos() / psi.sin(),
             reflectance: p.reflectance as f32,
