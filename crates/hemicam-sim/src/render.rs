@@ -292,8 +292,14 @@ fn render_with(
     let (w, h) = (cam.intrinsics.width, cam.intrinsics.height);
     let gen = RayGen::new(cam, settings.thin_lens);
     let samples = settings.samples.max(1);
-    let strata = (samples as f64).sqrt().ceil() as u32;
+    // The aperture is sampled on a strata × strata grid when the count is a square;
+    // otherwise a partial grid would leave part of the aperture under-sampled and
+    // shift every defocused image, so the samples are Latin-hypercube stratified
+    // instead (each axis in `samples` strata, the rows shuffled per pixel).
+    let strata = (samples as f64).sqrt().round() as u32;
+    let square = strata * strata == samples;
     let inv_strata = 1.0 / strata as f64;
+    let inv_samples = 1.0 / samples as f64;
     let reflectance = tracer.map(|t| t.reflectance).unwrap_or(1.0);
     // The camera's photometric model, linear part (the response is the encoder's:
     // [`encode_camera`]): exposure × white balance, and the fall-off — cos⁴ averaged
@@ -313,22 +319,41 @@ fn render_with(
         .zip(alpha.par_chunks_mut(w as usize))
         .enumerate()
         .for_each(|(y, (row, arow))| {
+            let mut rows_of: Vec<u32> = if square {
+                Vec::new()
+            } else {
+                (0..samples).collect()
+            };
             for x in 0..w as usize {
                 let pixel_index = (y * w as usize + x) as u64;
                 let mut rng = Rng::new(settings.seed, index as u64, pixel_index);
+                if !square {
+                    // Fisher–Yates: which row stratum each column stratum takes.
+                    for i in (1..rows_of.len()).rev() {
+                        let j = ((rng.uniform() * (i + 1) as f64) as usize).min(i);
+                        rows_of.swap(i, j);
+                    }
+                }
                 let mut sum = [0.0f64; 3];
                 let mut own = 0u32;
                 let mut cos4 = 0.0;
                 let (mut sx, mut sy) = (0u32, 0u32);
-                for _ in 0..samples {
+                for k in 0..samples {
                     // Stratified aperture position, jittered pixel position.
-                    let lu = (sx as f64 + rng.uniform()) * inv_strata;
-                    let lv = (sy as f64 + rng.uniform()) * inv_strata;
-                    sx += 1;
-                    if sx == strata {
-                        sx = 0;
-                        sy = if sy + 1 == strata { 0 } else { sy + 1 };
-                    }
+                    let (lu, lv) = if square {
+                        let lu = (sx as f64 + rng.uniform()) * inv_strata;
+                        let lv = (sy as f64 + rng.uniform()) * inv_strata;
+                        sx += 1;
+                        if sx == strata {
+                            sx = 0;
+                            sy += 1;
+                        }
+                        (lu, lv)
+                    } else {
+                        let lu = (k as f64 + rng.uniform()) * inv_samples;
+                        let lv = (rows_of[k as usize] as f64 + rng.uniform()) * inv_samples;
+                        (lu, lv)
+                    };
                     let (jx, jy) = if samples == 1 {
                         (0.0, 0.0)
                     } else {

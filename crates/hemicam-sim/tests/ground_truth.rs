@@ -363,6 +363,64 @@ fn mixing_bands_appear_where_the_paper_saw_them() {
     }
 }
 
+/// Any sample count samples the whole aperture evenly. A partial strata grid (8 samples
+/// on 3 × 3, 32 on 6 × 6) leaves a corner of the aperture unsampled and shifts every
+/// defocused image toward it: at f/2 the bottom mixing band moved by 0.8 px at 8 samples,
+/// 1.5 px at 32 and 6.6 px at 2. The
+/// band's α summed down each column is the band's position; it must match 256 samples'
+/// to within the sampling noise, and so must its centre of mass across the columns.
+#[test]
+fn any_sample_count_samples_the_aperture_without_bias() {
+    let rig = RigSpec::prototype().build().unwrap();
+    let mut strip = rig.clone();
+    let k = &mut strip.cameras[1].intrinsics;
+    k.cx -= 304.0;
+    k.width = 32;
+    k.cy += 60.0;
+    k.height = 600;
+    let world = World::Calibration(Illumination::AlphaMirror { level: 1.0 });
+    let band = |samples: u32| {
+        let r = render_camera(
+            &strip,
+            1,
+            &world,
+            &RenderSettings {
+                samples,
+                seed: 5,
+                ..Default::default()
+            },
+        );
+        // Rows 300… hold the bottom edge: below the band α is 0, above it 1, so the
+        // count of lit rows per column moves with the band.
+        let (mut sum, mut moment) = (0.0f64, 0.0f64);
+        for y in 300..600u32 {
+            for x in 0..32u32 {
+                let a = r.alpha.get(x, y) as f64;
+                sum += a;
+                moment += a * x as f64;
+            }
+        }
+        (sum / 32.0, moment / sum)
+    };
+    let (rows_ref, col_ref) = band(256);
+    for samples in [2u32, 8, 12, 32, 48] {
+        let (rows, col) = band(samples);
+        println!(
+            "{samples} samples: {rows:.3} lit rows a column (256 samples: {rows_ref:.3}), centre column {col:.4} ({col_ref:.4})"
+        );
+        assert!(
+            (rows - rows_ref).abs() < 0.25,
+            "{samples} samples: the band moved by {:.3} rows",
+            rows - rows_ref
+        );
+        assert!(
+            (col - col_ref).abs() < 0.05,
+            "{samples} samples: the lit area moved by {:.4} columns",
+            col - col_ref
+        );
+    }
+}
+
 #[test]
 fn renders_are_the_same_on_any_thread_count() {
     let rig = cropped(&RigSpec::prototype().build().unwrap(), 2, 64, 48);
