@@ -95,6 +95,10 @@ struct Budget<'a> {
     board_views: usize,
     board_samples: u32,
     calib_samples: u32,
+    /// Samples of each mirror-light frame, and the frames averaged for each camera's
+    /// final placement.
+    placement_samples: u32,
+    placement_frames: u32,
     scene_samples: u32,
     /// Output width divisor (1: native).
     shrink: u32,
@@ -151,9 +155,11 @@ pub fn run(a: &DemoOptions, bars: &dyn Bars) -> Result<Demo> {
     let budget = if a.quick {
         Budget {
             bars,
-            board_views: 8,
-            board_samples: 1,
+            board_views: 40,
+            board_samples: 4,
             calib_samples: 4,
+            placement_samples: 16,
+            placement_frames: 4,
             scene_samples: 8,
             shrink: 2,
             resolution_step_deg: 2.0,
@@ -161,9 +167,11 @@ pub fn run(a: &DemoOptions, bars: &dyn Bars) -> Result<Demo> {
     } else {
         Budget {
             bars,
-            board_views: 20,
+            board_views: 40,
             board_samples: 8,
             calib_samples: 16,
+            placement_samples: 16,
+            placement_frames: 8,
             scene_samples: 48,
             shrink: 1,
             resolution_step_deg: 0.5,
@@ -354,6 +362,7 @@ pub fn run(a: &DemoOptions, bars: &dyn Bars) -> Result<Demo> {
             "truth": {"fx": tr.fx, "fy": tr.fy, "cx": tr.cx, "cy": tr.cy},
         })).collect::<Vec<_>>(),
         "placement": {
+            "final_frames": budget.placement_frames,
             "position_error_mm_max": placement.worst(|r| r.final_position_error_mm),
             "residual_px_max": placement.worst(|r| r.residual_px),
             "rows": placement.rows.iter().map(|r| json!({
@@ -635,24 +644,39 @@ struct SimulatedMount<'a> {
     actual: &'a mut Rig,
     index: usize,
     samples: u32,
+    /// Frames averaged for the final measurement.
+    final_frames: u32,
     seed: u64,
     progress: &'a dyn Bar,
 }
 
 impl hemicam_calib::placement::Mount for SimulatedMount<'_> {
     fn picture(&mut self, round: u32) -> Result<Image<f32>, hemicam_calib::CalibError> {
-        let s = RenderSettings {
-            samples: self.samples,
-            noise: Some(Noise::default()),
-            seed: self
-                .seed
-                .wrapping_add(2000 + 10 * self.index as u64 + round as u64),
-            ..Default::default()
-        };
+        // The first picture only decides the move; the last is the placement reported,
+        // so it averages `final_frames` frames (as `calibrate placement --image DIR`).
+        let frames = if round == 0 { 1 } else { self.final_frames };
         let world = World::Calibration(Illumination::MirrorLight { level: 0.9 });
-        let r = render_camera(self.actual, self.index, &world, &s);
+        let mut mean: Option<Image<f32>> = None;
+        for frame in 0..frames {
+            let s = RenderSettings {
+                samples: self.samples,
+                noise: Some(Noise::default()),
+                seed: self.seed.wrapping_add(
+                    2000 + 10 * self.index as u64 + round as u64 + 1_000_000 * frame as u64,
+                ),
+                ..Default::default()
+            };
+            let g = green(&render_camera(self.actual, self.index, &world, &s).image);
+            match &mut mean {
+                None => mean = Some(g),
+                Some(m) => m.data.iter_mut().zip(&g.data).for_each(|(m, v)| *m += v),
+            }
+        }
+        let mut mean = mean.expect("at least one frame");
+        let inv = 1.0 / frames as f32;
+        mean.data.iter_mut().for_each(|v| *v *= inv);
         self.progress.inc(1);
-        Ok(green(&r.image))
+        Ok(mean)
     }
 
     fn translate(&mut self, by: nalgebra::Vector3<f64>) {
@@ -682,7 +706,8 @@ fn place_cameras(
             &mut SimulatedMount {
                 actual,
                 index: i,
-                samples: budget.calib_samples,
+                samples: budget.placement_samples,
+                final_frames: budget.placement_frames,
                 seed,
                 progress: progress.as_ref(),
             },

@@ -281,6 +281,75 @@ pub fn render_camera_with_progress(
     )
 }
 
+/// Where a pixel's samples fall on the aperture (lu, lv in the unit square) and within
+/// the pixel (jx, jy in −½…½): stratified in each pair of dimensions, with the pixel's
+/// strata shuffled against the aperture's per pixel so that no aperture stratum is tied
+/// to a pixel stratum (each sample is uniform over all four dimensions, so the pixel's
+/// mean is unbiased). A square count fills a √n × √n grid in each pair; any other count
+/// is Latin-hypercube stratified (each axis in n strata), because a partial grid would
+/// leave a corner of the aperture unsampled and shift every defocused image toward it.
+/// One sample takes the pixel's centre.
+struct Strata {
+    n: u32,
+    /// √n where n is a square, else 0.
+    side: u32,
+    /// The aperture's row stratum of sample k (Latin hypercube only).
+    lens_rows: Vec<u32>,
+    /// The pixel's stratum of sample k: its grid cell, or its column stratum.
+    pixel: Vec<u32>,
+    /// The pixel's row stratum of sample k (Latin hypercube only).
+    pixel_rows: Vec<u32>,
+}
+
+impl Strata {
+    fn new(n: u32) -> Self {
+        let root = (n as f64).sqrt().round() as u32;
+        let side = if root * root == n { root } else { 0 };
+        let all = || (0..n).collect::<Vec<u32>>();
+        let lhs = side == 0;
+        Strata {
+            n,
+            side,
+            lens_rows: if lhs { all() } else { Vec::new() },
+            pixel: if n > 1 { all() } else { Vec::new() },
+            pixel_rows: if lhs { all() } else { Vec::new() },
+        }
+    }
+
+    /// New pairings for the next pixel.
+    fn shuffle(&mut self, rng: &mut Rng) {
+        rng.shuffle(&mut self.pixel);
+        rng.shuffle(&mut self.lens_rows);
+        rng.shuffle(&mut self.pixel_rows);
+    }
+
+    /// Sample k's [lu, lv, jx, jy].
+    #[inline]
+    fn sample(&self, k: u32, rng: &mut Rng) -> [f64; 4] {
+        let (lu, lv, jx, jy);
+        if self.side > 0 {
+            let inv = 1.0 / self.side as f64;
+            lu = ((k % self.side) as f64 + rng.uniform()) * inv;
+            lv = ((k / self.side) as f64 + rng.uniform()) * inv;
+            if self.n == 1 {
+                (jx, jy) = (0.0, 0.0);
+            } else {
+                let c = self.pixel[k as usize];
+                jx = ((c % self.side) as f64 + rng.uniform()) * inv - 0.5;
+                jy = ((c / self.side) as f64 + rng.uniform()) * inv - 0.5;
+            }
+        } else {
+            let inv = 1.0 / self.n as f64;
+            let k = k as usize;
+            lu = (k as f64 + rng.uniform()) * inv;
+            lv = (self.lens_rows[k] as f64 + rng.uniform()) * inv;
+            jx = (self.pixel[k] as f64 + rng.uniform()) * inv - 0.5;
+            jy = (self.pixel_rows[k] as f64 + rng.uniform()) * inv - 0.5;
+        }
+        [lu, lv, jx, jy]
+    }
+}
+
 fn render_with(
     cam: &Camera,
     index: usize,
@@ -292,14 +361,6 @@ fn render_with(
     let (w, h) = (cam.intrinsics.width, cam.intrinsics.height);
     let gen = RayGen::new(cam, settings.thin_lens);
     let samples = settings.samples.max(1);
-    // The aperture is sampled on a strata × strata grid when the count is a square;
-    // otherwise a partial grid would leave part of the aperture under-sampled and
-    // shift every defocused image, so the samples are Latin-hypercube stratified
-    // instead (each axis in `samples` strata, the rows shuffled per pixel).
-    let strata = (samples as f64).sqrt().round() as u32;
-    let square = strata * strata == samples;
-    let inv_strata = 1.0 / strata as f64;
-    let inv_samples = 1.0 / samples as f64;
     let reflectance = tracer.map(|t| t.reflectance).unwrap_or(1.0);
     // The camera's photometric model, linear part (the response is the encoder's:
     // [`encode_camera`]): exposure × white balance, and the fall-off — cos⁴ averaged
@@ -319,46 +380,16 @@ fn render_with(
         .zip(alpha.par_chunks_mut(w as usize))
         .enumerate()
         .for_each(|(y, (row, arow))| {
-            let mut rows_of: Vec<u32> = if square {
-                Vec::new()
-            } else {
-                (0..samples).collect()
-            };
+            let mut strata = Strata::new(samples);
             for x in 0..w as usize {
                 let pixel_index = (y * w as usize + x) as u64;
                 let mut rng = Rng::new(settings.seed, index as u64, pixel_index);
-                if !square {
-                    // Fisher–Yates: which row stratum each column stratum takes.
-                    for i in (1..rows_of.len()).rev() {
-                        let j = ((rng.uniform() * (i + 1) as f64) as usize).min(i);
-                        rows_of.swap(i, j);
-                    }
-                }
+                strata.shuffle(&mut rng);
                 let mut sum = [0.0f64; 3];
                 let mut own = 0u32;
                 let mut cos4 = 0.0;
-                let (mut sx, mut sy) = (0u32, 0u32);
                 for k in 0..samples {
-                    // Stratified aperture position, jittered pixel position.
-                    let (lu, lv) = if square {
-                        let lu = (sx as f64 + rng.uniform()) * inv_strata;
-                        let lv = (sy as f64 + rng.uniform()) * inv_strata;
-                        sx += 1;
-                        if sx == strata {
-                            sx = 0;
-                            sy += 1;
-                        }
-                        (lu, lv)
-                    } else {
-                        let lu = (k as f64 + rng.uniform()) * inv_samples;
-                        let lv = (rows_of[k as usize] as f64 + rng.uniform()) * inv_samples;
-                        (lu, lv)
-                    };
-                    let (jx, jy) = if samples == 1 {
-                        (0.0, 0.0)
-                    } else {
-                        (rng.uniform() - 0.5, rng.uniform() - 0.5)
-                    };
+                    let [lu, lv, jx, jy] = strata.sample(k, &mut rng);
                     let (o, d, chief) = gen.ray(x as f64 + jx, y as f64 + jy, lu, lv);
                     if cos4_on {
                         let c2 = 1.0 / chief.norm_squared();

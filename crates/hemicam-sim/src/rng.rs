@@ -37,6 +37,20 @@ impl Rng {
         (self.next_u64() >> 11) as f64 * (1.0 / (1u64 << 53) as f64)
     }
 
+    /// Uniform in 0..n (n ≥ 1), by the multiply-high reduction.
+    #[inline]
+    pub fn below(&mut self, n: u32) -> u32 {
+        (((self.next_u64() >> 32) * n as u64) >> 32) as u32
+    }
+
+    /// Shuffles `v` in place (Fisher–Yates).
+    pub fn shuffle(&mut self, v: &mut [u32]) {
+        for i in (1..v.len()).rev() {
+            let j = self.below(i as u32 + 1) as usize;
+            v.swap(i, j);
+        }
+    }
+
     /// Uniform in [lo, hi).
     #[inline]
     pub fn range(&mut self, lo: f64, hi: f64) -> f64 {
