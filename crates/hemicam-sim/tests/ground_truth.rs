@@ -365,10 +365,10 @@ fn mixing_bands_appear_where_the_paper_saw_them() {
 
 /// Any sample count samples the whole aperture evenly. A partial strata grid (8 samples
 /// on 3 × 3, 32 on 6 × 6) leaves a corner of the aperture unsampled and shifts every
-/// defocused image toward it: at f/2 the bottom mixing band moved by 0.8 px at 8 samples,
-/// 1.5 px at 32 and 6.6 px at 2. The
-/// band's α summed down each column is the band's position; it must match 256 samples'
-/// to within the sampling noise, and so must its centre of mass across the columns.
+/// defocused image toward it: at f/2 the bottom mixing band moved by 0.8 px at 8
+/// samples, 1.5 px at 32 and 6.6 px at 2. The band's α summed down each column is the
+/// band's position; it must match 256 samples' to within the sampling noise, and so must
+/// its centre of mass across the columns.
 #[test]
 fn any_sample_count_samples_the_aperture_without_bias() {
     let rig = RigSpec::prototype().build().unwrap();
@@ -417,6 +417,75 @@ fn any_sample_count_samples_the_aperture_without_bias() {
             (col - col_ref).abs() < 0.05,
             "{samples} samples: the lit area moved by {:.4} columns",
             col - col_ref
+        );
+    }
+}
+
+/// A pixel's samples are stratified within the pixel too, so a sharp edge through it is
+/// measured with far less noise than independent samples give: for a pixel a fraction c
+/// of which is white, n independent samples err by √(c(1 − c)/n) of the contrast; a
+/// √n × √n grid errs by about n^(−3/4). The checkerboards the intrinsics are calibrated
+/// from depend on it (independent jitter left their corners 0.16 px RMS at 8 samples,
+/// 0.11 px stratified).
+#[test]
+fn samples_are_stratified_within_the_pixel() {
+    use hemicam_sim::board::BoardScene;
+    let k = hemicam_core::Intrinsics::centred(320, 240, 270.0);
+    let board = hemicam_core::board::Board {
+        cols: 9,
+        rows: 6,
+        square_mm: 25.0,
+    };
+    let scene = board.scene(&board.random_poses(&k, 1, 3)[0]);
+    let render = |samples: u32, seed: u64| {
+        let s = RenderSettings {
+            samples,
+            seed,
+            ..pinhole()
+        };
+        render_bare(&k, Pose::identity(), &scene, &s)
+    };
+    let reference = render(1024, 1);
+    let (black, white) = (0.03f64, 0.9f64);
+    for samples in [16u32, 12] {
+        let img = render(samples, 2);
+        let (mut measured, mut independent, mut pixels) = (0.0f64, 0.0f64, 0usize);
+        for (i, (r, v)) in reference.data.iter().zip(&img.data).enumerate() {
+            let (x, y) = (i as u32 % k.width, i as u32 / k.width);
+            if x == 0 || y == 0 || x + 1 == k.width || y + 1 == k.height {
+                continue;
+            }
+            // Pixels on an edge between a black and a white square (not the board's
+            // white margin against the grey beyond it).
+            let (mut lo, mut hi) = (f64::MAX, f64::MIN);
+            for (dx, dy) in [
+                (-1i32, 0i32),
+                (1, 0),
+                (0, -1),
+                (0, 1),
+                (-1, -1),
+                (1, 1),
+                (-1, 1),
+                (1, -1),
+            ] {
+                let g = reference.get((x as i32 + dx) as u32, (y as i32 + dy) as u32)[1] as f64;
+                (lo, hi) = (lo.min(g), hi.max(g));
+            }
+            let c = ((r[1] as f64 - black) / (white - black)).clamp(0.0, 1.0);
+            if c > 0.1 && c < 0.9 && lo < black + 0.05 && hi > white - 0.05 {
+                measured += (v[1] as f64 - r[1] as f64).powi(2);
+                independent += c * (1.0 - c) * (white - black).powi(2) / samples as f64;
+                pixels += 1;
+            }
+        }
+        let ratio = measured / independent;
+        println!(
+            "{samples} samples, {pixels} edge pixels: variance {ratio:.3} of independent samples'"
+        );
+        assert!(pixels > 500, "{pixels} edge pixels");
+        assert!(
+            ratio < 0.5,
+            "{samples} samples: variance {ratio:.3} of independent samples'"
         );
     }
 }
