@@ -50,6 +50,10 @@ pub struct Placement {
     pub rotation_uncertainty_deg: f64,
     /// The same for the camera centre's distance from the truth (mm).
     pub position_uncertainty_mm: f64,
+    /// The covariance behind the bounds, of a rotation vector and a translation applied
+    /// to `cam_from_rig` (rad, mm), as [`fit_uncertainty`] takes it; `None` where the
+    /// solve was singular.
+    pub covariance: Option<nalgebra::Matrix6<f64>>,
 }
 
 /// Project a rig-frame point with a pose and intrinsics (distorted pixels).
@@ -375,7 +379,11 @@ pub fn estimate_placement(
             edges.len()
         )));
     }
-    let (rotation_uncertainty_deg, position_uncertainty_mm) = fit_uncertainty(&res, &p, dispersion);
+    let covariance = res.covariance().map(|c| {
+        let c6: nalgebra::Matrix6<f64> = c.fixed_view::<6, 6>(0, 0).into_owned();
+        c6 * dispersion.max(1.0)
+    });
+    let (rotation_uncertainty_deg, position_uncertainty_mm) = fit_uncertainty(covariance, &p);
     Ok(Placement {
         camera: index,
         rig_from_cam: p.inverse(),
@@ -384,23 +392,79 @@ pub fn estimate_placement(
         rcond,
         rotation_uncertainty_deg,
         position_uncertainty_mm,
+        covariance,
     })
 }
 
+/// Widens a placement's 95 % bounds by the error of the intrinsics it was read with:
+/// `sd` the standard deviations of fx, fy, cx, cy (px; from the checkerboard
+/// calibration, [`crate::intrinsics::IntrinsicsCalibration::std_devs`]). Each is
+/// propagated on its own (their correlations are not kept): the edge points are read
+/// again with that parameter moved by one standard deviation, the pose refined from
+/// them, and the pose's shift δ adds δδᵀ to the fit's covariance. A principal point
+/// 0.5 px off turns a side camera by about 0.05°, more than its fit's own bound from
+/// 8 frames, so without this the bounds hold only where the intrinsics are exact.
+pub fn add_intrinsics_uncertainty(rig: &Rig, placement: &mut Placement, sd: [f64; 4]) {
+    let Some(mut cov) = placement.covariance else {
+        return;
+    };
+    let index = placement.camera;
+    let k = rig.cameras[index].intrinsics;
+    let cam_from_rig = placement.rig_from_cam.inverse();
+    for (i, s) in sd.iter().enumerate() {
+        if !s.is_finite() || *s == 0.0 {
+            continue;
+        }
+        let mut moved = k;
+        match i {
+            0 => moved.fx += s,
+            1 => moved.fy += s,
+            2 => moved.cx += s,
+            _ => moved.cy += s,
+        }
+        // The same pixels, read as normalised points with the moved intrinsics.
+        let edges: Vec<FittedEdge> = placement
+            .edges
+            .iter()
+            .map(|e| FittedEdge {
+                points: e
+                    .points
+                    .iter()
+                    .filter_map(|q| {
+                        let px = k.project(&Vector3::new(q.x, q.y, 1.0))?;
+                        let ray = moved.ray_from_pixel(px)?;
+                        Some(Point2::new(ray.x / ray.z, ray.y / ray.z))
+                    })
+                    .collect(),
+                ..e.clone()
+            })
+            .collect();
+        let (shifted, _, _) = refine(rig, index, &edges, &cam_from_rig);
+        let dr = (shifted.rotation * cam_from_rig.rotation.inverse()).scaled_axis();
+        let dt = shifted.translation - cam_from_rig.translation;
+        let d = nalgebra::Vector6::new(dr.x, dr.y, dr.z, dt.x, dt.y, dt.z);
+        cov += d * d.transpose();
+    }
+    placement.covariance = Some(cov);
+    (
+        placement.rotation_uncertainty_deg,
+        placement.position_uncertainty_mm,
+    ) = fit_uncertainty(Some(cov), &cam_from_rig);
+}
+
 /// The 95 % bounds of the rotation angle (degrees) and of the camera centre's position
-/// (mm) that the refinement's covariance implies: C = σ̂²·(JᵀJ)⁻¹ over the six
-/// parameters (a rotation vector and a translation of `cam_from_rig`), σ̂² the residual
-/// variance, scaled up by the edges' `dispersion` where it exceeds 1 (the points of an
-/// edge that err together count as fewer measurements: a quasi-likelihood dispersion
-/// at the level of the edges). The centre c = −Rᵀt moves by −Rᵀ(δt + [t]ₓ·δr) to first
-/// order. Each bound is the radius holding 95 % of a 3-D Gaussian with that covariance,
-/// taken for the conservative isotropic case of its largest eigenvalue (χ²₃ at 95 %:
-/// 7.81).
-fn fit_uncertainty(res: &lm::LmResult, cam_from_rig: &Pose, dispersion: f64) -> (f64, f64) {
-    let Some(cov) = res.covariance() else {
+/// (mm) that a covariance of the six parameters (a rotation vector and a translation of
+/// `cam_from_rig`) implies. The fit's own is C = σ̂²·(JᵀJ)⁻¹ from the refinement, σ̂²
+/// the residual variance, scaled up by the edges' dispersion where it exceeds 1 (the
+/// points of an edge that err together count as fewer measurements: a quasi-likelihood
+/// dispersion at the level of the edges). The centre c = −Rᵀt moves by
+/// −Rᵀ(δt + [t]ₓ·δr) to first order. Each bound is the radius holding 95 % of a 3-D
+/// Gaussian with that covariance, taken for the conservative isotropic case of its
+/// largest eigenvalue (χ²₃ at 95 %: 7.81).
+fn fit_uncertainty(cov: Option<nalgebra::Matrix6<f64>>, cam_from_rig: &Pose) -> (f64, f64) {
+    let Some(cov) = cov else {
         return (f64::INFINITY, f64::INFINITY);
     };
-    let cov = cov * dispersion.max(1.0);
     let rot: nalgebra::Matrix3<f64> = cov.fixed_view::<3, 3>(0, 0).into_owned();
     let t = cam_from_rig.translation;
     let skew = t.cross_matrix();
@@ -409,8 +473,7 @@ fn fit_uncertainty(res: &lm::LmResult, cam_from_rig: &Pose, dispersion: f64) -> 
     let mut jc = nalgebra::Matrix3x6::<f64>::zeros();
     jc.fixed_view_mut::<3, 3>(0, 0).copy_from(&(-rt * skew));
     jc.fixed_view_mut::<3, 3>(0, 3).copy_from(&(-rt));
-    let c6: nalgebra::Matrix6<f64> = cov.fixed_view::<6, 6>(0, 0).into_owned();
-    let pos = jc * c6 * jc.transpose();
+    let pos = jc * cov * jc.transpose();
     (bound_95(&rot).to_degrees(), bound_95(&pos))
 }
 

@@ -1,6 +1,8 @@
 //! Placement from mirror-light images of perturbed rigs, against the rig rendered.
 
-use hemicam_calib::placement::{estimate_placement, move_and_measure, report, Mount, Placement};
+use hemicam_calib::placement::{
+    add_intrinsics_uncertainty, estimate_placement, move_and_measure, report, Mount, Placement,
+};
 use hemicam_calib::CalibError;
 use hemicam_core::image::Image;
 use hemicam_core::rig::Rig;
@@ -105,6 +107,65 @@ fn perturbed_rigs_are_recovered_from_their_mirror_edges() {
         assert!(max_r <= 0.05, "cam{index}: worst rotation error {max_r}°");
         assert!(max_p <= 0.05, "cam{index}: worst position error {max_p} mm");
     }
+}
+
+/// Intrinsics that are off turn the placement with them, and the fit's own bounds cannot
+/// see it: read with a principal point 0.6 px off, a clean render places the side
+/// camera outside its fit's bounds; given that standard deviation, the widened bounds
+/// hold the error, and grow by no more than the error's size warrants.
+#[test]
+fn bounds_take_in_the_error_of_the_intrinsics() {
+    let ideal = RigSpec::prototype().build().unwrap();
+    let actual = perturb(
+        &ideal,
+        &Perturbation {
+            rot_deg: 0.5,
+            mm: 0.5,
+            seed: 3,
+        },
+    );
+    let index = 1;
+    let r = render_camera(
+        &actual,
+        index,
+        &World::Calibration(Illumination::MirrorLight { level: 0.9 }),
+        &RenderSettings {
+            samples: 64,
+            ..Default::default()
+        },
+    );
+    let gray = Image {
+        width: r.image.width,
+        height: r.image.height,
+        data: r.image.data.iter().map(|c| c[1]).collect(),
+    };
+    let mut off = ideal.clone();
+    off.cameras[index].intrinsics.cx += 0.6;
+    let mut p = estimate_placement(&off, index, &gray).unwrap();
+    let truth = actual.cameras[index].rig_from_cam;
+    let err = (truth.rotation.inverse() * p.rig_from_cam.rotation)
+        .angle()
+        .to_degrees();
+    let fit_bound = p.rotation_uncertainty_deg;
+    add_intrinsics_uncertainty(&off, &mut p, [0.0, 0.0, 0.6, 0.0]);
+    println!(
+        "rotation error {err:.4}°; the fit's bound {fit_bound:.4}°, with the intrinsics' {:.4}°",
+        p.rotation_uncertainty_deg
+    );
+    assert!(
+        err > fit_bound,
+        "{err} within the fit's own bound {fit_bound}"
+    );
+    assert!(
+        p.rotation_uncertainty_deg >= err,
+        "{err} outside the widened bound {}",
+        p.rotation_uncertainty_deg
+    );
+    assert!(
+        p.rotation_uncertainty_deg < fit_bound + 4.0 * err,
+        "the widened bound {} is out of proportion to the error {err}",
+        p.rotation_uncertainty_deg
+    );
 }
 
 /// The paper's procedure (Table 1): measure, move the camera by the reported offset,

@@ -217,13 +217,13 @@ pub fn run(a: &DemoOptions, bars: &dyn Bars) -> Result<Demo> {
     let mut calibrated = ideal.clone();
     for (i, cam) in calibrated.cameras.iter_mut().enumerate() {
         let lens = if i == 0 { 0 } else { 1 };
-        cam.intrinsics = intrinsics[lens].1;
+        cam.intrinsics = intrinsics[lens].calibrated;
     }
 
     // 3b. Placement from mirror-light images, and the loop that moves every camera by
     // its reported offset and measures again (paper §3, Table 1).
     let placement = t.time("placement", || {
-        place_cameras(&calibrated, &mut actual, &budget, a.seed)
+        place_cameras(&calibrated, &mut actual, &intrinsics, &budget, a.seed)
     })?;
     for (i, cam) in calibrated.cameras.iter_mut().enumerate() {
         cam.rig_from_cam = placement.rows[i].final_estimate;
@@ -289,12 +289,16 @@ pub fn run(a: &DemoOptions, bars: &dyn Bars) -> Result<Demo> {
         "quick": a.quick,
         "seed": a.seed,
         "design": {"faces": 6, "tilt_deg": design.tilt.to_degrees(), "utilization": design.utilization, "total_vfov_deg": design.total_vfov.to_degrees()},
-        "intrinsics": intrinsics.iter().map(|(c, k, rms, truth)| json!({
-            "camera": c, "views": budget.board_views, "rms_px": rms,
-            "fx": k.fx, "fy": k.fy, "cx": k.cx, "cy": k.cy,
-            "fx_error_pct": 100.0 * (k.fx - truth.fx) / truth.fx,
-            "cy_error_px": k.cy - truth.cy,
-        })).collect::<Vec<_>>(),
+        "intrinsics": intrinsics.iter().map(|l| {
+            let (k, truth) = (&l.calibrated, &l.truth);
+            json!({
+                "camera": l.camera, "views": budget.board_views, "rms_px": l.rms_px,
+                "fx": k.fx, "fy": k.fy, "cx": k.cx, "cy": k.cy,
+                "std_devs": {"fx": l.sd[0], "fy": l.sd[1], "cx": l.sd[2], "cy": l.sd[3]},
+                "fx_error_pct": 100.0 * (k.fx - truth.fx) / truth.fx,
+                "cy_error_px": k.cy - truth.cy,
+            })
+        }).collect::<Vec<_>>(),
         "placement": {
             "before_mm_max": placement.worst(|r| r.true_offset_before_mm),
             "after_mm_max": placement.worst(|r| r.true_offset_after_mm),
@@ -356,11 +360,14 @@ pub fn run(a: &DemoOptions, bars: &dyn Bars) -> Result<Demo> {
             "tilt_deg": design.tilt.to_degrees(), "utilization": design.utilization,
             "total_vfov_deg": design.total_vfov.to_degrees(), "figures": figures(&report.figures),
         },
-        "intrinsics": intrinsics.iter().map(|(c, k, rms, tr)| json!({
-            "camera": c, "views": budget.board_views, "rms_px": rms,
-            "fx": k.fx, "fy": k.fy, "cx": k.cx, "cy": k.cy,
-            "truth": {"fx": tr.fx, "fy": tr.fy, "cx": tr.cx, "cy": tr.cy},
-        })).collect::<Vec<_>>(),
+        "intrinsics": intrinsics.iter().map(|l| {
+            let (k, tr) = (&l.calibrated, &l.truth);
+            json!({
+                "camera": l.camera, "views": budget.board_views, "rms_px": l.rms_px,
+                "fx": k.fx, "fy": k.fy, "cx": k.cx, "cy": k.cy,
+                "truth": {"fx": tr.fx, "fy": tr.fy, "cx": tr.cx, "cy": tr.cy},
+            })
+        }).collect::<Vec<_>>(),
         "placement": {
             "final_frames": budget.placement_frames,
             "position_error_mm_max": placement.worst(|r| r.final_position_error_mm),
@@ -419,7 +426,8 @@ pub fn run(a: &DemoOptions, bars: &dyn Bars) -> Result<Demo> {
         100.0 * design.utilization,
         design.total_vfov.to_degrees()
     );
-    for (c, k, rms, truth) in &intrinsics {
+    for l in &intrinsics {
+        let (c, k, rms, truth) = (&l.camera, &l.calibrated, l.rms_px, &l.truth);
         let _ = writeln!(
         text,
             "  intrinsics  {c}: RMS {rms:.3} px, fx {:.2} (truth {:.2}), cx {:.2} ({:.2}), cy {:.2} ({:.2})",
@@ -562,20 +570,19 @@ fn live_video(
     })
 }
 
+/// One lens calibrated from simulated checkerboard views.
+struct LensCalibration {
+    camera: String,
+    calibrated: hemicam_core::Intrinsics,
+    rms_px: f64,
+    truth: hemicam_core::Intrinsics,
+    /// Standard deviations of fx, fy, cx, cy (px).
+    sd: [f64; 4],
+}
+
 /// Calibrates each distinct lens of the rig (the centre camera's, a side camera's) from
-/// simulated checkerboard views: (camera, calibrated, RMS, truth).
-fn calibrate_intrinsics(
-    rig: &Rig,
-    budget: &Budget,
-    seed: u64,
-) -> Result<
-    Vec<(
-        String,
-        hemicam_core::Intrinsics,
-        f64,
-        hemicam_core::Intrinsics,
-    )>,
-> {
+/// simulated checkerboard views.
+fn calibrate_intrinsics(rig: &Rig, budget: &Budget, seed: u64) -> Result<Vec<LensCalibration>> {
     let board = Board {
         cols: 9,
         rows: 6,
@@ -605,7 +612,14 @@ fn calibrate_intrinsics(
         progress.finish();
         let cal = hemicam_calib::intrinsics::calibrate(k.width, k.height, &board, &views)
             .with_context(|| format!("{}: intrinsic calibration", cam.name))?;
-        out.push((cam.name.clone(), cal.intrinsics, cal.rms_px, k));
+        let sd = cal.std_devs.unwrap_or([f64::NAN; 9]);
+        out.push(LensCalibration {
+            camera: cam.name.clone(),
+            calibrated: cal.intrinsics,
+            rms_px: cal.rms_px,
+            truth: k,
+            sd: [sd[0], sd[1], sd[2], sd[3]],
+        });
     }
     Ok(out)
 }
@@ -685,10 +699,13 @@ impl hemicam_calib::placement::Mount for SimulatedMount<'_> {
 }
 
 /// Runs the paper's move-and-measure loop on every camera of `actual` (which is
-/// moved), with the truth beside each measurement.
+/// moved), with the truth beside each measurement; the final placement's bounds take in
+/// the error of the intrinsics it was read with (`lenses`: the centre camera's, then
+/// the side cameras').
 fn place_cameras(
     calibrated: &Rig,
     actual: &mut Rig,
+    lenses: &[LensCalibration],
     budget: &Budget,
     seed: u64,
 ) -> Result<PlacementResult> {
@@ -713,7 +730,9 @@ fn place_cameras(
             },
         )?;
         let truth = actual.cameras[i].rig_from_cam;
-        let second = run.after;
+        let mut second = run.after;
+        let lens = &lenses[if i == 0 { 0 } else { 1 }];
+        hemicam_calib::placement::add_intrinsics_uncertainty(calibrated, &mut second, lens.sd);
         rows.push(PlacementRow {
             camera: actual.cameras[i].name.clone(),
             truth_before,

@@ -321,6 +321,19 @@ fn band_width(alpha: &Image<f32>, x: u32, rows: std::ops::Range<u32>) -> u32 {
     .count() as u32
 }
 
+/// Side camera 1 cropped to a strip `width` columns wide through the image centre,
+/// extended 60 rows above and below the sensor so a whole mixing band is
+/// measured, not just the part on the sensor.
+fn centre_strip(rig: &Rig, width: u32) -> Rig {
+    let mut strip = rig.clone();
+    let k = &mut strip.cameras[1].intrinsics;
+    k.cx -= (k.width - width).div_ceil(2) as f64;
+    k.width = width;
+    k.cy += 60.0;
+    k.height = 600;
+    strip
+}
+
 /// Mixing bands at a face's bottom and top edges (optics §6, §8). The independent
 /// computation in optics §8 gives, for the prototype with a thin lens focused at 2 m,
 /// 29 / 13 px at f/2, 20 / 10 at f/2.8 and 14 / 6 at f/4 (bottom / top).
@@ -334,14 +347,7 @@ fn mixing_bands_appear_where_the_paper_saw_them() {
         }
         .build()
         .unwrap();
-        // A 9-column strip through the image centre, extended 60 rows above and below
-        // the sensor so the whole band is measured, not just the part on the sensor.
-        let mut strip = rig.clone();
-        let k = &mut strip.cameras[1].intrinsics;
-        k.cx -= 316.0;
-        k.width = 9;
-        k.cy += 60.0;
-        k.height = 600;
+        let strip = centre_strip(&rig, 9);
         let world = World::Calibration(Illumination::AlphaMirror { level: 1.0 });
         let settings = RenderSettings {
             samples: 256,
@@ -371,13 +377,7 @@ fn mixing_bands_appear_where_the_paper_saw_them() {
 /// its centre of mass across the columns.
 #[test]
 fn any_sample_count_samples_the_aperture_without_bias() {
-    let rig = RigSpec::prototype().build().unwrap();
-    let mut strip = rig.clone();
-    let k = &mut strip.cameras[1].intrinsics;
-    k.cx -= 304.0;
-    k.width = 32;
-    k.cy += 60.0;
-    k.height = 600;
+    let strip = centre_strip(&RigSpec::prototype().build().unwrap(), 32);
     let world = World::Calibration(Illumination::AlphaMirror { level: 1.0 });
     let band = |samples: u32| {
         let r = render_camera(
