@@ -11,6 +11,15 @@ use hemicam_sim::perturb::{perturb, Perturbation};
 use hemicam_sim::scene::Illumination;
 use hemicam_sim::{render_camera, Noise, RenderSettings, World};
 
+/// The green channel of a render: what the placement reads.
+fn green(img: &Image<hemicam_core::image::Rgb>) -> Image<f32> {
+    Image {
+        width: img.width,
+        height: img.height,
+        data: img.data.iter().map(|c| c[1]).collect(),
+    }
+}
+
 fn median(mut v: Vec<f64>) -> f64 {
     v.sort_by(|a, b| a.total_cmp(b));
     v[v.len() / 2]
@@ -134,11 +143,7 @@ fn bounds_take_in_the_error_of_the_intrinsics() {
             ..Default::default()
         },
     );
-    let gray = Image {
-        width: r.image.width,
-        height: r.image.height,
-        data: r.image.data.iter().map(|c| c[1]).collect(),
-    };
+    let gray = green(&r.image);
     let mut off = ideal.clone();
     off.cameras[index].intrinsics.cx += 0.6;
     let mut p = estimate_placement(&off, index, &gray).unwrap();
@@ -187,11 +192,7 @@ impl Mount for SimulatedMount<'_> {
             ..Default::default()
         };
         let r = render_camera(self.actual, self.index, &world, &settings);
-        Ok(Image {
-            width: r.image.width,
-            height: r.image.height,
-            data: r.image.data.iter().map(|c| c[1]).collect(),
-        })
+        Ok(green(&r.image))
     }
 
     fn translate(&mut self, by: nalgebra::Vector3<f64>) {
