@@ -18,7 +18,8 @@ pub struct DemoArgs {
     /// PNG) or a scene file (TOML).
     #[arg(long, default_value = "builtin:lobby")]
     scene: String,
-    /// Fewer samples, views and pixels: the whole pipeline in well under 30 s.
+    /// Fewer samples, frames and pixels: the whole pipeline in about 40 s (the full run
+    /// takes about 80 s).
     #[arg(long)]
     quick: bool,
     /// Seed of the misplacement (and of every render).
