@@ -216,8 +216,7 @@ pub fn run(a: &DemoOptions, bars: &dyn Bars) -> Result<Demo> {
     })?;
     let mut calibrated = ideal.clone();
     for (i, cam) in calibrated.cameras.iter_mut().enumerate() {
-        let lens = if i == 0 { 0 } else { 1 };
-        cam.intrinsics = intrinsics[lens].calibrated;
+        cam.intrinsics = lens_of(&intrinsics, i).calibrated;
     }
 
     // 3b. Placement from mirror-light images, and the loop that moves every camera by
@@ -580,6 +579,12 @@ struct LensCalibration {
     sd: [f64; 4],
 }
 
+/// Camera `index`'s lens among [`calibrate_intrinsics`]'s: the centre camera's, or the
+/// side cameras' (one lens design, calibrated on camera 1).
+fn lens_of(lenses: &[LensCalibration], index: usize) -> &LensCalibration {
+    &lenses[if index == 0 { 0 } else { 1 }]
+}
+
 /// Calibrates each distinct lens of the rig (the centre camera's, a side camera's) from
 /// simulated checkerboard views.
 fn calibrate_intrinsics(rig: &Rig, budget: &Budget, seed: u64) -> Result<Vec<LensCalibration>> {
@@ -731,8 +736,8 @@ fn place_cameras(
         )?;
         let truth = actual.cameras[i].rig_from_cam;
         let mut second = run.after;
-        let lens = &lenses[if i == 0 { 0 } else { 1 }];
-        hemicam_calib::placement::add_intrinsics_uncertainty(calibrated, &mut second, lens.sd);
+        let sd = lens_of(lenses, i).sd;
+        hemicam_calib::placement::add_intrinsics_uncertainty(calibrated, &mut second, sd);
         rows.push(PlacementRow {
             camera: actual.cameras[i].name.clone(),
             truth_before,

@@ -323,18 +323,25 @@ struct IntrinsicsArgs {
 /// crate's syntax), sorted.
 fn expand_glob(pattern: &str) -> Result<Vec<PathBuf>> {
     let p = Path::new(pattern);
-    let listed: Vec<PathBuf> = if p.is_dir() {
-        std::fs::read_dir(p)
-            .with_context(|| format!("{pattern}: cannot read the folder"))?
-            .filter_map(|e| e.ok().map(|e| e.path()))
-            .collect()
-    } else {
-        glob::glob(pattern)
-            .with_context(|| format!("--images {pattern}: not a valid pattern"))?
-            .filter_map(|e| e.ok())
-            .collect()
-    };
-    let mut files: Vec<PathBuf> = listed.into_iter().filter(|p| p.is_file()).collect();
+    if p.is_dir() {
+        return files_in(p);
+    }
+    let mut files: Vec<PathBuf> = glob::glob(pattern)
+        .with_context(|| format!("--images {pattern}: not a valid pattern"))?
+        .filter_map(|e| e.ok())
+        .filter(|p| p.is_file())
+        .collect();
+    files.sort();
+    Ok(files)
+}
+
+/// Every file of the folder `dir`, sorted.
+fn files_in(dir: &Path) -> Result<Vec<PathBuf>> {
+    let mut files: Vec<PathBuf> = std::fs::read_dir(dir)
+        .with_context(|| format!("{}: cannot read the folder", dir.display()))?
+        .filter_map(|e| e.ok().map(|e| e.path()))
+        .filter(|p| p.is_file())
+        .collect();
     files.sort();
     Ok(files)
 }
@@ -526,12 +533,10 @@ fn mirror_light_of(
     if !path.is_dir() {
         return gray_of(path, k, name);
     }
-    let mut frames: Vec<PathBuf> = std::fs::read_dir(path)
-        .with_context(|| format!("{}: cannot list the folder", path.display()))?
-        .filter_map(|e| e.ok().map(|e| e.path()))
+    let frames: Vec<PathBuf> = files_in(path)?
+        .into_iter()
         .filter(|p| p.extension().is_some_and(|x| x.eq_ignore_ascii_case("png")))
         .collect();
-    frames.sort();
     let Some((first, rest)) = frames.split_first() else {
         bail!("{}: no .png frames of {name} in the folder", path.display());
     };
