@@ -165,7 +165,7 @@ struct Rig {
 
 #[pymethods]
 impl Rig {
-    /// Reads and validates a rig file (`hemicam-rig/3`, /2 or /1).
+    /// Reads and validates a rig file (`hemicam-rig/4`, /3, /2 or /1).
     #[staticmethod]
     fn load(path: PathBuf) -> PyResult<Self> {
         let text =

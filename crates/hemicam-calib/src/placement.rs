@@ -318,7 +318,10 @@ pub(crate) fn edge_dispersion(edges: &[FittedEdge], res: &lm::LmResult) -> f64 {
 }
 
 /// Estimates camera `index`'s pose from an image of its lit mirror face (linear
-/// intensities, the camera's own pixel grid), starting from its pose in `rig`.
+/// intensities, the camera's own pixel grid), starting from its pose in `rig`. Where
+/// the rig records the standard deviations of the camera's intrinsics
+/// (`Camera::intrinsics_sd_px`), the 95 % bounds take them in
+/// ([`add_intrinsics_uncertainty`]).
 pub fn estimate_placement(
     rig: &Rig,
     index: usize,
@@ -384,7 +387,7 @@ pub fn estimate_placement(
         c6 * dispersion.max(1.0)
     });
     let (rotation_uncertainty_deg, position_uncertainty_mm) = fit_uncertainty(covariance, &p);
-    Ok(Placement {
+    let mut placement = Placement {
         camera: index,
         rig_from_cam: p.inverse(),
         edges,
@@ -393,7 +396,11 @@ pub fn estimate_placement(
         rotation_uncertainty_deg,
         position_uncertainty_mm,
         covariance,
-    })
+    };
+    if let Some(sd) = cam.intrinsics_sd_px {
+        add_intrinsics_uncertainty(rig, &mut placement, sd);
+    }
+    Ok(placement)
 }
 
 /// Widens a placement's 95 % bounds by the error of the intrinsics it was read with:

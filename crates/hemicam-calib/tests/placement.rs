@@ -171,6 +171,12 @@ fn bounds_take_in_the_error_of_the_intrinsics() {
         "the widened bound {} is out of proportion to the error {err}",
         p.rotation_uncertainty_deg
     );
+    // A rig that records the standard deviations gets the widened bounds directly.
+    off.cameras[index].intrinsics_sd_px = Some([0.0, 0.0, 0.6, 0.0]);
+    let q = estimate_placement(&off, index, &gray).unwrap();
+    assert_eq!(q.rig_from_cam, p.rig_from_cam);
+    assert_eq!(q.rotation_uncertainty_deg, p.rotation_uncertainty_deg);
+    assert_eq!(q.position_uncertainty_mm, p.position_uncertainty_mm);
 }
 
 /// The paper's procedure (Table 1): measure, move the camera by the reported offset,

@@ -383,6 +383,10 @@ pub struct Camera {
     pub lens: Lens,
     /// The camera's pose in the rig frame.
     pub rig_from_cam: Pose,
+    /// The standard deviations (px) of fx, fy, cx and cy from their calibration, where
+    /// it reported them: placement widens its bounds by them
+    /// (`hemicam_calib::placement::add_intrinsics_uncertainty`).
+    pub intrinsics_sd_px: Option<[f64; 4]>,
     /// Per-pixel mixing-ratio map (§5), relative to the rig file, once calibrated.
     pub alpha_map: Option<String>,
     /// Per-pixel share β of the aperture that sees past the mirror to the scene
@@ -931,6 +935,7 @@ impl RigSpec {
                 },
                 rig_from_cam: Pose::identity(),
                 alpha_map: None,
+                intrinsics_sd_px: None,
                 direct_map: None,
                 photometric: Photometric::IDEAL,
             });

@@ -1,4 +1,4 @@
-//! The rig file, `format = "hemicam-rig/3"` (documented in `docs/rig-format.md`).
+//! The rig file, `format = "hemicam-rig/4"` (documented in `docs/rig-format.md`).
 //!
 //! TOML with one `[design]` table, one `[prism]` table and one `[[cameras]]` table per
 //! camera (`cam0` the centre camera, then the side cameras of faces 0…N−1), each with its
@@ -17,8 +17,11 @@ use crate::photometric::{Photometric, Response, Vignetting};
 use crate::rig::{Camera, CameraRole, Lens, Prism, Rig, RigDesign};
 use crate::RigError;
 
-/// The format tag of the current rig file version (3 added `direct_map`).
-pub const FORMAT: &str = "hemicam-rig/3";
+/// The format tag of the current rig file version (4 added `intrinsics_sd_px`).
+pub const FORMAT: &str = "hemicam-rig/4";
+
+/// The format tag of version 3, which had no `intrinsics_sd_px`; still read.
+pub const FORMAT_V3: &str = "hemicam-rig/3";
 
 /// The format tag of version 2, which had no `direct_map`; still read.
 pub const FORMAT_V2: &str = "hemicam-rig/2";
@@ -75,6 +78,8 @@ struct CameraFile {
     pixel_pitch_mm: f64,
     aperture_mm: f64,
     focus_mm: f64,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    intrinsics_sd_px: Option<[f64; 4]>,
     #[serde(default, skip_serializing_if = "Option::is_none")]
     alpha_map: Option<String>,
     #[serde(default, skip_serializing_if = "Option::is_none")]
@@ -218,17 +223,18 @@ pub fn rig_from_toml(text: &str) -> Result<Rig, RigError> {
             message: e.message().trim().to_string(),
         }
     })?;
-    if ![FORMAT, FORMAT_V2, FORMAT_V1].contains(&file.format.as_str()) {
+    if ![FORMAT, FORMAT_V3, FORMAT_V2, FORMAT_V1].contains(&file.format.as_str()) {
         return Err(invalid(
             "format",
             format!(
-                "is {:?}, this hemicam reads {FORMAT:?}, {FORMAT_V2:?} and {FORMAT_V1:?}",
+                "is {:?}, this hemicam reads {FORMAT:?}, {FORMAT_V3:?}, {FORMAT_V2:?} and {FORMAT_V1:?}",
                 file.format
             ),
         ));
     }
     let v1 = file.format == FORMAT_V1;
-    let before_v3 = file.format != FORMAT;
+    let before_v3 = v1 || file.format == FORMAT_V2;
+    let before_v4 = file.format != FORMAT;
     let design = RigDesign {
         faces: file.design.faces,
         tilt_deg: file.design.tilt_deg,
@@ -294,7 +300,13 @@ pub fn rig_from_toml(text: &str) -> Result<Rig, RigError> {
         if c.direct_map.is_some() && before_v3 {
             return Err(invalid(
                 field("direct_map"),
-                format!("needs format = {FORMAT:?} (older versions have no direct maps)"),
+                format!("needs format = {FORMAT:?} (versions before 3 have no direct maps)"),
+            ));
+        }
+        if c.intrinsics_sd_px.is_some() && before_v4 {
+            return Err(invalid(
+                field("intrinsics_sd_px"),
+                format!("needs format = {FORMAT:?} (versions before 4 have no intrinsics' standard deviations)"),
             ));
         }
         cameras.push(Camera {
@@ -318,6 +330,7 @@ pub fn rig_from_toml(text: &str) -> Result<Rig, RigError> {
                 rotation: Rotation3::from_matrix_unchecked(m),
                 translation: Vector3::new(t[0], t[1], t[2]),
             },
+            intrinsics_sd_px: c.intrinsics_sd_px,
             alpha_map: c.alpha_map,
             direct_map: c.direct_map,
             photometric,
@@ -380,6 +393,7 @@ pub fn rig_to_toml(rig: &Rig) -> String {
                     pixel_pitch_mm: c.lens.pixel_pitch_mm,
                     aperture_mm: c.lens.aperture_mm,
                     focus_mm: c.lens.focus_mm,
+                    intrinsics_sd_px: c.intrinsics_sd_px,
                     alpha_map: c.alpha_map.clone(),
                     direct_map: c.direct_map.clone(),
                     rig_from_cam: PoseFile {
@@ -613,6 +627,16 @@ pub(crate) fn validate(rig: &Rig) -> Result<(), RigError> {
                 *v,
             )?;
         }
+        if let Some(sd) = c.intrinsics_sd_px {
+            for (j, v) in sd.iter().enumerate() {
+                if !(v.is_finite() && *v >= 0.0) {
+                    return Err(invalid(
+                        format!("cameras[{i}].intrinsics_sd_px[{j}]"),
+                        format!("must be a finite standard deviation ≥ 0, got {v}"),
+                    ));
+                }
+            }
+        }
         for (name, path) in [("alpha_map", &c.alpha_map), ("direct_map", &c.direct_map)] {
             if path.as_ref().is_some_and(|p| p.is_empty()) {
                 return Err(invalid(f(name), "is empty"));
@@ -674,7 +698,7 @@ mod tests {
             "prism.apothem_mm",
         );
         expect_err(
-            &good.replacen("hemicam-rig/3", "hemicam-rig/9", 1),
+            &good.replacen("hemicam-rig/4", "hemicam-rig/9", 1),
             "format",
         );
         expect_err(&good.replacen("fy = ", "fy = -", 1), "cameras[0].fy");
@@ -734,7 +758,7 @@ mod tests {
         let text = rig_to_toml(&rig);
         assert_eq!(rig_from_toml(&text).unwrap(), rig);
         expect_err(
-            &text.replacen("hemicam-rig/3", "hemicam-rig/2", 1),
+            &text.replacen("hemicam-rig/4", "hemicam-rig/2", 1),
             "cameras[1].direct_map",
         );
         expect_err(
@@ -742,14 +766,45 @@ mod tests {
             "cameras[1].direct_map",
         );
         // Version 2 files without direct maps are still read.
-        let v2 = prototype_text().replacen("hemicam-rig/3", "hemicam-rig/2", 1);
+        let v2 = prototype_text().replacen("hemicam-rig/4", "hemicam-rig/2", 1);
         assert!(rig_from_toml(&v2).is_ok());
+        // So are version 3 files with them.
+        assert_eq!(
+            rig_from_toml(&text.replacen("hemicam-rig/4", "hemicam-rig/3", 1)).unwrap(),
+            rig
+        );
+    }
+
+    #[test]
+    fn intrinsics_standard_deviations_need_version_4_and_are_checked() {
+        let mut rig = RigSpec::prototype().build().unwrap();
+        rig.cameras[3].intrinsics_sd_px = Some([0.81, 0.79, 0.15, 0.11]);
+        let text = rig_to_toml(&rig);
+        assert!(text.contains("intrinsics_sd_px = [0.81, 0.79, 0.15, 0.11]"));
+        assert_eq!(rig_from_toml(&text).unwrap(), rig);
+        assert_eq!(rig_to_toml(&rig_from_toml(&text).unwrap()), text);
+        expect_err(
+            &text.replacen("hemicam-rig/4", "hemicam-rig/3", 1),
+            "cameras[3].intrinsics_sd_px",
+        );
+        expect_err(
+            &text.replacen("[0.81, 0.79, 0.15, 0.11]", "[0.81, 0.79, -0.15, 0.11]", 1),
+            "cameras[3].intrinsics_sd_px[2]",
+        );
+        expect_err(
+            &text.replacen("[0.81, 0.79, 0.15, 0.11]", "[0.81, nan, 0.15, 0.11]", 1),
+            "cameras[3].intrinsics_sd_px[1]",
+        );
+        expect_err(
+            &text.replacen("[0.81, 0.79, 0.15, 0.11]", "[0.81, 0.79, 0.15]", 1),
+            "line",
+        );
     }
 
     #[test]
     fn reads_version_1_and_refuses_bad_photometric_models() {
         let ideal = prototype_text();
-        let v1 = ideal.replacen("hemicam-rig/3", "hemicam-rig/1", 1);
+        let v1 = ideal.replacen("hemicam-rig/4", "hemicam-rig/1", 1);
         assert_eq!(
             rig_from_toml(&v1).unwrap(),
             RigSpec::prototype().build().unwrap()
@@ -760,7 +815,7 @@ mod tests {
         });
         assert!(good.contains("[cameras.photometric]"));
         expect_err(
-            &good.replacen("hemicam-rig/3", "hemicam-rig/1", 1),
+            &good.replacen("hemicam-rig/4", "hemicam-rig/1", 1),
             "cameras[2].photometric",
         );
         expect_err(

@@ -216,13 +216,15 @@ pub fn run(a: &DemoOptions, bars: &dyn Bars) -> Result<Demo> {
     })?;
     let mut calibrated = ideal.clone();
     for (i, cam) in calibrated.cameras.iter_mut().enumerate() {
-        cam.intrinsics = lens_of(&intrinsics, i).calibrated;
+        let lens = lens_of(&intrinsics, i);
+        cam.intrinsics = lens.calibrated;
+        cam.intrinsics_sd_px = Some(lens.sd);
     }
 
     // 3b. Placement from mirror-light images, and the loop that moves every camera by
     // its reported offset and measures again (paper §3, Table 1).
     let placement = t.time("placement", || {
-        place_cameras(&calibrated, &mut actual, &intrinsics, &budget, a.seed)
+        place_cameras(&calibrated, &mut actual, &budget, a.seed)
     })?;
     for (i, cam) in calibrated.cameras.iter_mut().enumerate() {
         cam.rig_from_cam = placement.rows[i].final_estimate;
@@ -704,13 +706,12 @@ impl hemicam_calib::placement::Mount for SimulatedMount<'_> {
 }
 
 /// Runs the paper's move-and-measure loop on every camera of `actual` (which is
-/// moved), with the truth beside each measurement; the final placement's bounds take in
-/// the error of the intrinsics it was read with (`lenses`: the centre camera's, then
-/// the side cameras').
+/// moved), with the truth beside each measurement; the placements' bounds take in the
+/// error of the intrinsics they were read with (`calibrated` records their standard
+/// deviations).
 fn place_cameras(
     calibrated: &Rig,
     actual: &mut Rig,
-    lenses: &[LensCalibration],
     budget: &Budget,
     seed: u64,
 ) -> Result<PlacementResult> {
@@ -735,9 +736,9 @@ fn place_cameras(
             },
         )?;
         let truth = actual.cameras[i].rig_from_cam;
-        let mut second = run.after;
-        let sd = lens_of(lenses, i).sd;
-        hemicam_calib::placement::add_intrinsics_uncertainty(calibrated, &mut second, sd);
+        // Its bounds take in the intrinsics' standard deviations, which `calibrated`
+        // records.
+        let second = run.after;
         rows.push(PlacementRow {
             camera: actual.cameras[i].name.clone(),
             truth_before,

@@ -580,6 +580,7 @@ pub fn render_bare(
         },
         rig_from_cam: world_from_cam,
         alpha_map: None,
+        intrinsics_sd_px: None,
         direct_map: None,
         photometric: hemicam_core::photometric::Photometric::IDEAL,
     };

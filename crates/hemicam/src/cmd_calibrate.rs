@@ -581,6 +581,7 @@ fn placement_json(
         "residual_px": p.residual_px,
         "rotation_uncertainty_deg": p.rotation_uncertainty_deg,
         "position_uncertainty_mm": p.position_uncertainty_mm,
+        "uncertainty_includes_intrinsics": rig.cameras[p.camera].intrinsics_sd_px.is_some(),
         "move": move_text(rig, p.camera, &r.offset_mm),
     })
 }
@@ -655,7 +656,7 @@ fn placement(a: PlacementArgs) -> Result<()> {
     };
     println!("{} ({what})", cam.name);
     println!(
-        "edges used: {}; residual {:.3} px; the fit's 95 % bounds {:.3}°, {:.3} mm",
+        "edges used: {}; residual {:.3} px; 95 % bounds {:.3}°, {:.3} mm ({})",
         p.edges
             .iter()
             .map(|e| e.edge.to_string())
@@ -663,7 +664,12 @@ fn placement(a: PlacementArgs) -> Result<()> {
             .join(", "),
         p.residual_px,
         p.rotation_uncertainty_deg,
-        p.position_uncertainty_mm
+        p.position_uncertainty_mm,
+        if cam.intrinsics_sd_px.is_some() {
+            "the fit's and the intrinsics' standard deviations"
+        } else {
+            "the fit's alone: the rig records no standard deviations of the intrinsics"
+        }
     );
     println!(
         "{:<10} {:>27}   {:>27}",
@@ -863,11 +869,14 @@ fn rig_camera(a: &IntrinsicsArgs) -> Result<Option<(hemicam_core::Rig, usize)>> 
     Ok(Some((rig, index)))
 }
 
-/// Writes intrinsics `k` into the rig's camera (to --out), as `--rig` asks.
+/// Writes intrinsics `k` into the rig's camera (to --out), as `--rig` asks, with the
+/// standard deviations of fx, fy, cx and cy where the calibration gave them (else the
+/// camera's old ones are dropped: they were for other intrinsics).
 fn write_into_rig(
     a: &IntrinsicsArgs,
     (mut rig, index): (hemicam_core::Rig, usize),
     k: hemicam_core::Intrinsics,
+    sd: Option<[f64; 4]>,
 ) -> Result<()> {
     let cam = &mut rig.cameras[index];
     let old = cam.intrinsics;
@@ -882,6 +891,7 @@ fn write_into_rig(
         );
     }
     cam.intrinsics = k;
+    cam.intrinsics_sd_px = sd;
     rig.validate()?;
     let out = a.out.as_ref().expect("clap requires --out with --rig");
     hemicam_io::atomic::write_rig(out, &rig)?;
@@ -919,7 +929,7 @@ fn intrinsics_from_opencv(a: &IntrinsicsArgs, path: &Path) -> Result<()> {
         );
     }
     match target {
-        Some(t) => write_into_rig(a, t, k),
+        Some(t) => write_into_rig(a, t, k, None),
         None => {
             if let Some(out) = &a.out {
                 hemicam_io::atomic::write_atomic(out, intrinsics_toml(&k, None).as_bytes())?;
@@ -1017,7 +1027,8 @@ fn intrinsics(a: IntrinsicsArgs) -> Result<()> {
         .collect();
     let report_only = target.is_none();
     if let Some(t) = target {
-        write_into_rig(&a, t, k)?;
+        let sd = cal.std_devs.map(|s| [s[0], s[1], s[2], s[3]]);
+        write_into_rig(&a, t, k, sd)?;
     }
     if let (true, Some(out)) = (report_only, &a.out) {
         let text = intrinsics_toml(&k, Some((cal.rms_px, cal.views_used.len())));

@@ -45,6 +45,50 @@ fn calibrates_the_real_photos_and_refuses_bad_input() {
     let toml = std::fs::read_to_string(d.join("cam.toml")).unwrap();
     assert!(toml.contains("format = \"hemicam-intrinsics/1\""));
 
+    // Into a rig: the camera's intrinsics and their standard deviations, which placement
+    // takes into its bounds.
+    ok(&hemicam(&["rig", "--out", "ideal.toml"], d));
+    let into_rig = ok(&hemicam(
+        &[
+            "calibrate",
+            "intrinsics",
+            "--images",
+            &glob,
+            "--rig",
+            "ideal.toml",
+            "--camera",
+            "cam1",
+            "--out",
+            "with-lens.toml",
+            "--json",
+        ],
+        d,
+    ));
+    let v: serde_json::Value = serde_json::from_str(&into_rig).unwrap();
+    let rig: toml::Value =
+        toml::from_str(&std::fs::read_to_string(d.join("with-lens.toml")).unwrap()).unwrap();
+    let cam1 = &rig["cameras"][1];
+    assert!((cam1["fx"].as_float().unwrap() - v["fx"].as_f64().unwrap()).abs() < 1e-9);
+    let sd: Vec<f64> = cam1["intrinsics_sd_px"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|x| x.as_float().unwrap())
+        .collect();
+    let expected: Vec<f64> = ["fx", "fy", "cx", "cy"]
+        .iter()
+        .map(|k| v["std_devs"][k].as_f64().unwrap())
+        .collect();
+    // (serde_json reads floats to within an ulp.)
+    for (a, b) in sd.iter().zip(&expected) {
+        assert!(
+            (a - b).abs() <= 1e-12 * b.abs(),
+            "{sd:?} against {expected:?}"
+        );
+    }
+    assert!(sd.iter().all(|&s| s > 0.0 && s < 5.0), "{sd:?}");
+    assert!(rig["cameras"][2].get("intrinsics_sd_px").is_none());
+
     fails(
         &hemicam(&["calibrate", "intrinsics", "--images", "nothing/*.jpg"], d),
         &["nothing"],
@@ -346,6 +390,40 @@ fn placement_averages_a_folder_of_frames() {
         "{} from four frames, {} from one",
         bound(&four),
         bound(&one)
+    );
+    assert_eq!(four["uncertainty_includes_intrinsics"], false);
+    // A rig that records its intrinsics' standard deviations (as `calibrate intrinsics
+    // --rig` writes them) widens the bounds by them: a principal point known to 0.5 px
+    // turns a side camera by about 0.05°.
+    let ideal = std::fs::read_to_string(d.join("ideal.toml")).unwrap();
+    let at = ideal.find("name = \"cam1\"").unwrap();
+    let focus = at + ideal[at..].find("focus_mm").unwrap();
+    let eol = focus + ideal[focus..].find('\n').unwrap() + 1;
+    let with_sd = format!(
+        "{}intrinsics_sd_px = [0.8, 0.8, 0.5, 0.5]\n{}",
+        &ideal[..eol],
+        &ideal[eol..]
+    );
+    std::fs::write(d.join("with-sd.toml"), with_sd).unwrap();
+    let widened: serde_json::Value = serde_json::from_str(&run(&[
+        "calibrate",
+        "placement",
+        "--rig",
+        "with-sd.toml",
+        "--camera",
+        "1",
+        "--image",
+        "ml/cam1",
+        "--json",
+    ]))
+    .unwrap();
+    assert_eq!(widened["uncertainty_includes_intrinsics"], true);
+    assert_eq!(widened["rotation_deg"], four["rotation_deg"]);
+    assert!(
+        bound(&widened) > bound(&four) + 0.02,
+        "{} with the intrinsics' standard deviations, {} without",
+        bound(&widened),
+        bound(&four)
     );
     // A folder without frames is refused, named.
     std::fs::create_dir(d.join("empty")).unwrap();

@@ -95,7 +95,7 @@ fn prototype_rig_round_trip_show_and_export() {
         dir.path(),
     ));
     let text = std::fs::read_to_string(dir.path().join("rig.toml")).unwrap();
-    assert!(text.contains("format = \"hemicam-rig/3\""));
+    assert!(text.contains("format = \"hemicam-rig/4\""));
     let v: serde_json::Value = serde_json::from_str(&ok(&hemicam(
         &["rig", "show", "rig.toml", "--json"],
         dir.path(),
