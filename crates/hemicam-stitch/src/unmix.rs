@@ -136,8 +136,14 @@ pub struct Unmixer {
     rounds: u32,
     /// The least-squares rows (data and smoothness) and their coefficients.
     rows: Vec<Row>,
-    row_cols: Vec<u32>,
-    row_vals: Vec<f32>,
+    entries: Vec<(u32, f32)>,
+    /// The normal matrix AᵀWA + Λ (compressed rows over the band pixels): each row's
+    /// first entry, its columns; for every ordered pair of entries of every row of A
+    /// (row by row), the slot of N it adds to; each pixel's diagonal slot.
+    normal_rows: Vec<u32>,
+    normal_cols: Vec<u32>,
+    pair_slots: Vec<u32>,
+    diagonal_slots: Vec<u32>,
     /// The raw taps of the cross rows and their coefficients.
     cross_rows: Vec<CrossRaw>,
     lut: [f32; 256],
@@ -165,24 +171,40 @@ struct Row {
     rhs: Rhs,
 }
 
-/// Σ a·b per channel over the pixels `over`, in order (the same sum on any number of
-/// threads).
-fn dot(over: &[u32], a: &[[f32; 3]], b: &[[f32; 3]]) -> [f64; 3] {
-    let mut s = [0.0f64; 3];
-    for &i in over {
-        let (x, y) = (a[i as usize], b[i as usize]);
-        for ch in 0..3 {
+/// Σ a·b per channel, in order (the same sum on any number of threads).
+fn dot(a: &[Rgb4], b: &[Rgb4]) -> [f64; 4] {
+    let mut s = [0.0f64; 4];
+    for (x, y) in a.iter().zip(b) {
+        for ch in 0..4 {
             s[ch] += x[ch] as f64 * y[ch] as f64;
         }
     }
     s
 }
 
-/// Which vector [`Unmixer::normal_mul`] multiplies.
-#[derive(Clone, Copy)]
-enum Vector {
-    X,
-    P,
+/// Three channels and a fourth lane that is always 0, so that each per-channel step is
+/// one 128-bit operation.
+type Rgb4 = [f32; 4];
+
+/// `v` with a 0 fourth lane.
+fn rgb4(v: [f32; 3]) -> Rgb4 {
+    [v[0], v[1], v[2], 0.0]
+}
+
+/// q = N·v for a matrix N in compressed rows (each row's first entry, the entries'
+/// columns and values).
+fn spmv(rows: &[u32], cols: &[u32], vals: &[f32], v: &[Rgb4], q: &mut [Rgb4]) {
+    for (i, q) in q.iter_mut().enumerate() {
+        let (a, b) = (rows[i] as usize, rows[i + 1] as usize);
+        let mut t = [0.0f32; 4];
+        for (&c, &n) in cols[a..b].iter().zip(&vals[a..b]) {
+            let vc = v[c as usize];
+            for ch in 0..4 {
+                t[ch] += n * vc[ch];
+            }
+        }
+        *q = t;
+    }
 }
 
 /// The residual (linear) beyond which a row counts less in the robust rounds.
@@ -195,27 +217,40 @@ const DIRECT_UNKNOWN: f32 = 0.02;
 /// Per-frame working memory of [`Unmixer::apply_rgb8`].
 #[derive(Clone, Debug, Default)]
 pub struct UnmixScratch {
-    raw: Vec<[f32; 3]>,
-    x: Vec<[f32; 3]>,
-    r: Vec<[f32; 3]>,
-    z: Vec<[f32; 3]>,
-    p: Vec<[f32; 3]>,
-    q: Vec<[f32; 3]>,
-    weight: Vec<[f32; 3]>,
-    /// Pixels coupled through a counting row (solved iteratively), their list, and the
-    /// counting rows that touch them ([start, end, row]).
+    raw: Vec<Rgb4>,
+    x: Vec<Rgb4>,
+    r: Vec<Rgb4>,
+    z: Vec<Rgb4>,
+    p: Vec<Rgb4>,
+    q: Vec<Rgb4>,
+    g: Vec<Rgb4>,
+    /// Each row's weight: one for all three channels (a row counts, or does not, for
+    /// the pixel's colour as a whole).
+    weight: Vec<f32>,
+    /// Pixels coupled through a counting row (solved iteratively) and their list.
     involved: Vec<bool>,
     ilist: Vec<u32>,
-    active: Vec<[u32; 3]>,
+    /// The normal matrix's values this round.
+    normal: Vec<f32>,
+    /// The coupled pixels' part of it, over their places in `ilist` (compressed rows),
+    /// each pixel's place there, and the inverse of its diagonal.
+    local: Vec<u32>,
+    local_rows: Vec<u32>,
+    local_cols: Vec<u32>,
+    local_vals: Vec<f32>,
+    inverse_diagonal: Vec<f32>,
+    /// The coupled pixels' solution and right-hand side.
+    xl: Vec<Rgb4>,
+    gl: Vec<Rgb4>,
     /// Band pixels whose reading does not count this frame (saturated).
     dropped: Vec<bool>,
     /// The row weights before the robust rounds.
-    base: Vec<[f32; 3]>,
-    prior: Vec<[f32; 3]>,
+    base: Vec<f32>,
+    prior: Vec<f32>,
     /// The start and the prior's target: the direct light taken equal to the own.
-    x0: Vec<[f32; 3]>,
-    rhs: Vec<[f32; 3]>,
-    diagonal: Vec<[f32; 3]>,
+    x0: Vec<Rgb4>,
+    rhs: Vec<Rgb4>,
+    diagonal: Vec<f32>,
 }
 
 /// λ₀: the pull of every band pixel toward its estimate without a prediction (the
@@ -259,9 +294,9 @@ type CrossTie = ([u32; 4], [f32; 4], f32);
 /// The raw taps of a cross row and their coefficients (0 for slot taps).
 type CrossRaw = ([u32; 4], [f32; 4]);
 
-/// The least-squares system: rows, their columns and coefficients, the cross rows'
-/// raw taps.
-type System = (Vec<Row>, Vec<u32>, Vec<f32>, Vec<CrossRaw>);
+/// The least-squares system: rows, their (column, coefficient) entries, the cross
+/// rows' raw taps.
+type System = (Vec<Row>, Vec<(u32, f32)>, Vec<CrossRaw>);
 
 impl Unmixer {
     /// Prepares the unmixing of `rig`'s cameras from their maps, for the pixels
@@ -474,8 +509,10 @@ impl Unmixer {
                     .collect()
             })
             .collect();
-        let (rows, row_cols, row_vals, cross_rows) =
+        let (rows, entries, cross_rows) =
             Self::system(maps, &pixels, &slot, &frame_offsets, &cross, s);
+        let (normal_rows, normal_cols, pair_slots, diagonal_slots) =
+            Self::normal_structure(pixels.len(), &rows, &entries);
         let mut coupled: Vec<bool> = pixels
             .iter()
             .map(|p| p.predicted && p.taps.iter().any(|&t| t & RAW == 0))
@@ -487,8 +524,11 @@ impl Unmixer {
             coupled,
             frame_pixels: total,
             rows,
-            row_cols,
-            row_vals,
+            entries,
+            normal_rows,
+            normal_cols,
+            pair_slots,
+            diagonal_slots,
             cross_rows,
             pixels,
             written,
@@ -533,34 +573,46 @@ impl Unmixer {
         sum.map(|v| (v / px.len() as f64) as f32)
     }
 
-    /// q = (AᵀWA + Λ)·v over the coupled pixels, per channel, row by row (Λ: each
-    /// pixel's prior weight; v: the current solution or the search direction).
-    fn normal_mul(&self, sc: &mut UnmixScratch, v: Vector) {
-        let x = match v {
-            Vector::X => &sc.x,
-            Vector::P => &sc.p,
+    /// The structure of the normal matrix of the rows `rows` (entries `entries`) over
+    /// `m` pixels: its rows' first entries and columns (sorted), the slot each ordered
+    /// pair of a row's entries adds to, and each pixel's diagonal slot.
+    fn normal_structure(
+        m: usize,
+        rows: &[Row],
+        entries: &[(u32, f32)],
+    ) -> (Vec<u32>, Vec<u32>, Vec<u32>, Vec<u32>) {
+        let mut pairs: Vec<(u32, u32)> = Vec::new();
+        let mut start = 0usize;
+        for r in rows {
+            let e = &entries[start..r.end as usize];
+            for &(a, _) in e {
+                pairs.extend(e.iter().map(|&(b, _)| (a, b)));
+            }
+            start = r.end as usize;
+        }
+        pairs.extend((0..m as u32).map(|i| (i, i)));
+        let mut unique = pairs.clone();
+        unique.sort_unstable();
+        unique.dedup();
+        let mut normal_rows = vec![0u32; m + 1];
+        for &(a, _) in &unique {
+            normal_rows[a as usize + 1] += 1;
+        }
+        for i in 0..m {
+            normal_rows[i + 1] += normal_rows[i];
+        }
+        let normal_cols: Vec<u32> = unique.iter().map(|&(_, b)| b).collect();
+        let slot_of = |a: u32, b: u32| {
+            let (lo, hi) = (
+                normal_rows[a as usize] as usize,
+                normal_rows[a as usize + 1] as usize,
+            );
+            (lo + normal_cols[lo..hi].partition_point(|&c| c < b)) as u32
         };
-        for &i in &sc.ilist {
-            let i = i as usize;
-            sc.q[i] = std::array::from_fn(|ch| sc.prior[i][ch] * x[i][ch]);
-        }
-        for &[start, end, ri] in &sc.active {
-            let (start, end) = (start as usize, end as usize);
-            let w = sc.weight[ri as usize];
-            let mut t = [0.0f32; 3];
-            for i in start..end {
-                let (c, a) = (self.row_cols[i] as usize, self.row_vals[i]);
-                for ch in 0..3 {
-                    t[ch] += a * x[c][ch];
-                }
-            }
-            for i in start..end {
-                let (c, a) = (self.row_cols[i] as usize, self.row_vals[i]);
-                for ch in 0..3 {
-                    sc.q[c][ch] += w[ch] * a * t[ch];
-                }
-            }
-        }
+        let diagonal_slots = (0..m as u32).map(|i| slot_of(i, i)).collect();
+        pairs.truncate(pairs.len() - m);
+        let pair_slots = pairs.iter().map(|&(a, b)| slot_of(a, b)).collect();
+        (normal_rows, normal_cols, pair_slots, diagonal_slots)
     }
 
     /// The least-squares rows of the band pixels: one data row each, and the
@@ -578,14 +630,11 @@ impl Unmixer {
         let mut cross_rows = Vec::new();
         let mu = s.smoothness.max(0.0).sqrt();
         let mut rows = Vec::new();
-        let (mut cols, mut vals) = (Vec::new(), Vec::new());
+        let mut all = Vec::new();
         let mut push = |entries: &[(u32, f32)], rhs: Rhs, rows: &mut Vec<Row>| {
-            for &(c, v) in entries {
-                cols.push(c);
-                vals.push(v);
-            }
+            all.extend_from_slice(entries);
             rows.push(Row {
-                end: cols.len() as u32,
+                end: all.len() as u32,
                 rhs,
             });
         };
@@ -643,7 +692,7 @@ impl Unmixer {
                 }
             }
         }
-        (rows, cols, vals, cross_rows)
+        (rows, all, cross_rows)
     }
 
     /// Unmixes every camera's band pixels of one set of 8-bit sRGB frames (RGB
@@ -699,7 +748,7 @@ impl Unmixer {
                     }
                 }
             }
-            v
+            rgb4(v)
         }));
         // Start: the direct light taken equal to the pixel's own.
         sc.x.clear();
@@ -742,7 +791,7 @@ impl Unmixer {
         sc.weight.clear();
         sc.rhs.clear();
         sc.prior.clear();
-        sc.prior.resize(m, [PRIOR; 3]);
+        sc.prior.resize(m, PRIOR);
         let mut start = 0usize;
         for r in &self.rows {
             let (w, b) = match r.rhs {
@@ -752,27 +801,27 @@ impl Unmixer {
                     } else {
                         (1.0, PRIOR)
                     };
-                    sc.prior[si as usize] = [l; 3];
-                    ([w; 3], sc.raw[si as usize])
+                    sc.prior[si as usize] = l;
+                    (w, sc.raw[si as usize])
                 }
                 Rhs::Tie(px, si) => {
                     // A saturated neighbour only bounds the light from below.
-                    let c = self.row_vals[start];
+                    let c = self.entries[start].1;
                     let on = smooth(si) && !saturated(px as usize).iter().any(|&s| s);
                     (
-                        [if on { 1.0 } else { 0.0 }; 3],
-                        raw_at(px as usize).map(|v| v * c),
+                        if on { 1.0 } else { 0.0 },
+                        rgb4(raw_at(px as usize).map(|v| v * c)),
                     )
                 }
                 Rhs::Zero(a, b) => {
                     let on = smooth(a) || smooth(b);
-                    ([if on { 1.0 } else { 0.0 }; 3], [0.0; 3])
+                    (if on { 1.0 } else { 0.0 }, [0.0; 4])
                 }
                 Rhs::Cross(ci) => {
                     let (taps, w) = &self.cross_rows[ci as usize];
                     let mut b = [0.0f32; 3];
                     // A tie to a reading that does not count would carry a fill.
-                    let mut sat = sc.dropped[self.row_cols[start] as usize];
+                    let mut sat = sc.dropped[self.entries[start].0 as usize];
                     for (&t, &wt) in taps.iter().zip(w) {
                         if t & RAW == 0 {
                             sat |= sc.dropped[t as usize];
@@ -785,7 +834,7 @@ impl Unmixer {
                             }
                         }
                     }
-                    (if sat { [0.0; 3] } else { [1.0; 3] }, b)
+                    (if sat { 0.0 } else { 1.0 }, rgb4(b))
                 }
             };
             sc.weight.push(w);
@@ -819,14 +868,15 @@ impl Unmixer {
 }
 
 impl Unmixer {
-    /// The residual of every row at the current solution, per channel.
-    fn residual(&self, sc: &UnmixScratch, row: usize, start: usize) -> [f32; 3] {
+    /// The residual of row `row` (its entries from `start`) at the current solution,
+    /// per channel.
+    fn residual(&self, sc: &UnmixScratch, row: usize, start: usize) -> Rgb4 {
         let end = self.rows[row].end as usize;
-        let mut t = [0.0f32; 3];
-        for i in start..end {
-            let (c, a) = (self.row_cols[i] as usize, self.row_vals[i]);
-            for ch in 0..3 {
-                t[ch] += a * sc.x[c][ch];
+        let mut t = [0.0f32; 4];
+        for &(c, a) in &self.entries[start..end] {
+            let xc = sc.x[c as usize];
+            for ch in 0..4 {
+                t[ch] += a * xc[ch];
             }
         }
         std::array::from_fn(|ch| t[ch] - sc.rhs[row][ch])
@@ -846,36 +896,26 @@ impl Unmixer {
                 } else {
                     1.0
                 };
-                sc.weight[ri] = sc.base[ri].map(|w| w * h);
+                sc.weight[ri] = sc.base[ri] * h;
             }
             start = end;
         }
     }
 
     /// Which pixels share a counting row with another (solved iteratively; the rest in
-    /// closed form), and the counting rows that touch them. The robust rounds only
-    /// rescale non-zero weights, so this holds for every round of a frame.
+    /// closed form). The robust rounds only rescale non-zero weights, so this holds for
+    /// every round of a frame.
     fn couple(&self, sc: &mut UnmixScratch) {
         let m = self.pixels.len();
         sc.involved.clear();
         sc.involved.resize(m, false);
-        sc.active.clear();
         let mut start = 0usize;
         for (ri, r) in self.rows.iter().enumerate() {
             let end = r.end as usize;
-            if end - start >= 2 && sc.weight[ri].iter().any(|&w| w > 0.0) {
-                for i in start..end {
-                    sc.involved[self.row_cols[i] as usize] = true;
+            if end - start >= 2 && sc.weight[ri] > 0.0 {
+                for &(c, _) in &self.entries[start..end] {
+                    sc.involved[c as usize] = true;
                 }
-            }
-            start = end;
-        }
-        let mut start = 0usize;
-        for (ri, r) in self.rows.iter().enumerate() {
-            let end = r.end as usize;
-            if sc.weight[ri].iter().any(|&w| w > 0.0) && sc.involved[self.row_cols[start] as usize]
-            {
-                sc.active.push([start as u32, end as u32, ri as u32]);
             }
             start = end;
         }
@@ -888,85 +928,135 @@ impl Unmixer {
     /// current x.
     fn solve(&self, sc: &mut UnmixScratch) {
         let m = self.pixels.len();
-        // g = AᵀWb + Λ·x₀ and the diagonal of AᵀWA + Λ.
-        let mut g: Vec<[f32; 3]> = sc
-            .x0
-            .iter()
-            .zip(&sc.prior)
-            .map(|(x, l)| std::array::from_fn(|ch| l[ch] * x[ch]))
-            .collect();
-        sc.diagonal.clear();
-        sc.diagonal.extend_from_slice(&sc.prior);
-        let mut start = 0usize;
+        // g = AᵀWb + Λ·x₀, and N = AᵀWA + Λ with its diagonal.
+        sc.g.clear();
+        sc.g.extend(sc.x0.iter().zip(&sc.prior).map(|(x, &l)| x.map(|v| l * v)));
+        sc.normal.clear();
+        sc.normal.resize(self.normal_cols.len(), 0.0);
+        let (mut start, mut pair) = (0usize, 0usize);
         for (ri, r) in self.rows.iter().enumerate() {
-            let end = r.end as usize;
-            let (w, b) = (sc.weight[ri], sc.rhs[ri]);
-            for i in start..end {
-                let (c, a) = (self.row_cols[i] as usize, self.row_vals[i]);
-                for ch in 0..3 {
-                    g[c][ch] += w[ch] * a * b[ch];
-                    sc.diagonal[c][ch] += w[ch] * a * a;
+            let e = &self.entries[start..r.end as usize];
+            let w = sc.weight[ri];
+            if w != 0.0 {
+                let wb = sc.rhs[ri].map(|v| w * v);
+                let slots = &self.pair_slots[pair..pair + e.len() * e.len()];
+                for (&(c, a), s) in e.iter().zip(slots.chunks_exact(e.len())) {
+                    let g = &mut sc.g[c as usize];
+                    for ch in 0..4 {
+                        g[ch] += a * wb[ch];
+                    }
+                    let wa = w * a;
+                    for (&(_, b), &k) in e.iter().zip(s) {
+                        sc.normal[k as usize] += wa * b;
+                    }
                 }
             }
-            start = end;
+            pair += e.len() * e.len();
+            start = r.end as usize;
+        }
+        sc.diagonal.clear();
+        for (&k, &l) in self.diagonal_slots.iter().zip(&sc.prior) {
+            sc.normal[k as usize] += l;
+            sc.diagonal.push(sc.normal[k as usize]);
         }
         // Pixels that share no counting row with another are solved in closed form;
         // the rest (the coupled seams, the fills) by conjugate gradients over the rows
         // that touch them.
         for i in 0..m {
             if !sc.involved[i] {
-                for ch in 0..3 {
-                    sc.x[i][ch] = g[i][ch] / sc.diagonal[i][ch];
+                let d = sc.diagonal[i];
+                sc.x[i] = sc.g[i].map(|v| v / d);
+            }
+        }
+        // The coupled pixels' system on its own: N's rows of coupled pixels reach only
+        // coupled pixels (a counting row that holds one holds only such).
+        sc.local.clear();
+        sc.local.resize(m, u32::MAX);
+        for (l, &i) in sc.ilist.iter().enumerate() {
+            sc.local[i as usize] = l as u32;
+        }
+        sc.local_rows.clear();
+        sc.local_cols.clear();
+        sc.local_vals.clear();
+        sc.local_rows.push(0);
+        for &i in &sc.ilist {
+            let (a, b) = (
+                self.normal_rows[i as usize] as usize,
+                self.normal_rows[i as usize + 1] as usize,
+            );
+            for (&c, &v) in self.normal_cols[a..b].iter().zip(&sc.normal[a..b]) {
+                let l = sc.local[c as usize];
+                if v != 0.0 && l != u32::MAX {
+                    sc.local_cols.push(l);
+                    sc.local_vals.push(v);
                 }
             }
+            sc.local_rows.push(sc.local_cols.len() as u32);
         }
+        let n = sc.ilist.len();
+        sc.inverse_diagonal.clear();
+        sc.inverse_diagonal
+            .extend(sc.ilist.iter().map(|&i| 1.0 / sc.diagonal[i as usize]));
+        sc.xl.clear();
+        sc.xl.extend(sc.ilist.iter().map(|&i| sc.x[i as usize]));
+        sc.gl.clear();
+        sc.gl.extend(sc.ilist.iter().map(|&i| sc.g[i as usize]));
         for v in [&mut sc.r, &mut sc.z, &mut sc.p, &mut sc.q] {
             v.clear();
-            v.resize(m, [0.0; 3]);
+            v.resize(n, [0.0; 4]);
         }
-        self.normal_mul(sc, Vector::X);
-        for &i in &sc.ilist {
-            let i = i as usize;
-            for ch in 0..3 {
-                sc.r[i][ch] = g[i][ch] - sc.q[i][ch];
-                sc.z[i][ch] = sc.r[i][ch] / sc.diagonal[i][ch];
+        let (rows, cols, vals) = (&sc.local_rows, &sc.local_cols, &sc.local_vals);
+        spmv(rows, cols, vals, &sc.xl, &mut sc.q);
+        for l in 0..n {
+            let d = sc.inverse_diagonal[l];
+            for ch in 0..4 {
+                sc.r[l][ch] = sc.gl[l][ch] - sc.q[l][ch];
+                sc.z[l][ch] = sc.r[l][ch] * d;
             }
-            sc.p[i] = sc.z[i];
+            sc.p[l] = sc.z[l];
         }
-        let mut rz = dot(&sc.ilist, &sc.r, &sc.z);
+        let mut rz = dot(&sc.r, &sc.z);
         for _ in 0..self.iterations {
-            self.normal_mul(sc, Vector::P);
-            let pq = dot(&sc.ilist, &sc.p, &sc.q);
-            let step: [f32; 3] = std::array::from_fn(|ch| {
+            spmv(rows, cols, vals, &sc.p, &mut sc.q);
+            let pq = dot(&sc.p, &sc.q);
+            let step: [f32; 4] = std::array::from_fn(|ch| {
                 if pq[ch] > 0.0 {
                     (rz[ch] / pq[ch]) as f32
                 } else {
                     0.0
                 }
             });
-            for &i in &sc.ilist {
-                let i = i as usize;
-                for ch in 0..3 {
-                    sc.x[i][ch] += step[ch] * sc.p[i][ch];
-                    sc.r[i][ch] -= step[ch] * sc.q[i][ch];
-                    sc.z[i][ch] = sc.r[i][ch] / sc.diagonal[i][ch];
+            let updates = sc
+                .xl
+                .iter_mut()
+                .zip(&mut sc.r)
+                .zip(&mut sc.z)
+                .zip(sc.p.iter().zip(&sc.q))
+                .zip(&sc.inverse_diagonal);
+            for ((((x, r), z), (p, q)), &d) in updates {
+                for ch in 0..4 {
+                    x[ch] += step[ch] * p[ch];
+                    r[ch] -= step[ch] * q[ch];
+                    z[ch] = r[ch] * d;
                 }
             }
-            let rz_next = dot(&sc.ilist, &sc.r, &sc.z);
-            let beta: [f32; 3] = std::array::from_fn(|ch| {
+            let rz_next = dot(&sc.r, &sc.z);
+            let beta: [f32; 4] = std::array::from_fn(|ch| {
                 if rz[ch] > 0.0 {
                     (rz_next[ch] / rz[ch]) as f32
                 } else {
                     0.0
                 }
             });
-            for &i in &sc.ilist {
-                let i = i as usize;
-                for ch in 0..3 {
-                    sc.p[i][ch] = sc.z[i][ch] + beta[ch] * sc.p[i][ch];
+            for (p, z) in sc.p.iter_mut().zip(&sc.z) {
+                for ch in 0..4 {
+                    p[ch] = z[ch] + beta[ch] * p[ch];
                 }
             }
             rz = rz_next;
+        }
+        for (&i, &v) in sc.ilist.iter().zip(&sc.xl) {
+            sc.x[i as usize] = v;
         }
     }
 
