@@ -783,22 +783,27 @@ mod tests {
         assert!(text.contains("intrinsics_sd_px = [0.81, 0.79, 0.15, 0.11]"));
         assert_eq!(rig_from_toml(&text).unwrap(), rig);
         assert_eq!(rig_to_toml(&rig_from_toml(&text).unwrap()), text);
-        expect_err(
-            &text.replacen("hemicam-rig/4", "hemicam-rig/3", 1),
-            "cameras[3].intrinsics_sd_px",
-        );
-        expect_err(
-            &text.replacen("[0.81, 0.79, 0.15, 0.11]", "[0.81, 0.79, -0.15, 0.11]", 1),
-            "cameras[3].intrinsics_sd_px[2]",
-        );
-        expect_err(
-            &text.replacen("[0.81, 0.79, 0.15, 0.11]", "[0.81, nan, 0.15, 0.11]", 1),
-            "cameras[3].intrinsics_sd_px[1]",
-        );
-        expect_err(
-            &text.replacen("[0.81, 0.79, 0.15, 0.11]", "[0.81, 0.79, 0.15]", 1),
-            "line",
-        );
+        let sd = "[0.81, 0.79, 0.15, 0.11]";
+        for (from, to, needle) in [
+            (
+                "hemicam-rig/4",
+                "hemicam-rig/3",
+                "cameras[3].intrinsics_sd_px",
+            ),
+            (
+                sd,
+                "[0.81, 0.79, -0.15, 0.11]",
+                "cameras[3].intrinsics_sd_px[2]",
+            ),
+            (
+                sd,
+                "[0.81, nan, 0.15, 0.11]",
+                "cameras[3].intrinsics_sd_px[1]",
+            ),
+            (sd, "[0.81, 0.79, 0.15]", "line"),
+        ] {
+            expect_err(&text.replacen(from, to, 1), needle);
+        }
     }
 
     #[test]

@@ -299,7 +299,9 @@ struct IntrinsicsArgs {
     /// them, or a camK.yml of `hemicam rig export --opencv`).
     #[arg(long, value_name = "FILE.yml")]
     from_opencv: Option<PathBuf>,
-    /// Put the intrinsics into this rig's --camera and write the rig to --out.
+    /// Put the intrinsics into this rig's --camera and write the rig to --out; from
+    /// checkerboards, with their standard deviations, which placement adds to its
+    /// bounds.
     #[arg(long, requires_all = ["camera", "out"])]
     rig: Option<PathBuf>,
     /// With --rig: the camera (cam0 … camN) whose intrinsics these are.
