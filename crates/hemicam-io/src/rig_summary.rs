@@ -27,7 +27,8 @@ fn az_el(v: &nalgebra::Vector3<f64>) -> (f64, f64) {
 
 /// The rig as `rig show --json` gives it: the file's format, the design with its
 /// figures, the prism, and every camera with its pose, the ideal and virtual poses,
-/// its lens, the mirror edges it sees and its photometric model.
+/// its lens (and its intrinsics' standard deviations, where recorded), the mirror edges
+/// it sees and its photometric model.
 pub fn summary(rig: &Rig) -> Value {
     let k0 = &rig.cameras[0].intrinsics;
     let g = rig.design.evaluate(k0.height as f64 / k0.width as f64);
@@ -64,6 +65,7 @@ pub fn summary(rig: &Rig) -> Value {
                     CameraRole::Centre => format!("face {} top", e.face),
                     CameraRole::Side { .. } => edge_name(e.side).to_string(),
                 }).collect::<Vec<_>>(),
+                "intrinsics_sd_px": c.intrinsics_sd_px.map(|s| json!({"fx": s[0], "fy": s[1], "cx": s[2], "cy": s[3]})),
                 "alpha_map": c.alpha_map,
                 "photometric": (!c.photometric.is_identity()).then(|| {
                     let m = &c.photometric;

@@ -458,6 +458,14 @@ fn show(rig: &Rig, as_json: bool) -> Result<()> {
         100.0 * blind
     );
     for c in &rig.cameras {
+        if let Some(sd) = c.intrinsics_sd_px {
+            println!(
+                "{:<5} intrinsics known to ± {:.3} {:.3} px (fx fy), {:.3} {:.3} px (cx cy), one standard deviation; placement's bounds take them in",
+                c.name, sd[0], sd[1], sd[2], sd[3]
+            );
+        }
+    }
+    for c in &rig.cameras {
         let m = &c.photometric;
         if m.is_identity() {
             continue;

@@ -88,6 +88,20 @@ fn calibrates_the_real_photos_and_refuses_bad_input() {
     }
     assert!(sd.iter().all(|&s| s > 0.0 && s < 5.0), "{sd:?}");
     assert!(rig["cameras"][2].get("intrinsics_sd_px").is_none());
+    // `rig show` gives them.
+    let show: serde_json::Value = serde_json::from_str(&ok(&hemicam(
+        &["rig", "show", "with-lens.toml", "--json"],
+        d,
+    )))
+    .unwrap();
+    let cams = &show["cameras"];
+    assert!((cams[1]["intrinsics_sd_px"]["cy"].as_f64().unwrap() - expected[3]).abs() < 1e-9);
+    assert!(cams[2]["intrinsics_sd_px"].is_null());
+    let human = ok(&hemicam(&["rig", "show", "with-lens.toml"], d));
+    assert!(
+        human.contains(&format!("cam1  intrinsics known to ± {:.3}", expected[0])),
+        "{human}"
+    );
 
     fails(
         &hemicam(&["calibrate", "intrinsics", "--images", "nothing/*.jpg"], d),
