@@ -250,7 +250,6 @@ pub struct UnmixScratch {
     /// The start and the prior's target: the direct light taken equal to the own.
     x0: Vec<Rgb4>,
     rhs: Vec<Rgb4>,
-    diagonal: Vec<f32>,
 }
 
 /// λ₀: the pull of every band pixel toward its estimate without a prediction (the
@@ -928,7 +927,7 @@ impl Unmixer {
     /// current x.
     fn solve(&self, sc: &mut UnmixScratch) {
         let m = self.pixels.len();
-        // g = AᵀWb + Λ·x₀, and N = AᵀWA + Λ with its diagonal.
+        // g = AᵀWb + Λ·x₀, and N = AᵀWA + Λ.
         sc.g.clear();
         sc.g.extend(sc.x0.iter().zip(&sc.prior).map(|(x, &l)| x.map(|v| l * v)));
         sc.normal.clear();
@@ -954,17 +953,16 @@ impl Unmixer {
             pair += e.len() * e.len();
             start = r.end as usize;
         }
-        sc.diagonal.clear();
         for (&k, &l) in self.diagonal_slots.iter().zip(&sc.prior) {
             sc.normal[k as usize] += l;
-            sc.diagonal.push(sc.normal[k as usize]);
         }
+        let diagonal = |i: usize| sc.normal[self.diagonal_slots[i] as usize];
         // Pixels that share no counting row with another are solved in closed form;
-        // the rest (the coupled seams, the fills) by conjugate gradients over the rows
-        // that touch them.
+        // the rest (the coupled seams, the fills) by conjugate gradients on their part
+        // of N.
         for i in 0..m {
             if !sc.involved[i] {
-                let d = sc.diagonal[i];
+                let d = diagonal(i);
                 sc.x[i] = sc.g[i].map(|v| v / d);
             }
         }
@@ -996,7 +994,7 @@ impl Unmixer {
         let n = sc.ilist.len();
         sc.inverse_diagonal.clear();
         sc.inverse_diagonal
-            .extend(sc.ilist.iter().map(|&i| 1.0 / sc.diagonal[i as usize]));
+            .extend(sc.ilist.iter().map(|&i| 1.0 / diagonal(i as usize)));
         sc.xl.clear();
         sc.xl.extend(sc.ilist.iter().map(|&i| sc.x[i as usize]));
         sc.gl.clear();
