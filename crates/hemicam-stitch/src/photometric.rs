@@ -450,7 +450,8 @@ type SeamPlace = ([crate::remap::Tap; 4], f32);
 ///   places where no edge lies between the samples, the middle half by ratio is kept and
 ///   the seam's ratio is that of the sides' sums. Its variance is a floor plus what its
 ///   code steps leave uncertain (a dark, flat seam reads the same one-code step at every
-///   place). Least squares over all seams, weighted by those variances, gives each
+///   place, and goes on reading it until its cameras' exposures move across a step, so
+///   a frame adds only the share of a step they moved). Least squares over all seams, weighted by those variances, gives each
 ///   camera's brightness ratio and, per channel, colour ratio, with a faint pull toward
 ///   no change.
 ///
@@ -637,7 +638,7 @@ impl ExposureTracker {
             }
         }
         self.recentre();
-        let measured = self.measure_seams(frames, &cams);
+        let measured = self.measure_seams(frames, &cams, &changes);
         let temporal: Vec<bool> = changes.iter().map(Option::is_some).collect();
         self.correct(&measured, &temporal);
         self.recentre();
@@ -652,6 +653,7 @@ impl ExposureTracker {
         &self,
         frames: &[Vec<u8>],
         cams: &[Option<&CameraCorrection>],
+        changes: &[Option<[f64; 3]>],
     ) -> Vec<Measured> {
         let gains = self.gains();
         let one = crate::remap::WEIGHT_ONE as f64;
@@ -759,18 +761,35 @@ impl ExposureTracker {
                 // across a flat, dark region reads the same one-code step at every place,
                 // so many places do not average it out (uniform within ± half a step: a
                 // variance of step² / 12 per side), per channel and for their sum.
+                //
+                // That error is the same from frame to frame until the side's light has
+                // moved across its code steps: a frame adds, of it, only the share of a
+                // step its camera's exposure moved since the previous frame (all of it
+                // where that change is unknown), so the frames of a dark seam read at a
+                // nearly constant exposure count as one reading, not as many.
                 let floor = SEAM_SD * SEAM_SD / (places.len() as f64 / 64.0).max(1.0);
-                let coded = |num: [f64; 2], den: [f64; 2]| {
+                let moved = |k: u8, ch: Option<usize>, rel: f64| -> f64 {
+                    let change = changes.get(k as usize).copied().flatten();
+                    change.map_or(1.0, |d| {
+                        let d = ch.map_or((d[0] + d[1] + d[2]) / 3.0, |c| d[c]);
+                        (d.abs() / rel.max(1e-9)).clamp(MIN_STEP_MOVED, 1.0)
+                    })
+                };
+                let coded = |num: [f64; 2], den: [f64; 2], ch: Option<usize>| {
                     let rel = [num[0] / den[0], num[1] / den[1]];
-                    floor + (rel[0] * rel[0] + rel[1] * rel[1]) / 12.0
+                    floor
+                        + rel[0] * rel[0] / (12.0 * moved(*a, ch, rel[0]))
+                        + rel[1] * rel[1] / (12.0 * moved(*b, ch, rel[1]))
                 };
                 let total = |x: &[f64; 3]| x.iter().sum::<f64>();
                 let variance = coded(
                     [total(&steps[0]), total(&steps[1])],
                     [total(&sa), total(&sb)],
+                    None,
                 );
-                let channel = [0, 1, 2]
-                    .map(|ch| coded([steps[0][ch], steps[1][ch]], [sa[ch], sb[ch]]) + variance);
+                let channel = [0, 1, 2].map(|ch| {
+                    coded([steps[0][ch], steps[1][ch]], [sa[ch], sb[ch]], Some(ch)) + variance
+                });
                 Some(Measured {
                     a: *a as usize,
                     b: *b as usize,
@@ -907,6 +926,10 @@ const DRIFT_SD: f64 = 0.03;
 /// The spread of a seam's brightness ratio from all but its codes' steps (the scene's
 /// own change across the boundary, the cameras' different blur), for 64 places kept.
 const SEAM_SD: f64 = 0.01;
+
+/// The least share of a code step a camera's change in a frame counts as having moved
+/// a seam's rounding by (a frame never adds nothing).
+const MIN_STEP_MOVED: f64 = 0.1;
 
 /// Every how many pixels a camera's frame is sampled for its change from frame to frame.
 const TEMPORAL_STRIDE: usize = 29;

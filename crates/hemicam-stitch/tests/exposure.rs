@@ -117,8 +117,9 @@ fn auto_exposure_is_tracked_within_two_percent_after_ten_frames() {
 fn other_rigs_and_exposure_swings_are_tracked_too() {
     // The hardest scenes with other cameras and other auto-exposure phases. The
     // studio's seams run through a dark room (codes 6…12, where one 8-bit step is 8–
-    // 15 % of the value).
-    for seed in [3, 11] {
+    // 15 % of the value); on seed 5 it was 2.2 % off before the tracker counted a dark
+    // seam's frames at a nearly constant exposure as one reading (docs/photometric.md).
+    for seed in [3, 5, 11] {
         for name in ["forest", "studio"] {
             let t = track(name, seed);
             assert!(
@@ -128,14 +129,4 @@ fn other_rigs_and_exposure_swings_are_tracked_too() {
             );
         }
     }
-    // Of the seeds tried, the one where the studio does not stay within 2 %: one
-    // camera's green reads 2.0–2.2 % low at frames 8…11 from its dark seams, and
-    // 1.3 % at most from frame 12 on. Bounded here so that it cannot get worse
-    // unnoticed (docs/photometric.md, "Limits").
-    let t = track("studio", 5);
-    assert!(
-        t.worst < 0.025,
-        "studio, seed 5: tracked gains off by {:.2} %",
-        100.0 * t.worst
-    );
 }
