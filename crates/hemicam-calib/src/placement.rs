@@ -386,21 +386,72 @@ pub fn estimate_placement(
         let c6: nalgebra::Matrix6<f64> = c.fixed_view::<6, 6>(0, 0).into_owned();
         c6 * dispersion.max(1.0)
     });
-    let (rotation_uncertainty_deg, position_uncertainty_mm) = fit_uncertainty(covariance, &p);
     let mut placement = Placement {
         camera: index,
         rig_from_cam: p.inverse(),
         edges,
         residual_px,
         rcond,
-        rotation_uncertainty_deg,
-        position_uncertainty_mm,
+        rotation_uncertainty_deg: f64::INFINITY,
+        position_uncertainty_mm: f64::INFINITY,
         covariance,
     };
+    add_edge_model_uncertainty(rig, &mut placement, EDGE_MODEL_SD_PX);
     if let Some(sd) = cam.intrinsics_sd_px {
         add_intrinsics_uncertainty(rig, &mut placement, sd);
     }
     Ok(placement)
+}
+
+/// How far (px, one standard deviation) the edge locator's level crossing lies from a
+/// mirror edge's true image on noise-free renders: each edge's points err together
+/// by up to 0.02 px (64-sample renders of the prototype through f/2 lenses, every edge
+/// against the true pose), which no residual shows. Of the six parameters, the centre
+/// camera's trade of translation against rotation takes it up most: without this
+/// floor its true errors (up to 0.030° / 0.046 mm) lay within the fit's 95 % bounds
+/// only 17 times of 20.
+pub const EDGE_MODEL_SD_PX: f64 = 0.01;
+
+/// Widens a placement's covariance by an error common to all the points of each edge:
+/// each edge in turn has its points moved by `sd_px` along its normal, the pose is
+/// refined from them, and the pose's shift δ adds δδᵀ (the edges' offsets taken as
+/// independent). Used by [`estimate_placement`] with [`EDGE_MODEL_SD_PX`].
+fn add_edge_model_uncertainty(rig: &Rig, placement: &mut Placement, sd_px: f64) {
+    let Some(mut cov) = placement.covariance else {
+        return;
+    };
+    let index = placement.camera;
+    let shift = sd_px / rig.cameras[index].intrinsics.fx;
+    let cam_from_rig = placement.rig_from_cam.inverse();
+    for moved in 0..placement.edges.len() {
+        let mut edges = placement.edges.clone();
+        let e = &mut edges[moved];
+        let normal = Vector2::new(e.line.x, e.line.y) * shift;
+        for q in &mut e.points {
+            *q += normal;
+        }
+        cov += pose_shift_outer(rig, index, &edges, &cam_from_rig);
+    }
+    placement.covariance = Some(cov);
+    (
+        placement.rotation_uncertainty_deg,
+        placement.position_uncertainty_mm,
+    ) = fit_uncertainty(Some(cov), &cam_from_rig);
+}
+
+/// δδᵀ for the shift δ (a rotation vector and a translation, as the covariance's) of
+/// the pose refined from `edges` against `cam_from_rig`.
+fn pose_shift_outer(
+    rig: &Rig,
+    index: usize,
+    edges: &[FittedEdge],
+    cam_from_rig: &Pose,
+) -> nalgebra::Matrix6<f64> {
+    let (shifted, _, _) = refine(rig, index, edges, cam_from_rig);
+    let dr = (shifted.rotation * cam_from_rig.rotation.inverse()).scaled_axis();
+    let dt = shifted.translation - cam_from_rig.translation;
+    let d = nalgebra::Vector6::new(dr.x, dr.y, dr.z, dt.x, dt.y, dt.z);
+    d * d.transpose()
 }
 
 /// Widens a placement's 95 % bounds by the error of the intrinsics it was read with:
@@ -446,11 +497,7 @@ pub fn add_intrinsics_uncertainty(rig: &Rig, placement: &mut Placement, sd: [f64
                 ..e.clone()
             })
             .collect();
-        let (shifted, _, _) = refine(rig, index, &edges, &cam_from_rig);
-        let dr = (shifted.rotation * cam_from_rig.rotation.inverse()).scaled_axis();
-        let dt = shifted.translation - cam_from_rig.translation;
-        let d = nalgebra::Vector6::new(dr.x, dr.y, dr.z, dt.x, dt.y, dt.z);
-        cov += d * d.transpose();
+        cov += pose_shift_outer(rig, index, &edges, &cam_from_rig);
     }
     placement.covariance = Some(cov);
     (
