@@ -130,3 +130,69 @@ fn it_refuses_a_plain_scene_and_blurred_edges() {
     println!("{e}");
     assert!(e.to_string().contains("no sharp mirror edges"), "{e}");
 }
+
+/// With no camera's edges used, the tears alone place the cameras relative to one
+/// another (the rig's mean rotation held). A camera's turn moves its content along a
+/// seam and across it; an edge that crosses the seam at a slant turns the second into a
+/// tear too, and without that the solve could not reduce the tears at all (seed 3:
+/// 2.22 -> 2.19 px, cameras up to 2.2° off relative to one another).
+#[test]
+fn the_tears_alone_place_the_cameras_relative_to_one_another() {
+    let ideal = RigSpec::prototype().build().unwrap();
+    let actual = perturb(
+        &ideal,
+        &Perturbation {
+            rot_deg: 0.5,
+            mm: 0.0,
+            seed: 3,
+        },
+    );
+    let frames = record(&actual, &hemicam_sim::scene::lobby(), 3, false);
+    let opts = DriftOptions {
+        max_uncertainty_deg: 1e3,
+        max_edge_blur_px: 0.0,
+    };
+    let est = estimate_drift(&ideal, &frames, &opts).unwrap();
+    assert!(!est.absolute, "no camera's edges were to be used");
+    // The true turns and the estimates, each less its mean over the cameras.
+    let truth: Vec<nalgebra::Vector3<f64>> = actual
+        .cameras
+        .iter()
+        .zip(&ideal.cameras)
+        .map(|(a, i)| (a.rig_from_cam.rotation * i.rig_from_cam.rotation.inverse()).scaled_axis())
+        .collect();
+    let n = truth.len() as f64;
+    let truth_mean = truth.iter().sum::<nalgebra::Vector3<f64>>() / n;
+    let est_mean = est
+        .cameras
+        .iter()
+        .map(|c| c.rotation)
+        .sum::<nalgebra::Vector3<f64>>()
+        / n;
+    let err: Vec<f64> = est
+        .cameras
+        .iter()
+        .zip(&truth)
+        .map(|(c, t)| {
+            ((c.rotation - est_mean) - (t - truth_mean))
+                .norm()
+                .to_degrees()
+        })
+        .collect();
+    println!(
+        "relative errors {err:.3?}°, bounds {:.3?}°, seams {:.2} -> {:.2} px",
+        est.cameras
+            .iter()
+            .map(|c| c.uncertainty_deg)
+            .collect::<Vec<_>>(),
+        est.seam_residual_before,
+        est.seam_residual_after
+    );
+    assert!(
+        est.seam_residual_after < 0.5 * est.seam_residual_before,
+        "the tears went {} -> {} px",
+        est.seam_residual_before,
+        est.seam_residual_after
+    );
+    assert!(err.iter().all(|&e| e < 1.0), "relative errors {err:?}°");
+}

@@ -13,9 +13,12 @@
 //! (same polarity, nearest, similar slope, unambiguous).
 //!
 //! A camera turned by δω displays, at output direction d, the scene of a slightly other
-//! direction; its content there moves along the seam by −(Δ·τ)/|τ|², with Δ the change
-//! in the direction its pixel shows and τ = ∂d/∂t. That is the Jacobian of the tear,
-//! computed per crossing by finite differences of the projection alone (no resampling).
+//! direction d + Δ; its content there moves by −Δ, which is (along, across) = (a, b)
+//! grid px for Δ = a·τ + b·ν (least squares), τ = ∂d/∂t and ν = ∂d/∂n. An edge
+//! t = t₀ + k·n on that side then meets the boundary at t₀ − a + k·b: content that moves
+//! across the seam tears every edge that crosses it at a slant. That is the Jacobian of
+//! the tear, computed per crossing by finite differences of the projection alone (no
+//! resampling).
 
 use super::*;
 
@@ -229,12 +232,15 @@ fn nearest(cs: &[Crossing], t: f64, up: bool, reach: f64) -> Option<Crossing> {
         .map(|(_, c)| c)
 }
 
-/// A tear: its seam, the edge's boundary position on each side and its mean.
+/// A tear: its seam, the edge's boundary position on each side, and its slope on each
+/// side (dt/dn: how far along the seam it runs per px across).
 #[derive(Clone, Copy, Debug)]
 pub(super) struct Tear {
     pub(super) seam: usize,
     pub(super) t_neg: f64,
     pub(super) t_pos: f64,
+    pub(super) k_neg: f64,
+    pub(super) k_pos: f64,
 }
 
 /// The tears of every seam in every frame, the cameras turned by `x`.
@@ -314,6 +320,8 @@ pub(super) fn tears(
                     seam: s,
                     t_neg: t0,
                     t_pos: m.t,
+                    k_neg: k,
+                    k_pos: kp,
                 });
             }
         }
@@ -331,8 +339,16 @@ pub(super) fn tear_jacobian(
     x: &DVector<f64>,
 ) -> Option<[f64; 6]> {
     let t = 0.5 * (tear.t_neg + tear.t_pos);
-    let at = |t: f64| seam.grid(t, 0.0).map(|(gx, gy)| grid.dir(gx, gy));
-    let (d0, tau) = (at(t)?, at(t + 0.5)? - at(t - 0.5)?);
+    let at = |t: f64, n: f64| seam.grid(t, n).map(|(gx, gy)| grid.dir(gx, gy));
+    let (d0, tau) = (at(t, 0.0)?, at(t + 0.5, 0.0)? - at(t - 0.5, 0.0)?);
+    let nu = at(t, 0.5)? - at(t, -0.5)?;
+    // A change Δ of the direction a pixel shows, as (along, across) grid px: least
+    // squares on τ and ν.
+    let (tt, tn, nn) = (tau.dot(&tau), tau.dot(&nu), nu.dot(&nu));
+    let det = tt * nn - tn * tn;
+    if det <= 0.0 {
+        return None;
+    }
     let turned = rotated(rig, x);
     let h = 1e-5;
     let mut out = [0.0; 6];
@@ -344,7 +360,13 @@ pub(super) fn tear_jacobian(
             let u = project_dir(rig, k, &moved.virtual_pose(k).rotation, &d0)?;
             let shown = turned.pixel_dir(k, u.x, u.y)?.normalize();
             let delta = shown - d0;
-            let dt = -delta.dot(&tau) / tau.norm_squared() / h;
+            let (dtau, dnu) = (delta.dot(&tau), delta.dot(&nu));
+            let along = (nn * dtau - tn * dnu) / det;
+            let across = (tt * dnu - tn * dtau) / det;
+            // The content moves by (−along, −across); an edge t = t₀ + k·n then meets the
+            // boundary at t₀ − along + k·across.
+            let k = if side == 0 { tear.k_neg } else { tear.k_pos };
+            let dt = (-along + k * across) / h;
             out[3 * side + j] = if side == 0 { dt } else { -dt };
         }
     }
