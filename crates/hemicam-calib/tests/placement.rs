@@ -35,20 +35,16 @@ const FRAMES: u64 = 8;
 /// against `ideal`.
 fn place_from_render(ideal: &Rig, actual: &Rig, index: usize, seed: u64) -> Placement {
     let world = World::Calibration(Illumination::MirrorLight { level: 0.9 });
-    let k = actual.cameras[index].intrinsics;
-    let mut gray = Image::filled(k.width, k.height, 0.0f32);
-    for frame in 0..FRAMES {
+    let gray = hemicam_core::image::mean_image((0..FRAMES).map(|frame| {
         let settings = RenderSettings {
             samples: 16,
             noise: Some(Noise::default()),
             seed: seed * FRAMES + frame,
             ..Default::default()
         };
-        let r = render_camera(actual, index, &world, &settings);
-        for (g, c) in gray.data.iter_mut().zip(&r.image.data) {
-            *g += c[1] / FRAMES as f32;
-        }
-    }
+        green(&render_camera(actual, index, &world, &settings).image)
+    }))
+    .expect("frames");
     estimate_placement(ideal, index, &gray).unwrap_or_else(|e| panic!("seed {seed}: {e}"))
 }
 

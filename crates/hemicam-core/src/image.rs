@@ -55,6 +55,32 @@ impl<T: Copy> Image<T> {
     }
 }
 
+/// The pixel-by-pixel mean of still frames of one size (`None` for no frames), as a
+/// camera averages several frames of a still scene to divide its noise's variance by
+/// their number: summed in order, then divided by the count.
+///
+/// # Panics
+/// If the frames differ in size.
+pub fn mean_image(frames: impl IntoIterator<Item = Image<f32>>) -> Option<Image<f32>> {
+    let mut frames = frames.into_iter();
+    let mut sum = frames.next()?;
+    let mut n = 1usize;
+    for f in frames {
+        assert_eq!(
+            (f.width, f.height),
+            (sum.width, sum.height),
+            "frames of one size"
+        );
+        for (s, v) in sum.data.iter_mut().zip(&f.data) {
+            *s += v;
+        }
+        n += 1;
+    }
+    let n = n as f32;
+    sum.data.iter_mut().for_each(|v| *v /= n);
+    Some(sum)
+}
+
 /// Rec. 709 luminance of linear RGB.
 #[inline]
 pub fn luma(c: Rgb) -> f32 {
@@ -225,5 +251,17 @@ mod tests {
             let lin = linear_from_srgb(i as f32 / 255.0);
             assert_eq!(srgb8_from_linear(lin), i);
         }
+    }
+
+    #[test]
+    fn the_mean_of_frames_is_taken_pixel_by_pixel() {
+        let frame = |a: f32, b: f32| Image {
+            width: 2,
+            height: 1,
+            data: vec![a, b],
+        };
+        let mean = mean_image([frame(1.0, 3.0), frame(3.0, 9.0), frame(2.0, 0.0)]).unwrap();
+        assert_eq!(mean.data, vec![2.0, 4.0]);
+        assert!(mean_image(std::iter::empty()).is_none());
     }
 }

@@ -677,8 +677,7 @@ impl hemicam_calib::placement::Mount for SimulatedMount<'_> {
         // so it averages `final_frames` frames (as `calibrate placement --image DIR`).
         let frames = if round == 0 { 1 } else { self.final_frames };
         let world = World::Calibration(Illumination::MirrorLight { level: 0.9 });
-        let mut mean: Option<Image<f32>> = None;
-        for frame in 0..frames {
+        let mean = hemicam_core::image::mean_image((0..frames).map(|frame| {
             let s = RenderSettings {
                 samples: self.samples,
                 noise: Some(Noise::default()),
@@ -687,15 +686,9 @@ impl hemicam_calib::placement::Mount for SimulatedMount<'_> {
                 ),
                 ..Default::default()
             };
-            let g = green(&render_camera(self.actual, self.index, &world, &s).image);
-            match &mut mean {
-                None => mean = Some(g),
-                Some(m) => m.data.iter_mut().zip(&g.data).for_each(|(m, v)| *m += v),
-            }
-        }
-        let mut mean = mean.expect("at least one frame");
-        let inv = 1.0 / frames as f32;
-        mean.data.iter_mut().for_each(|v| *v *= inv);
+            green(&render_camera(self.actual, self.index, &world, &s).image)
+        }))
+        .expect("at least one frame");
         self.progress.inc(1);
         Ok(mean)
     }

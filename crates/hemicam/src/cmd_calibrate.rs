@@ -539,17 +539,12 @@ fn mirror_light_of(
         .into_iter()
         .filter(|p| p.extension().is_some_and(|x| x.eq_ignore_ascii_case("png")))
         .collect();
-    let Some((first, rest)) = frames.split_first() else {
-        bail!("{}: no .png frames of {name} in the folder", path.display());
-    };
-    let mut sum = gray_of(first, k, name)?;
-    for f in rest {
-        for (s, v) in sum.data.iter_mut().zip(gray_of(f, k, name)?.data) {
-            *s += v;
-        }
-    }
-    let n = frames.len() as f32;
-    Ok(sum.map(|v| v / n))
+    let frames = frames
+        .iter()
+        .map(|f| gray_of(f, k, name))
+        .collect::<Result<Vec<_>>>()?;
+    hemicam_core::image::mean_image(frames)
+        .with_context(|| format!("{}: no .png frames of {name} in the folder", path.display()))
 }
 
 /// Camera `name`'s mirror-light picture in the folder `dir`: `camK.png`, or the frames in
