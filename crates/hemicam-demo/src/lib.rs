@@ -305,8 +305,9 @@ pub fn run(a: &DemoOptions, bars: &dyn Bars) -> Result<Demo> {
             "after_mm_max": placement.worst(|r| r.true_offset_after_mm),
             "rotation_error_deg_max": placement.worst(|r| r.final_rotation_error_deg),
             "position_error_mm_max": placement.worst(|r| r.final_position_error_mm),
-            // The cameras whose true final error lies within their fit's 95 % bounds.
-            "within_fit_bounds": placement.rows.iter().filter(|r| {
+            // The cameras whose true final error lies within their 95 % bounds (the
+            // fit's, widened by the intrinsics' error and the edge locator's).
+            "within_bounds": placement.rows.iter().filter(|r| {
                 r.final_rotation_error_deg <= r.rotation_uncertainty_deg
                     && r.final_position_error_mm <= r.position_uncertainty_mm
             }).count(),
