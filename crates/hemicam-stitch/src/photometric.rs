@@ -451,9 +451,9 @@ type SeamPlace = ([crate::remap::Tap; 4], f32);
 ///   the seam's ratio is that of the sides' sums. Its variance is a floor plus what its
 ///   code steps leave uncertain (a dark, flat seam reads the same one-code step at every
 ///   place, and goes on reading it until its cameras' exposures move across a step, so
-///   a frame adds only the share of a step they moved). Least squares over all seams, weighted by those variances, gives each
-///   camera's brightness ratio and, per channel, colour ratio, with a faint pull toward
-///   no change.
+///   a frame adds only the share of a step they moved). Least squares over all seams,
+///   weighted by those variances, gives each camera's brightness ratio and, per
+///   channel, colour ratio, with a faint pull toward no change.
 ///
 /// Per camera the estimate is carried forward by its own frames' change, then moved
 /// toward what the seams say by a Kalman update (its variance against theirs): it
