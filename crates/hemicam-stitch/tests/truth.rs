@@ -94,6 +94,9 @@ fn the_seam_band_against_the_same_scene_away_from_the_seams() {
                 })
         })
         .collect();
+    // What the cells' last pixels lose against the same light away from the seams, per
+    // map (dB).
+    let mut last_loss = Vec::new();
     for name in ["city", "forest", "interior", "studio"] {
         let path =
             PathBuf::from(env!("CARGO_MANIFEST_DIR")).join(format!("../../data/hdri/{name}.exr"));
@@ -163,7 +166,18 @@ fn the_seam_band_against_the_same_scene_away_from_the_seams() {
             db(sums[0][0], sums[0][2]) >= db(sums[0][1], sums[0][2]) - 2.0,
             "{name}: the band past the last pixels loses more than 2 dB"
         );
+        last_loss.push(db(sums[1][1], sums[1][2]) - db(sums[1][0], sums[1][2]));
     }
+    // The last pixels take a plane fitted to the cell's pixels near them (the cell's
+    // gradient carried to its edge, held within what the nearest pixels recorded):
+    // they lose 5.8 / 7.0 / 0.3 / −1.1 dB on the four maps, 3.0 dB on average. Their
+    // renormalised bilinear taps, which repeat the cell's last sample, lost 7.7 / 8.2 /
+    // 2.5 / 1.2 dB (4.9 dB).
+    let mean_loss = last_loss.iter().sum::<f64>() / last_loss.len() as f64;
+    assert!(
+        mean_loss <= 3.5,
+        "the cells' last pixels lose {mean_loss:.2} dB on average ({last_loss:.2?})"
+    );
 }
 
 #[test]
@@ -233,7 +247,7 @@ fn fast_apply_matches_the_scalar_oracle() {
     // camera's gain as a table on the rounded value.
     let mut t1 = table.clone();
     t1.set_gains(vec![256; t1.gains().len()]);
-    let oracle = t1.apply_f32(&as_f.iter().collect::<Vec<_>>());
+    let oracle = t1.apply_f32_codes(&as_f.iter().collect::<Vec<_>>());
     let luts = table.gain_tables();
     let mut worst = 0i32;
     for (i, o) in oracle.data.iter().enumerate() {

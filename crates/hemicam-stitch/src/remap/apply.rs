@@ -3,6 +3,44 @@
 use super::*;
 
 impl RemapTable {
+    /// What the per-pixel 8-bit paths do after their taps: the cells' last pixels from
+    /// their planes ([`EdgePixel`]), then the fills across the gaps (which may read
+    /// them). The blocked path does the first band by band ([`Self::edge_pixels`]).
+    fn finish(&self, frames: &[&[u8]], out: &mut [u8]) {
+        self.edge_pixels(frames, &self.edge, out, 0);
+        self.fill_blind(out);
+    }
+
+    /// The cells' last pixels `edges` ([`EdgePixel`]) into `out`, which starts at output
+    /// pixel `first`.
+    fn edge_pixels(&self, frames: &[&[u8]], edges: &[EdgePixel], out: &mut [u8], first: usize) {
+        for e in edges {
+            let cam = e.camera as usize;
+            let src = frames[cam];
+            let mut v = [0.0f32; 3];
+            let (mut lo, mut hi) = ([255u8; 3], [0u8; 3]);
+            for &(q, wt, bounds) in &e.taps {
+                let px = &src[3 * q as usize..3 * q as usize + 3];
+                for c in 0..3 {
+                    v[c] += wt * px[c] as f32;
+                    if bounds {
+                        lo[c] = lo[c].min(px[c]);
+                        hi[c] = hi[c].max(px[c]);
+                    }
+                }
+            }
+            let o = 3 * (e.out as usize - first);
+            for c in 0..3 {
+                let z = if lo[c] <= hi[c] {
+                    v[c].clamp(lo[c] as f32, hi[c] as f32)
+                } else {
+                    v[c].clamp(0.0, 255.0)
+                };
+                out[o + c] = self.luts[cam][(z + 0.5) as usize];
+            }
+        }
+    }
+
     /// Fills the blind output pixels of an 8-bit output from their seen neighbours.
     fn fill_blind(&self, out: &mut [u8]) {
         for (p, from) in &self.blind {
@@ -23,8 +61,21 @@ impl RemapTable {
         }
     }
 
-    /// The plain scalar version, on linear float frames: the test oracle.
+    /// The plain scalar version, on linear float frames: the test oracle. The cells'
+    /// last pixels ([`EdgePixel`]) are fitted on the sRGB encoding of the light (with
+    /// the camera's gain), as the 8-bit paths fit the codes.
     pub fn apply_f32(&self, frames: &[&Image<Rgb>]) -> Image<Rgb> {
+        self.apply_f32_in(frames, true)
+    }
+
+    /// [`RemapTable::apply_f32`] on frames of sRGB codes as floats (0…255), blended as
+    /// they are and each camera's gain left out: the oracle of the 8-bit paths' blends.
+    #[doc(hidden)]
+    pub fn apply_f32_codes(&self, frames: &[&Image<Rgb>]) -> Image<Rgb> {
+        self.apply_f32_in(frames, false)
+    }
+
+    fn apply_f32_in(&self, frames: &[&Image<Rgb>], linear: bool) -> Image<Rgb> {
         let mut out = Image::filled(self.width, self.height, [0.0f32; 3]);
         for (o, t) in out.data.iter_mut().zip(&self.taps) {
             if t.camera == NO_CAMERA {
@@ -43,6 +94,40 @@ impl RemapTable {
                     .sum();
                 *oc = acc * gain;
             }
+        }
+        for e in &self.edge {
+            let src = frames[e.camera as usize];
+            let gain = self.gains[e.camera as usize] as f32 / 256.0;
+            type Map = fn(f32) -> f32;
+            let (encode, decode): (Map, Map) = if linear {
+                (
+                    |x| 255.0 * hemicam_core::image::srgb_from_linear(x.clamp(0.0, 1.0)),
+                    |z| hemicam_core::image::linear_from_srgb(z / 255.0),
+                )
+            } else {
+                (|x| x, |z| z)
+            };
+            let mut v = [0.0f32; 3];
+            let (mut lo, mut hi) = ([f32::MAX; 3], [f32::MIN; 3]);
+            for &(q, wt, bounds) in &e.taps {
+                let s = src.data[q as usize];
+                for c in 0..3 {
+                    let z = encode(if linear { s[c] * gain } else { s[c] });
+                    v[c] += wt * z;
+                    if bounds {
+                        lo[c] = lo[c].min(z);
+                        hi[c] = hi[c].max(z);
+                    }
+                }
+            }
+            out.data[e.out as usize] = std::array::from_fn(|c| {
+                let z = if lo[c] <= hi[c] {
+                    v[c].clamp(lo[c], hi[c])
+                } else {
+                    v[c].max(0.0)
+                };
+                decode(z)
+            });
         }
         for (p, from) in &self.blind {
             if !from.is_empty() {
@@ -272,6 +357,15 @@ impl RemapTable {
                         }
                     }
                 }
+                // The band's last pixels of cells, while the source rows its blocks
+                // read are still in this core's cache.
+                let first = band * width * BLOCK as usize;
+                let edges = &self.edge;
+                let (a, b) = (
+                    edges.partition_point(|e| (e.out as usize) < first),
+                    edges.partition_point(|e| (e.out as usize) < first + rows * width),
+                );
+                self.edge_pixels(frames, &edges[a..b], orows, first);
             });
     }
 
@@ -324,7 +418,7 @@ impl RemapTable {
         for (o, t) in out.chunks_exact_mut(3).zip(&self.taps) {
             self.tap_pixel(frames, &self.luts, t, background, o);
         }
-        self.fill_blind(out);
+        self.finish(frames, out);
     }
 
     /// [`RemapTable::apply_taps_into`] with another list of taps in place of the exact
@@ -357,7 +451,7 @@ impl RemapTable {
         for (o, t) in out.chunks_exact_mut(3).zip(taps) {
             self.tap_pixel(frames, &self.luts, t, background, o);
         }
-        self.fill_blind(out);
+        self.finish(frames, out);
     }
 
     /// The taps as the blocked table applies them, one per output pixel: the exact taps

@@ -85,6 +85,7 @@ impl RemapTable {
         let masks = cell_masks(rig, &views);
         let (width, height) = projection.size();
         let blind = std::sync::Mutex::new(Vec::<u32>::new());
+        let edge = std::sync::Mutex::new(Vec::<EdgePixel>::new());
         let resolved: Vec<(Tap, Option<Exact>)> = (0..width * height)
             .into_par_iter()
             .map(|p| {
@@ -204,6 +205,15 @@ impl RemapTable {
                     );
                 }
                 let sum: f64 = wts.iter().sum();
+                if inside < 4 {
+                    if let Some(taps) = edge_taps(mask, w, h, src) {
+                        edge.lock().expect("edge list").push(EdgePixel {
+                            out: p,
+                            camera: cam as u8,
+                            taps,
+                        });
+                    }
+                }
                 // Fixed point, the rounding error given to the largest weight.
                 let mut q = wts.map(|v| (v / sum * WEIGHT_ONE as f64).round() as i32);
                 let err = WEIGHT_ONE as i32 - q.iter().sum::<i32>();
@@ -245,6 +255,12 @@ impl RemapTable {
             blocks,
             blind: Vec::new(),
             filled: Vec::new(),
+            edge: {
+                // In output order, whatever order the threads found them in.
+                let mut e = edge.into_inner().expect("edge list");
+                e.sort_unstable_by_key(|e| e.out);
+                e
+            },
         };
         let mut blind = blind.into_inner().expect("blind list");
         blind.sort_unstable();
@@ -303,4 +319,47 @@ impl RemapTable {
             })
             .collect()
     }
+}
+
+/// The taps of an [`EdgePixel`] at source position `src` of a camera whose pixels wholly
+/// inside its cell are `mask` (`w` × `h`); `None` where fewer than three lie near.
+fn edge_taps(mask: &[bool], w: i64, h: i64, src: Point2<f64>) -> Option<Vec<(u32, f32, bool)>> {
+    let (x0, y0) = (src.x.floor() as i64, src.y.floor() as i64);
+    let mut near: Vec<(u32, f64, f64, f64)> = Vec::new();
+    for y in y0 - 1..=y0 + 2 {
+        for x in x0 - 1..=x0 + 2 {
+            if x < 0 || y < 0 || x >= w || y >= h || !mask[(y * w + x) as usize] {
+                continue;
+            }
+            let (dx, dy) = (x as f64 - src.x, y as f64 - src.y);
+            if dx.hypot(dy) > EDGE_REACH_PX {
+                continue;
+            }
+            let wt = (-(dx * dx + dy * dy) / (2.0 * EDGE_SIGMA_PX * EDGE_SIGMA_PX)).exp();
+            near.push(((y * w + x) as u32, dx, dy, wt));
+        }
+    }
+    if near.len() < 3 {
+        return None;
+    }
+    // The normal equations of v ≈ c₀ + c₁·dx + c₂·dy; the value is c₀, linear in the
+    // pixels' codes with the weights of the first row of their inverse.
+    let mut a = nalgebra::Matrix3::<f64>::zeros();
+    for &(_, dx, dy, wt) in &near {
+        let f = Vector3::new(1.0, dx, dy);
+        a += f * f.transpose() * wt;
+    }
+    let total: f64 = near.iter().map(|p| p.3).sum();
+    a[(1, 1)] += EDGE_RIDGE * total;
+    a[(2, 2)] += EDGE_RIDGE * total;
+    let inv = a.try_inverse()?;
+    let row = inv.row(0);
+    Some(
+        near.iter()
+            .map(|&(i, dx, dy, wt)| {
+                let weight = (row[0] + row[1] * dx + row[2] * dy) * wt;
+                (i, weight as f32, dx.hypot(dy) <= EDGE_CLAMP_PX)
+            })
+            .collect(),
+    )
 }

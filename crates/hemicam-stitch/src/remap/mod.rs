@@ -71,7 +71,41 @@ pub struct RemapTable {
     blind: Vec<(u32, Vec<(u32, f32)>)>,
     /// Whether an output pixel is such a fill (one flag per pixel; empty: none).
     filled: Vec<bool>,
+    /// A cell's last output pixels: those whose bilinear block reaches past the pixels
+    /// wholly inside the camera's cell. Each takes, instead of its renormalised taps,
+    /// a plane fitted to the cell's pixels around its source position, read at that
+    /// position ([`EdgePixel`]).
+    edge: Vec<EdgePixel>,
 }
+
+/// One of a cell's last output pixels (docs/unmixing.md, "The cells' last pixels"): by
+/// weighted least squares over the source pixels inside the cell in the 4 × 4
+/// neighbourhood of its source position (weights exp(−d²/2σ²), σ = [`EDGE_SIGMA_PX`],
+/// the gradient held faintly toward 0), a plane through their sRGB codes read at the
+/// source position: signed weights that carry the cell's gradient up to its edge,
+/// where the bilinear taps of the pixels inside would repeat the last one. The value is
+/// held within the codes of the pixels within [`EDGE_CLAMP_PX`] of the position (no
+/// overshoot past what the camera recorded there), then through the camera's gain.
+#[derive(Clone, Debug)]
+pub(crate) struct EdgePixel {
+    /// Output pixel.
+    out: u32,
+    camera: u8,
+    /// Source pixel, its weight, and whether it bounds the value.
+    taps: Vec<(u32, f32, bool)>,
+}
+
+/// The fall-off (px) of the weights of [`EdgePixel`]'s plane fit.
+const EDGE_SIGMA_PX: f64 = 0.6;
+/// How strongly the fit's gradient is held toward 0 (relative to the weights' sum): it
+/// keeps the fit defined where the pixels inside lie along a line.
+const EDGE_RIDGE: f64 = 0.05;
+/// The farthest pixels (px from the source position) the plane is fitted to: beyond,
+/// their weights would be under 1 % of the nearest's, and each costs a multiply per
+/// channel and frame.
+const EDGE_REACH_PX: f64 = 1.8;
+/// The pixels within this distance (px) of the source position bound the value.
+const EDGE_CLAMP_PX: f64 = 1.25;
 
 /// A linear gain on 8-bit sRGB codes as arithmetic: the lower (for gains of at least
 /// one; the upper below one) of two lines in the code v, in 20.12 fixed point. sRGB's
@@ -206,8 +240,9 @@ impl RemapTable {
         &self.luts
     }
 
-    /// Which pixels of each camera the table reads (with a non-zero weight): the only
-    /// ones mixing compensation needs to correct.
+    /// Which pixels of each camera the table reads (with a non-zero weight, the cells'
+    /// last pixels' planes included): the only ones mixing compensation needs to
+    /// correct.
     pub fn source_usage(&self) -> Vec<Vec<bool>> {
         let mut used: Vec<Vec<bool>> = self
             .sources
@@ -224,6 +259,11 @@ impl RemapTable {
                 if t.weights[k] > 0 {
                     used[t.camera as usize][b + o] = true;
                 }
+            }
+        }
+        for e in &self.edge {
+            for &(q, _, _) in &e.taps {
+                used[e.camera as usize][q as usize] = true;
             }
         }
         used
