@@ -197,11 +197,14 @@ fn serve_groups_seven_loopback_senders_and_survives_a_lost_camera() {
         assert!(c["repeats"].as_u64().unwrap() * 5 < used, "cam{k}: {c}");
     }
     // The own clock was mapped onto this machine's: its 500 s was the sender's start.
+    // That start is ffmpeg's, some time after it was spawned: on a loaded 2-core
+    // machine up to 1.2 s later (measured), so the offset may exceed the spawn time by
+    // that much; an unmapped clock would be 500 s off.
     let off = cam(&before, 5)["clock_offset_s"].as_f64().unwrap();
     let want = cam5_start - 500.0;
     assert!(
-        (off - want).abs() < 1.0,
-        "cam5 clock offset {off}, want {want}"
+        (off - want) > -0.5 && (off - want) < 2.0,
+        "cam5 clock offset {off}, want {want} (up to 2 s later: ffmpeg's start)"
     );
     // The late camera was black until its first frame.
     assert!(
