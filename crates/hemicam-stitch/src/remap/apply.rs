@@ -17,26 +17,10 @@ impl RemapTable {
         for e in edges {
             let cam = e.camera as usize;
             let src = frames[cam];
-            let mut v = [0.0f32; 3];
-            let (mut lo, mut hi) = ([255u8; 3], [0u8; 3]);
-            for &(q, wt, bounds) in &e.taps {
-                let px = &src[3 * q as usize..3 * q as usize + 3];
-                for c in 0..3 {
-                    v[c] += wt * px[c] as f32;
-                    if bounds {
-                        lo[c] = lo[c].min(px[c]);
-                        hi[c] = hi[c].max(px[c]);
-                    }
-                }
-            }
+            let v = e.value(|q, c| src[3 * q as usize + c] as f32);
             let o = 3 * (e.out as usize - first);
             for c in 0..3 {
-                let z = if lo[c] <= hi[c] {
-                    v[c].clamp(lo[c] as f32, hi[c] as f32)
-                } else {
-                    v[c].clamp(0.0, 255.0)
-                };
-                out[o + c] = self.luts[cam][(z + 0.5) as usize];
+                out[o + c] = self.luts[cam][(v[c].clamp(0.0, 255.0) + 0.5) as usize];
             }
         }
     }
@@ -107,27 +91,11 @@ impl RemapTable {
             } else {
                 (|x| x, |z| z)
             };
-            let mut v = [0.0f32; 3];
-            let (mut lo, mut hi) = ([f32::MAX; 3], [f32::MIN; 3]);
-            for &(q, wt, bounds) in &e.taps {
-                let s = src.data[q as usize];
-                for c in 0..3 {
-                    let z = encode(if linear { s[c] * gain } else { s[c] });
-                    v[c] += wt * z;
-                    if bounds {
-                        lo[c] = lo[c].min(z);
-                        hi[c] = hi[c].max(z);
-                    }
-                }
-            }
-            out.data[e.out as usize] = std::array::from_fn(|c| {
-                let z = if lo[c] <= hi[c] {
-                    v[c].clamp(lo[c], hi[c])
-                } else {
-                    v[c].max(0.0)
-                };
-                decode(z)
+            let v = e.value(|q, c| {
+                let s = src.data[q as usize][c];
+                encode(if linear { s * gain } else { s })
             });
+            out.data[e.out as usize] = v.map(|z| decode(z.max(0.0)));
         }
         for (p, from) in &self.blind {
             if !from.is_empty() {

@@ -95,6 +95,33 @@ pub(crate) struct EdgePixel {
     taps: Vec<(u32, f32, bool)>,
 }
 
+impl EdgePixel {
+    /// The plane's value per channel from `code(pixel, channel)` (the codes, or in the
+    /// f32 oracle the encoded light), held within the codes of the pixels that bound
+    /// it (unheld where none does).
+    fn value(&self, code: impl Fn(u32, usize) -> f32) -> [f32; 3] {
+        let mut v = [0.0f32; 3];
+        let (mut lo, mut hi) = ([f32::MAX; 3], [f32::MIN; 3]);
+        for &(q, wt, bounds) in &self.taps {
+            for c in 0..3 {
+                let z = code(q, c);
+                v[c] += wt * z;
+                if bounds {
+                    lo[c] = lo[c].min(z);
+                    hi[c] = hi[c].max(z);
+                }
+            }
+        }
+        std::array::from_fn(|c| {
+            if lo[c] <= hi[c] {
+                v[c].clamp(lo[c], hi[c])
+            } else {
+                v[c]
+            }
+        })
+    }
+}
+
 /// The fall-off (px) of the weights of [`EdgePixel`]'s plane fit.
 const EDGE_SIGMA_PX: f64 = 0.6;
 /// How strongly the fit's gradient is held toward 0 (relative to the weights' sum): it
