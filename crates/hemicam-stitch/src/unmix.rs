@@ -108,9 +108,9 @@ struct BandPixel {
     matte: f32,
     /// Whether the direct light has a prediction (else `inv_alpha` is 1 / (α + β)).
     predicted: bool,
-    /// The prediction's four taps: a band pixel's slot, or [`RAW`] | the offset of a
-    /// pixel in the concatenated raw frames (in pixels); and their bilinear weights
-    /// times the predicting camera's 1/ρ.
+    /// The prediction's four taps: a band pixel's slot, or [`RAW`] | a raw pixel's
+    /// place in [`Unmixer::raw_reads`]; and their bilinear weights times the predicting
+    /// camera's 1/ρ.
     taps: [u32; 4],
     weights: [f32; 4],
 }
@@ -126,6 +126,14 @@ pub struct Unmixer {
     /// Whether a pixel's prediction or a cross row reads another band pixel's
     /// estimate (it is solved jointly with it).
     coupled: Vec<bool>,
+    /// Whether a pixel's direct light is unknown (no camera records it): it cannot be
+    /// unmixed in any frame.
+    unknown: Vec<bool>,
+    /// Every raw (not unmixed) pixel that a prediction, a tie or a cross row reads:
+    /// camera and pixel index. [`RAW`] taps and [`Rhs::Tie`] refer to places here.
+    raw_reads: Vec<(u8, u32)>,
+    /// The system of frames in which nothing saturates.
+    usual: Usual,
     /// Per camera: its first pixel in the concatenated frames (and the total), and
     /// its body pixels.
     frame_offsets: Vec<usize>,
@@ -155,8 +163,8 @@ pub struct Unmixer {
 enum Rhs {
     /// A band pixel's reading less its body light and its raw-tap predictions.
     Data(u32),
-    /// μ times the raw value of an interior neighbour (a pixel offset in the
-    /// concatenated frames) of a band pixel (its slot).
+    /// μ times the raw value of an interior neighbour (a place in
+    /// [`Unmixer::raw_reads`]) of a band pixel (its slot).
     Tie(u32, u32),
     /// Zero: the smoothness between two band pixels (their slots).
     Zero(u32, u32),
@@ -171,17 +179,6 @@ struct Row {
     rhs: Rhs,
 }
 
-/// Σ a·b per channel, in order (the same sum on any number of threads).
-fn dot(a: &[Rgb4], b: &[Rgb4]) -> [f64; 4] {
-    let mut s = [0.0f64; 4];
-    for (x, y) in a.iter().zip(b) {
-        for ch in 0..4 {
-            s[ch] += x[ch] as f64 * y[ch] as f64;
-        }
-    }
-    s
-}
-
 /// Three channels and a fourth lane that is always 0, so that each per-channel step is
 /// one 128-bit operation.
 type Rgb4 = [f32; 4];
@@ -192,10 +189,12 @@ fn rgb4(v: [f32; 3]) -> Rgb4 {
 }
 
 /// q = N·v for a matrix N in compressed rows (each row's first entry, the entries'
-/// columns and values).
-fn spmv(rows: &[u32], cols: &[u32], vals: &[f32], v: &[Rgb4], q: &mut [Rgb4]) {
-    for (i, q) in q.iter_mut().enumerate() {
-        let (a, b) = (rows[i] as usize, rows[i + 1] as usize);
+/// columns and values), and Σ v·q per channel, summed in order (the same sum on any
+/// number of threads).
+fn spmv_dot(rows: &[u32], cols: &[u32], vals: &[f32], v: &[Rgb4], q: &mut [Rgb4]) -> [f64; 4] {
+    let mut s = [0.0f64; 4];
+    for ((q, w), vi) in q.iter_mut().zip(rows.windows(2)).zip(v) {
+        let (a, b) = (w[0] as usize, w[1] as usize);
         let mut t = [0.0f32; 4];
         for (&c, &n) in cols[a..b].iter().zip(&vals[a..b]) {
             let vc = v[c as usize];
@@ -204,7 +203,11 @@ fn spmv(rows: &[u32], cols: &[u32], vals: &[f32], v: &[Rgb4], q: &mut [Rgb4]) {
             }
         }
         *q = t;
+        for ch in 0..4 {
+            s[ch] += vi[ch] as f64 * t[ch] as f64;
+        }
     }
+    s
 }
 
 /// The residual (linear) beyond which a row counts less in the robust rounds.
@@ -217,28 +220,29 @@ const DIRECT_UNKNOWN: f32 = 0.02;
 /// Per-frame working memory of [`Unmixer::apply_rgb8`].
 #[derive(Clone, Debug, Default)]
 pub struct UnmixScratch {
+    work: Work,
+    /// A frame's own coupling and N, where it is not the usual one.
+    coupling: Coupling,
+    normal: Normal,
+}
+
+/// A frame's values.
+#[derive(Clone, Debug, Default)]
+struct Work {
+    /// Every raw pixel the unmixing reads, decoded, and whether it saturates.
+    raw_values: Vec<[f32; 3]>,
+    raw_saturated: Vec<bool>,
+    /// Whether each band pixel's own reading saturates.
+    own_saturated: Vec<bool>,
     raw: Vec<Rgb4>,
     x: Vec<Rgb4>,
     r: Vec<Rgb4>,
-    z: Vec<Rgb4>,
     p: Vec<Rgb4>,
     q: Vec<Rgb4>,
     g: Vec<Rgb4>,
     /// Each row's weight: one for all three channels (a row counts, or does not, for
     /// the pixel's colour as a whole).
     weight: Vec<f32>,
-    /// Pixels coupled through a counting row (solved iteratively) and their list.
-    involved: Vec<bool>,
-    ilist: Vec<u32>,
-    /// The normal matrix's values this round.
-    normal: Vec<f32>,
-    /// The coupled pixels' part of it, over their places in `ilist` (compressed rows),
-    /// each pixel's place there, and the inverse of its diagonal.
-    local: Vec<u32>,
-    local_rows: Vec<u32>,
-    local_cols: Vec<u32>,
-    local_vals: Vec<f32>,
-    inverse_diagonal: Vec<f32>,
     /// The coupled pixels' solution and right-hand side.
     xl: Vec<Rgb4>,
     gl: Vec<Rgb4>,
@@ -250,6 +254,39 @@ pub struct UnmixScratch {
     /// The start and the prior's target: the direct light taken equal to the own.
     x0: Vec<Rgb4>,
     rhs: Vec<Rgb4>,
+}
+
+/// Which band pixels are solved together under a set of row weights (those that share
+/// a counting row with another) and their part of N's pattern.
+#[derive(Clone, Debug, Default)]
+struct Coupling {
+    involved: Vec<bool>,
+    ilist: Vec<u32>,
+    /// Their part of N in compressed rows over their places in `ilist`: each row's
+    /// first entry, the entries' columns and the slot of N each comes from.
+    local_rows: Vec<u32>,
+    local_cols: Vec<u32>,
+    local_slots: Vec<u32>,
+}
+
+/// N's values for one set of row weights: all of them, the coupled pixels' part, and
+/// the inverse of its diagonal.
+#[derive(Clone, Debug, Default)]
+struct Normal {
+    values: Vec<f32>,
+    local_vals: Vec<f32>,
+    inverse_diagonal: Vec<f32>,
+}
+
+/// The system of a frame in which every reading counts (nothing saturates): its row
+/// weights and priors, coupling and N, made once with the unmixer. Most frames' first
+/// round solves it.
+#[derive(Clone, Debug, Default)]
+struct Usual {
+    weight: Vec<f32>,
+    prior: Vec<f32>,
+    coupling: Coupling,
+    normal: Normal,
 }
 
 /// λ₀: the pull of every band pixel toward its estimate without a prediction (the
@@ -508,8 +545,45 @@ impl Unmixer {
                     .collect()
             })
             .collect();
-        let (rows, entries, cross_rows) =
+        let (mut rows, entries, mut cross_rows) =
             Self::system(maps, &pixels, &slot, &frame_offsets, &cross, s);
+        // The raw pixels read, by their offsets in the concatenated frames, renamed to
+        // their places in one list (in the order first read).
+        let mut pixels = pixels;
+        let mut raw_reads: Vec<(u8, u32)> = Vec::new();
+        let mut place: std::collections::HashMap<u32, u32> = Default::default();
+        let mut rename = |g: u32| -> u32 {
+            *place.entry(g).or_insert_with(|| {
+                let k = frame_offsets.partition_point(|&o| o <= g as usize) - 1;
+                raw_reads.push((k as u8, g - frame_offsets[k] as u32));
+                raw_reads.len() as u32 - 1
+            })
+        };
+        for p in &mut pixels {
+            if p.predicted {
+                for t in &mut p.taps {
+                    if *t & RAW != 0 {
+                        *t = RAW | rename(*t & !RAW);
+                    }
+                }
+            }
+        }
+        for (taps, _) in &mut cross_rows {
+            for t in taps {
+                if *t & RAW != 0 {
+                    *t = RAW | rename(*t & !RAW);
+                }
+            }
+        }
+        for r in &mut rows {
+            if let Rhs::Tie(px, si) = r.rhs {
+                r.rhs = Rhs::Tie(rename(px), si);
+            }
+        }
+        let unknown: Vec<bool> = pixels
+            .iter()
+            .map(|p| !p.predicted && p.direct > DIRECT_UNKNOWN)
+            .collect();
         let (normal_rows, normal_cols, pair_slots, diagonal_slots) =
             Self::normal_structure(pixels.len(), &rows, &entries);
         let mut coupled: Vec<bool> = pixels
@@ -519,8 +593,11 @@ impl Unmixer {
         for (c, x) in coupled.iter_mut().zip(&cross) {
             *c |= !x.is_empty();
         }
-        Unmixer {
+        let mut unmixer = Unmixer {
             coupled,
+            unknown,
+            raw_reads,
+            usual: Usual::default(),
             frame_pixels: total,
             rows,
             entries,
@@ -538,7 +615,24 @@ impl Unmixer {
             rounds: s.rounds.max(1),
             lut: linear_from_srgb8_table(),
             encode: encode_table(),
-        }
+        };
+        let mut usual = Usual::default();
+        let none_saturated = vec![false; unmixer.raw_reads.len()];
+        unmixer.weights(
+            &unmixer.unknown,
+            &none_saturated,
+            &mut usual.weight,
+            &mut usual.prior,
+        );
+        unmixer.couple(&usual.weight, &mut usual.coupling);
+        unmixer.normal(
+            &usual.weight,
+            &usual.prior,
+            &usual.coupling,
+            &mut usual.normal,
+        );
+        unmixer.usual = usual;
+        unmixer
     }
 
     /// Band pixels unmixed per frame, per camera.
@@ -548,12 +642,6 @@ impl Unmixer {
             count[p.camera as usize] += 1;
         }
         count
-    }
-
-    /// The camera and the pixel index of pixel offset `g` in the concatenated frames.
-    fn locate(&self, g: usize) -> (usize, usize) {
-        let k = self.frame_offsets.partition_point(|&o| o <= g) - 1;
-        (k, g - self.frame_offsets[k])
     }
 
     /// The body's radiance M of camera `k` in a frame (linear, per channel).
@@ -717,38 +805,49 @@ impl Unmixer {
         }
         let matte: Vec<[f32; 3]> = (0..n).map(|k| self.matte_level(k, &frames[k])).collect();
         let lut = &self.lut;
-        let raw_at = |g: usize| -> [f32; 3] {
-            let (k, i) = self.locate(g);
-            let (o, f) = (3 * i, &frames[k]);
-            [
-                lut[f[o] as usize],
-                lut[f[o + 1] as usize],
-                lut[f[o + 2] as usize],
-            ]
+        let UnmixScratch {
+            work: sc,
+            coupling,
+            normal,
+        } = scratch;
+        // Every raw pixel read, decoded once, and whether it saturates; the same for the
+        // band pixels' own readings.
+        let decode = |k: u8, i: u32| {
+            let (o, f) = (3 * i as usize, &frames[k as usize]);
+            let c = [f[o], f[o + 1], f[o + 2]];
+            (
+                [lut[c[0] as usize], lut[c[1] as usize], lut[c[2] as usize]],
+                c.contains(&255),
+            )
         };
-        let m = self.pixels.len();
-        let sc = scratch;
+        sc.raw_values.clear();
+        sc.raw_saturated.clear();
+        for &(k, i) in &self.raw_reads {
+            let (v, sat) = decode(k, i);
+            sc.raw_values.push(v);
+            sc.raw_saturated.push(sat);
+        }
+        sc.own_saturated.clear();
         // Each band pixel's own reading less its body light and its predictions from
         // raw (interior) pixels.
         sc.raw.clear();
-        sc.raw.extend(self.pixels.iter().map(|p| {
-            let f = &frames[p.camera as usize];
-            let o = 3 * p.index as usize;
+        for p in &self.pixels {
+            let (own, sat) = decode(p.camera, p.index);
+            sc.own_saturated.push(sat);
             let mm = matte[p.camera as usize];
-            let mut v: [f32; 3] =
-                std::array::from_fn(|ch| lut[f[o + ch] as usize] - p.matte * mm[ch]);
+            let mut v: [f32; 3] = std::array::from_fn(|ch| own[ch] - p.matte * mm[ch]);
             if p.predicted {
                 for (&t, &w) in p.taps.iter().zip(&p.weights) {
                     if t & RAW != 0 {
-                        let d = raw_at((t & !RAW) as usize);
+                        let d = sc.raw_values[(t & !RAW) as usize];
                         for ch in 0..3 {
                             v[ch] -= p.direct * w * d[ch];
                         }
                     }
                 }
             }
-            rgb4(v)
-        }));
+            sc.raw.push(rgb4(v));
+        }
         // Start: the direct light taken equal to the pixel's own.
         sc.x.clear();
         sc.x.extend(self.pixels.iter().zip(&sc.raw).map(|(p, r)| {
@@ -756,103 +855,90 @@ impl Unmixer {
             let a = if p.predicted { own + p.direct } else { own };
             r.map(|v| (v / a).max(0.0))
         }));
-        // Row weights per channel: a data row whose pixel or whose prediction's raw
-        // taps are saturated says only "at least": it is left out, and the pixel
-        // follows its neighbours (a fill from both sides where a whole band saturates).
-        let saturated = |g: usize| {
-            let (k, i) = self.locate(g);
-            let (o, f) = (3 * i, &frames[k]);
-            [f[o] == 255, f[o + 1] == 255, f[o + 2] == 255]
-        };
         // Which band pixels' readings do not count this frame: all channels or none,
-        // so that a fill keeps its colour. A pixel whose direct light no camera
-        // records cannot be unmixed either.
+        // so that a fill keeps its colour. A data row whose pixel or whose prediction's
+        // raw taps are saturated says only "at least": it is left out, and the pixel
+        // follows its neighbours (a fill from both sides where a whole band saturates).
         sc.dropped.clear();
-        sc.dropped.extend(self.pixels.iter().map(|p| {
-            let own = saturated(self.frame_offsets[p.camera as usize] + p.index as usize);
-            let mut sat = own.iter().any(|&s| s);
-            if p.predicted {
-                for &t in &p.taps {
-                    let g = if t & RAW != 0 {
-                        (t & !RAW) as usize
-                    } else {
-                        let q = &self.pixels[t as usize];
-                        self.frame_offsets[q.camera as usize] + q.index as usize
-                    };
-                    sat |= saturated(g).iter().any(|&s| s);
-                }
-            }
-            sat || (!p.predicted && p.direct > DIRECT_UNKNOWN)
-        }));
-        // The smoothness acts only where the data cannot decide alone: at pixels that
-        // are left out, and at pixels coupled to another camera's band pixels.
-        let smooth = |s: u32| sc.dropped[s as usize] || self.coupled[s as usize];
-        sc.weight.clear();
+        sc.dropped.extend(
+            self.pixels
+                .iter()
+                .zip(&sc.own_saturated)
+                .zip(&self.unknown)
+                .map(|((p, &own), &unknown)| {
+                    let mut sat = own;
+                    if p.predicted {
+                        for &t in &p.taps {
+                            sat |= if t & RAW != 0 {
+                                sc.raw_saturated[(t & !RAW) as usize]
+                            } else {
+                                sc.own_saturated[t as usize]
+                            };
+                        }
+                    }
+                    sat || unknown
+                }),
+        );
+        self.weights(
+            &sc.dropped,
+            &sc.raw_saturated,
+            &mut sc.weight,
+            &mut sc.prior,
+        );
+        // Each row's right-hand side.
         sc.rhs.clear();
-        sc.prior.clear();
-        sc.prior.resize(m, PRIOR);
         let mut start = 0usize;
         for r in &self.rows {
-            let (w, b) = match r.rhs {
-                Rhs::Data(si) => {
-                    let (w, l) = if sc.dropped[si as usize] {
-                        (0.0, PRIOR * 1e-3)
-                    } else {
-                        (1.0, PRIOR)
-                    };
-                    sc.prior[si as usize] = l;
-                    (w, sc.raw[si as usize])
-                }
-                Rhs::Tie(px, si) => {
-                    // A saturated neighbour only bounds the light from below.
+            sc.rhs.push(match r.rhs {
+                Rhs::Data(si) => sc.raw[si as usize],
+                Rhs::Tie(px, _) => {
                     let c = self.entries[start].1;
-                    let on = smooth(si) && !saturated(px as usize).iter().any(|&s| s);
-                    (
-                        if on { 1.0 } else { 0.0 },
-                        rgb4(raw_at(px as usize).map(|v| v * c)),
-                    )
+                    rgb4(sc.raw_values[px as usize].map(|v| v * c))
                 }
-                Rhs::Zero(a, b) => {
-                    let on = smooth(a) || smooth(b);
-                    (if on { 1.0 } else { 0.0 }, [0.0; 4])
-                }
+                Rhs::Zero(..) => [0.0; 4],
                 Rhs::Cross(ci) => {
                     let (taps, w) = &self.cross_rows[ci as usize];
                     let mut b = [0.0f32; 3];
-                    // A tie to a reading that does not count would carry a fill.
-                    let mut sat = sc.dropped[self.entries[start].0 as usize];
                     for (&t, &wt) in taps.iter().zip(w) {
-                        if t & RAW == 0 {
-                            sat |= sc.dropped[t as usize];
-                        } else {
-                            let g = (t & !RAW) as usize;
-                            sat |= saturated(g).iter().any(|&s| s);
-                            let v = raw_at(g);
+                        if t & RAW != 0 {
+                            let v = sc.raw_values[(t & !RAW) as usize];
                             for ch in 0..3 {
                                 b[ch] += wt * v[ch];
                             }
                         }
                     }
-                    (if sat { 0.0 } else { 1.0 }, rgb4(b))
+                    rgb4(b)
                 }
-            };
-            sc.weight.push(w);
-            sc.rhs.push(b);
+            });
             start = r.end as usize;
         }
         sc.x0.clear();
         sc.x0.extend_from_slice(&sc.x);
         sc.base.clear();
         sc.base.extend_from_slice(&sc.weight);
+        // A frame in which every reading counts has the system made with the
+        // unmixer; others make their own.
+        let usual = sc.weight == self.usual.weight && sc.prior == self.usual.prior;
+        let coupling: &Coupling = if usual {
+            &self.usual.coupling
+        } else {
+            self.couple(&sc.weight, coupling);
+            coupling
+        };
         // Robust rounds (iteratively reweighted least squares): a row that disagrees
         // with the solution by much more than the noise (a near object's parallax in a
         // prediction, an α error at a strong edge) counts less in the next round.
-        self.couple(sc);
         for round in 0..self.rounds {
             if round > 0 {
                 self.reweight(sc);
             }
-            self.solve(sc);
+            let n: &Normal = if round == 0 && usual {
+                &self.usual.normal
+            } else {
+                self.normal(&sc.weight, &sc.prior, coupling, normal);
+                normal
+            };
+            self.solve(coupling, n, sc);
         }
         for ((p, v), &w) in self.pixels.iter().zip(&sc.x).zip(&self.written) {
             if w {
@@ -864,12 +950,76 @@ impl Unmixer {
             }
         }
     }
+
+    /// Each row's weight and each pixel's prior pull, with the band pixels `dropped`
+    /// left out and the raw pixels `raw_saturated` saturated.
+    fn weights(
+        &self,
+        dropped: &[bool],
+        raw_saturated: &[bool],
+        weight: &mut Vec<f32>,
+        prior: &mut Vec<f32>,
+    ) {
+        // The smoothness acts only where the data cannot decide alone: at pixels that
+        // are left out, and at pixels coupled to another camera's band pixels.
+        let smooth = |s: u32| dropped[s as usize] || self.coupled[s as usize];
+        weight.clear();
+        prior.clear();
+        prior.resize(self.pixels.len(), PRIOR);
+        let mut start = 0usize;
+        for r in &self.rows {
+            weight.push(match r.rhs {
+                Rhs::Data(si) => {
+                    let (w, l) = if dropped[si as usize] {
+                        (0.0, PRIOR * 1e-3)
+                    } else {
+                        (1.0, PRIOR)
+                    };
+                    prior[si as usize] = l;
+                    w
+                }
+                // A saturated neighbour only bounds the light from below.
+                Rhs::Tie(px, si) => {
+                    if smooth(si) && !raw_saturated[px as usize] {
+                        1.0
+                    } else {
+                        0.0
+                    }
+                }
+                Rhs::Zero(a, b) => {
+                    if smooth(a) || smooth(b) {
+                        1.0
+                    } else {
+                        0.0
+                    }
+                }
+                Rhs::Cross(ci) => {
+                    // A tie to a reading that does not count would carry a fill.
+                    let (taps, _) = &self.cross_rows[ci as usize];
+                    let mut sat = dropped[self.entries[start].0 as usize];
+                    for &t in taps {
+                        sat |= if t & RAW == 0 {
+                            dropped[t as usize]
+                        } else {
+                            raw_saturated[(t & !RAW) as usize]
+                        };
+                    }
+                    if sat {
+                        0.0
+                    } else {
+                        1.0
+                    }
+                }
+            });
+            start = r.end as usize;
+        }
+    }
 }
 
 impl Unmixer {
     /// The residual of row `row` (its entries from `start`) at the current solution,
     /// per channel.
-    fn residual(&self, sc: &UnmixScratch, row: usize, start: usize) -> Rgb4 {
+    fn residual(&self, sc: &Work, row: usize, start: usize) -> Rgb4 {
         let end = self.rows[row].end as usize;
         let mut t = [0.0f32; 4];
         for &(c, a) in &self.entries[start..end] {
@@ -883,7 +1033,7 @@ impl Unmixer {
 
     /// Huber weights from the residuals: rows within [`ROBUST_SCALE`] keep their
     /// weight, others fall as 1/|r| (the largest channel's, so a row keeps its colour).
-    fn reweight(&self, sc: &mut UnmixScratch) {
+    fn reweight(&self, sc: &mut Work) {
         let mut start = 0usize;
         for ri in 0..self.rows.len() {
             let end = self.rows[ri].end as usize;
@@ -901,122 +1051,160 @@ impl Unmixer {
         }
     }
 
-    /// Which pixels share a counting row with another (solved iteratively; the rest in
-    /// closed form). The robust rounds only rescale non-zero weights, so this holds for
-    /// every round of a frame.
-    fn couple(&self, sc: &mut UnmixScratch) {
+    /// Which pixels share a counting row with another under row weights `weight`
+    /// (solved iteratively; the rest in closed form), and where their part of N lies in
+    /// N. The robust rounds only rescale non-zero weights, so this holds for every round
+    /// of a frame.
+    fn couple(&self, weight: &[f32], c: &mut Coupling) {
         let m = self.pixels.len();
-        sc.involved.clear();
-        sc.involved.resize(m, false);
+        c.involved.clear();
+        c.involved.resize(m, false);
         let mut start = 0usize;
         for (ri, r) in self.rows.iter().enumerate() {
             let end = r.end as usize;
-            if end - start >= 2 && sc.weight[ri] > 0.0 {
-                for &(c, _) in &self.entries[start..end] {
-                    sc.involved[c as usize] = true;
+            if end - start >= 2 && weight[ri] > 0.0 {
+                for &(p, _) in &self.entries[start..end] {
+                    c.involved[p as usize] = true;
                 }
             }
             start = end;
         }
-        sc.ilist.clear();
-        sc.ilist
-            .extend((0..m as u32).filter(|&i| sc.involved[i as usize]));
+        c.ilist.clear();
+        c.ilist
+            .extend((0..m as u32).filter(|&i| c.involved[i as usize]));
+        // The coupled pixels' system on its own: N's rows of coupled pixels reach only
+        // coupled pixels (a counting row that holds one holds only such). Its entries
+        // are those of N's that some counting row fills.
+        let mut filled = vec![false; self.normal_cols.len()];
+        let (mut start, mut pair) = (0usize, 0usize);
+        for (ri, r) in self.rows.iter().enumerate() {
+            let len = r.end as usize - start;
+            if weight[ri] != 0.0 {
+                for &k in &self.pair_slots[pair..pair + len * len] {
+                    filled[k as usize] = true;
+                }
+            }
+            pair += len * len;
+            start = r.end as usize;
+        }
+        let mut local = vec![u32::MAX; m];
+        for (l, &i) in c.ilist.iter().enumerate() {
+            local[i as usize] = l as u32;
+        }
+        c.local_rows.clear();
+        c.local_cols.clear();
+        c.local_slots.clear();
+        c.local_rows.push(0);
+        for &i in &c.ilist {
+            let (a, b) = (
+                self.normal_rows[i as usize] as usize,
+                self.normal_rows[i as usize + 1] as usize,
+            );
+            for (k, &col) in (a..b).zip(&self.normal_cols[a..b]) {
+                let l = local[col as usize];
+                if filled[k] && l != u32::MAX {
+                    c.local_cols.push(l);
+                    c.local_slots.push(k as u32);
+                }
+            }
+            c.local_rows.push(c.local_cols.len() as u32);
+        }
     }
 
-    /// Preconditioned conjugate gradients on (AᵀWA + Λ)·x = AᵀWb + Λ·x₀ from the
-    /// current x.
-    fn solve(&self, sc: &mut UnmixScratch) {
-        let m = self.pixels.len();
-        // g = AᵀWb + Λ·x₀, and N = AᵀWA + Λ.
-        sc.g.clear();
-        sc.g.extend(sc.x0.iter().zip(&sc.prior).map(|(x, &l)| x.map(|v| l * v)));
-        sc.normal.clear();
-        sc.normal.resize(self.normal_cols.len(), 0.0);
+    /// N = AᵀWA + Λ for row weights `weight` and the prior `prior`, and the coupled
+    /// pixels' part of it.
+    fn normal(&self, weight: &[f32], prior: &[f32], c: &Coupling, v: &mut Normal) {
+        v.values.clear();
+        v.values.resize(self.normal_cols.len(), 0.0);
         let (mut start, mut pair) = (0usize, 0usize);
         for (ri, r) in self.rows.iter().enumerate() {
             let e = &self.entries[start..r.end as usize];
-            let w = sc.weight[ri];
+            let w = weight[ri];
             if w != 0.0 {
-                let wb = sc.rhs[ri].map(|v| w * v);
                 let slots = &self.pair_slots[pair..pair + e.len() * e.len()];
-                for (&(c, a), s) in e.iter().zip(slots.chunks_exact(e.len())) {
-                    let g = &mut sc.g[c as usize];
-                    for ch in 0..4 {
-                        g[ch] += a * wb[ch];
-                    }
+                for (&(_, a), s) in e.iter().zip(slots.chunks_exact(e.len())) {
                     let wa = w * a;
                     for (&(_, b), &k) in e.iter().zip(s) {
-                        sc.normal[k as usize] += wa * b;
+                        v.values[k as usize] += wa * b;
                     }
                 }
             }
             pair += e.len() * e.len();
             start = r.end as usize;
         }
-        for (&k, &l) in self.diagonal_slots.iter().zip(&sc.prior) {
-            sc.normal[k as usize] += l;
+        for (&k, &l) in self.diagonal_slots.iter().zip(prior) {
+            v.values[k as usize] += l;
         }
-        let diagonal = |i: usize| sc.normal[self.diagonal_slots[i] as usize];
+        v.local_vals.clear();
+        v.local_vals
+            .extend(c.local_slots.iter().map(|&k| v.values[k as usize]));
+        v.inverse_diagonal.clear();
+        v.inverse_diagonal.extend(
+            c.ilist
+                .iter()
+                .map(|&i| 1.0 / v.values[self.diagonal_slots[i as usize] as usize]),
+        );
+    }
+
+    /// Preconditioned conjugate gradients on (AᵀWA + Λ)·x = AᵀWb + Λ·x₀ from the
+    /// current x, with N (`normal`) made for the scratch's weights.
+    fn solve(&self, c: &Coupling, normal: &Normal, sc: &mut Work) {
+        let m = self.pixels.len();
+        // g = AᵀWb + Λ·x₀.
+        sc.g.clear();
+        sc.g.extend(sc.x0.iter().zip(&sc.prior).map(|(x, &l)| x.map(|v| l * v)));
+        let mut start = 0usize;
+        for (ri, r) in self.rows.iter().enumerate() {
+            let w = sc.weight[ri];
+            if w != 0.0 {
+                let wb = sc.rhs[ri].map(|v| w * v);
+                for &(p, a) in &self.entries[start..r.end as usize] {
+                    let g = &mut sc.g[p as usize];
+                    for ch in 0..4 {
+                        g[ch] += a * wb[ch];
+                    }
+                }
+            }
+            start = r.end as usize;
+        }
         // Pixels that share no counting row with another are solved in closed form;
         // the rest (the coupled seams, the fills) by conjugate gradients on their part
         // of N.
         for i in 0..m {
-            if !sc.involved[i] {
-                let d = diagonal(i);
+            if !c.involved[i] {
+                let d = normal.values[self.diagonal_slots[i] as usize];
                 sc.x[i] = sc.g[i].map(|v| v / d);
             }
         }
-        // The coupled pixels' system on its own: N's rows of coupled pixels reach only
-        // coupled pixels (a counting row that holds one holds only such).
-        sc.local.clear();
-        sc.local.resize(m, u32::MAX);
-        for (l, &i) in sc.ilist.iter().enumerate() {
-            sc.local[i as usize] = l as u32;
-        }
-        sc.local_rows.clear();
-        sc.local_cols.clear();
-        sc.local_vals.clear();
-        sc.local_rows.push(0);
-        for &i in &sc.ilist {
-            let (a, b) = (
-                self.normal_rows[i as usize] as usize,
-                self.normal_rows[i as usize + 1] as usize,
-            );
-            for (&c, &v) in self.normal_cols[a..b].iter().zip(&sc.normal[a..b]) {
-                let l = sc.local[c as usize];
-                if v != 0.0 && l != u32::MAX {
-                    sc.local_cols.push(l);
-                    sc.local_vals.push(v);
-                }
-            }
-            sc.local_rows.push(sc.local_cols.len() as u32);
-        }
-        let n = sc.ilist.len();
-        sc.inverse_diagonal.clear();
-        sc.inverse_diagonal
-            .extend(sc.ilist.iter().map(|&i| 1.0 / diagonal(i as usize)));
+        let n = c.ilist.len();
         sc.xl.clear();
-        sc.xl.extend(sc.ilist.iter().map(|&i| sc.x[i as usize]));
+        sc.xl.extend(c.ilist.iter().map(|&i| sc.x[i as usize]));
         sc.gl.clear();
-        sc.gl.extend(sc.ilist.iter().map(|&i| sc.g[i as usize]));
-        for v in [&mut sc.r, &mut sc.z, &mut sc.p, &mut sc.q] {
+        sc.gl.extend(c.ilist.iter().map(|&i| sc.g[i as usize]));
+        for v in [&mut sc.r, &mut sc.p, &mut sc.q] {
             v.clear();
             v.resize(n, [0.0; 4]);
         }
-        let (rows, cols, vals) = (&sc.local_rows, &sc.local_cols, &sc.local_vals);
-        spmv(rows, cols, vals, &sc.xl, &mut sc.q);
-        for l in 0..n {
-            let d = sc.inverse_diagonal[l];
+        let (rows, cols, vals) = (&c.local_rows, &c.local_cols, &normal.local_vals);
+        let inverse_diagonal = &normal.inverse_diagonal;
+        // Jacobi-preconditioned: z = r·d, kept only as the sums and p need it.
+        spmv_dot(rows, cols, vals, &sc.xl, &mut sc.q);
+        let mut rz = [0.0f64; 4];
+        let first =
+            sc.r.iter_mut()
+                .zip(&mut sc.p)
+                .zip(sc.gl.iter().zip(&sc.q))
+                .zip(inverse_diagonal);
+        for (((r, p), (g, q)), &d) in first {
             for ch in 0..4 {
-                sc.r[l][ch] = sc.gl[l][ch] - sc.q[l][ch];
-                sc.z[l][ch] = sc.r[l][ch] * d;
+                r[ch] = g[ch] - q[ch];
+                let z = r[ch] * d;
+                p[ch] = z;
+                rz[ch] += r[ch] as f64 * z as f64;
             }
-            sc.p[l] = sc.z[l];
         }
-        let mut rz = dot(&sc.r, &sc.z);
         for _ in 0..self.iterations {
-            spmv(rows, cols, vals, &sc.p, &mut sc.q);
-            let pq = dot(&sc.p, &sc.q);
+            let pq = spmv_dot(rows, cols, vals, &sc.p, &mut sc.q);
             let step: [f32; 4] = std::array::from_fn(|ch| {
                 if pq[ch] > 0.0 {
                     (rz[ch] / pq[ch]) as f32
@@ -1024,21 +1212,20 @@ impl Unmixer {
                     0.0
                 }
             });
+            let mut rz_next = [0.0f64; 4];
             let updates = sc
                 .xl
                 .iter_mut()
                 .zip(&mut sc.r)
-                .zip(&mut sc.z)
                 .zip(sc.p.iter().zip(&sc.q))
-                .zip(&sc.inverse_diagonal);
-            for ((((x, r), z), (p, q)), &d) in updates {
+                .zip(inverse_diagonal);
+            for (((x, r), (p, q)), &d) in updates {
                 for ch in 0..4 {
                     x[ch] += step[ch] * p[ch];
                     r[ch] -= step[ch] * q[ch];
-                    z[ch] = r[ch] * d;
+                    rz_next[ch] += r[ch] as f64 * (r[ch] * d) as f64;
                 }
             }
-            let rz_next = dot(&sc.r, &sc.z);
             let beta: [f32; 4] = std::array::from_fn(|ch| {
                 if rz[ch] > 0.0 {
                     (rz_next[ch] / rz[ch]) as f32
@@ -1046,14 +1233,14 @@ impl Unmixer {
                     0.0
                 }
             });
-            for (p, z) in sc.p.iter_mut().zip(&sc.z) {
+            for ((p, r), &d) in sc.p.iter_mut().zip(&sc.r).zip(inverse_diagonal) {
                 for ch in 0..4 {
-                    p[ch] = z[ch] + beta[ch] * p[ch];
+                    p[ch] = r[ch] * d + beta[ch] * p[ch];
                 }
             }
             rz = rz_next;
         }
-        for (&i, &v) in sc.ilist.iter().zip(&sc.xl) {
+        for (&i, &v) in c.ilist.iter().zip(&sc.xl) {
             sc.x[i as usize] = v;
         }
     }
@@ -1073,33 +1260,16 @@ impl Unmixer {
             })
             .collect();
         let mut read: Vec<Vec<bool>> = sizes.iter().map(|&s| vec![false; s]).collect();
-        let mut mark = |g: usize| {
-            let (k, i) = self.locate(g);
-            read[k][i] = true;
-        };
+        // Every raw pixel is read by some prediction, tie or cross row.
+        for &(k, i) in &self.raw_reads {
+            read[k as usize][i as usize] = true;
+        }
         for p in &self.pixels {
-            mark(self.frame_offsets[p.camera as usize] + p.index as usize);
-            for &t in &p.taps {
-                if p.predicted && t & RAW != 0 {
-                    mark((t & !RAW) as usize);
-                }
-            }
-        }
-        for (taps, _) in &self.cross_rows {
-            for &t in taps {
-                if t & RAW != 0 {
-                    mark((t & !RAW) as usize);
-                }
-            }
-        }
-        for r in &self.rows {
-            if let Rhs::Tie(px, _) = r.rhs {
-                mark(px as usize);
-            }
+            read[p.camera as usize][p.index as usize] = true;
         }
         for (k, px) in self.matte_pixels.iter().enumerate() {
             for &i in px {
-                mark(self.frame_offsets[k] + i as usize);
+                read[k][i as usize] = true;
             }
         }
         read
@@ -1208,5 +1378,48 @@ mod tests {
             f
         };
         assert!(run(1) == run(3));
+    }
+
+    /// A frame in which nothing saturates is solved with the system made once with the
+    /// unmixer: the same bytes as making it for the frame.
+    #[test]
+    fn the_usual_system_is_the_frames_own() {
+        let rig = RigSpec::prototype().build().unwrap();
+        let (w, h) = (640u32, 480u32);
+        let alpha = Image {
+            width: w,
+            height: h,
+            data: (0..w * h)
+                .map(|i| ((i % w) as f32 / 100.0).min(1.0))
+                .collect(),
+        };
+        let direct = alpha.map(|a| (1.0 - a) * 0.8);
+        let maps: Vec<CameraMaps> = (0..rig.cameras.len())
+            .map(|_| CameraMaps {
+                alpha: &alpha,
+                direct: Some(&direct),
+            })
+            .collect();
+        let u = Unmixer::new(&rig, &maps, None, &UnmixSettings::default());
+        let frames: Vec<Vec<u8>> = (0..7u32)
+            .map(|k| {
+                (0..3 * w * h)
+                    .map(|i| {
+                        20 + ((i.wrapping_mul(2654435761) >> 13).wrapping_add(k * 31) % 200) as u8
+                    })
+                    .collect()
+            })
+            .collect();
+        let mut usual = frames.clone();
+        u.apply_rgb8(&mut usual, &mut UnmixScratch::default());
+        // Without the usual system every frame makes its own.
+        let mut own = frames.clone();
+        let bare = Unmixer {
+            usual: Usual::default(),
+            ..u.clone()
+        };
+        bare.apply_rgb8(&mut own, &mut UnmixScratch::default());
+        assert!(usual != frames, "nothing was unmixed");
+        assert!(usual == own);
     }
 }
