@@ -67,7 +67,14 @@ struct Scores {
     ws_off: f64,
     ws_paper: f64,
     ws_unmix: f64,
+    /// Share of the band pixels that `unmix` leaves more than [`WORSE_CODES`] further
+    /// from the truth than no compensation does (in any channel).
+    worse: f64,
 }
+
+/// What counts as worse than no compensation: more than the f/2 renders' own sampling
+/// noise at 16 samples per pixel (a few codes) allows.
+const WORSE_CODES: i32 = 6;
 
 impl Scores {
     fn r(&self, method: f64) -> f64 {
@@ -76,9 +83,9 @@ impl Scores {
 
     fn print(&self, name: &str) {
         println!(
-            "{name:<9} bands: pinhole {:.2}, off {:.2}, eq. 15 {:.2} (R {:+.2}), unmix {:.2} (R {:+.2}; true α {:.2}) dB; WS-PSNR off {:.2}, eq. 15 {:.2}, unmix {:.2} dB",
+            "{name:<9} bands: pinhole {:.2}, off {:.2}, eq. 15 {:.2} (R {:+.2}), unmix {:.2} (R {:+.2}; true α {:.2}) dB; WS-PSNR off {:.2}, eq. 15 {:.2}, unmix {:.2} dB; {:.2} % of the band worse than off",
             self.pinhole, self.off, self.paper, self.r(self.paper), self.unmix, self.r(self.unmix),
-            self.unmix_true_alpha, self.ws_off, self.ws_paper, self.ws_unmix
+            self.unmix_true_alpha, self.ws_off, self.ws_paper, self.ws_unmix, 100.0 * self.worse
         );
     }
 }
@@ -163,6 +170,21 @@ fn score(rig: &Rig, scene: &Scene, maps: &Maps, settings: &UnmixSettings) -> Sco
         ws_off: score.ws(&off),
         ws_paper: score.ws(&paper),
         ws_unmix: score.ws(&unmix),
+        worse: {
+            let band = hemicam_stitch::quality::band_mask(&table, &true_alpha);
+            let n = band.iter().filter(|&&b| b).count().max(1);
+            let worse = (0..band.len())
+                .filter(|&i| band[i])
+                .filter(|&i| {
+                    (0..3).any(|c| {
+                        let t = truth[3 * i + c] as i32;
+                        (unmix[3 * i + c] as i32 - t).abs()
+                            > (off[3 * i + c] as i32 - t).abs() + WORSE_CODES
+                    })
+                })
+                .count();
+            worse as f64 / n as f64
+        },
     }
 }
 
