@@ -1341,49 +1341,10 @@ mod tests {
         assert!(worst > 0.0, "nothing was compared");
     }
 
-    /// The same answer on one thread as on several (the sums run in a fixed order).
-    #[test]
-    fn the_result_does_not_depend_on_the_thread_count() {
-        let rig = RigSpec::prototype().build().unwrap();
-        let (w, h) = (640u32, 480u32);
-        let alpha = Image {
-            width: w,
-            height: h,
-            data: (0..w * h)
-                .map(|i| ((i % w) as f32 / 100.0).min(1.0))
-                .collect(),
-        };
-        let direct = alpha.map(|a| (1.0 - a) * 0.8);
-        let maps: Vec<CameraMaps> = (0..rig.cameras.len())
-            .map(|_| CameraMaps {
-                alpha: &alpha,
-                direct: Some(&direct),
-            })
-            .collect();
-        let u = Unmixer::new(&rig, &maps, None, &UnmixSettings::default());
-        let frames: Vec<Vec<u8>> = (0..7u32)
-            .map(|k| {
-                (0..3 * w * h)
-                    .map(|i| ((i.wrapping_mul(2654435761) >> 13).wrapping_add(k * 31) % 256) as u8)
-                    .collect()
-            })
-            .collect();
-        let run = |threads: usize| {
-            let mut f = frames.clone();
-            rayon::ThreadPoolBuilder::new()
-                .num_threads(threads)
-                .build()
-                .unwrap()
-                .install(|| u.apply_rgb8(&mut f, &mut UnmixScratch::default()));
-            f
-        };
-        assert!(run(1) == run(3));
-    }
-
-    /// A frame in which nothing saturates is solved with the system made once with the
-    /// unmixer: the same bytes as making it for the frame.
-    #[test]
-    fn the_usual_system_is_the_frames_own() {
+    /// An unmixer of the prototype whose every camera has α rising from 0 to 1 over its
+    /// first 100 columns, the rest of the aperture 80 % direct light; and seven frames
+    /// of scattered codes from `low` to `low + span - 1`.
+    fn ramp_unmixer_and_frames(low: u32, span: u32) -> (Unmixer, Vec<Vec<u8>>) {
         let rig = RigSpec::prototype().build().unwrap();
         let (w, h) = (640u32, 480u32);
         let alpha = Image {
@@ -1405,11 +1366,35 @@ mod tests {
             .map(|k| {
                 (0..3 * w * h)
                     .map(|i| {
-                        20 + ((i.wrapping_mul(2654435761) >> 13).wrapping_add(k * 31) % 200) as u8
+                        (low + (i.wrapping_mul(2654435761) >> 13).wrapping_add(k * 31) % span) as u8
                     })
                     .collect()
             })
             .collect();
+        (u, frames)
+    }
+
+    /// The same answer on one thread as on several (the sums run in a fixed order).
+    #[test]
+    fn the_result_does_not_depend_on_the_thread_count() {
+        let (u, frames) = ramp_unmixer_and_frames(0, 256);
+        let run = |threads: usize| {
+            let mut f = frames.clone();
+            rayon::ThreadPoolBuilder::new()
+                .num_threads(threads)
+                .build()
+                .unwrap()
+                .install(|| u.apply_rgb8(&mut f, &mut UnmixScratch::default()));
+            f
+        };
+        assert!(run(1) == run(3));
+    }
+
+    /// A frame in which nothing saturates is solved with the system made once with the
+    /// unmixer: the same bytes as making it for the frame.
+    #[test]
+    fn the_usual_system_is_the_frames_own() {
+        let (u, frames) = ramp_unmixer_and_frames(20, 200);
         let mut usual = frames.clone();
         u.apply_rgb8(&mut usual, &mut UnmixScratch::default());
         // Without the usual system every frame makes its own.
