@@ -70,6 +70,12 @@ struct Scores {
     /// Share of the band pixels that `unmix` leaves more than [`WORSE_CODES`] further
     /// from the truth than no compensation does (in any channel).
     worse: f64,
+    /// The same with the simulator's true α.
+    worse_true_alpha: f64,
+    /// The share left worse than no compensation by more than the pinhole stitch's own
+    /// error at the pixel too (the resampling of the scene's detail, which no
+    /// compensation can undo) plus [`WORSE_CODES`].
+    worse_beyond_pinhole: f64,
 }
 
 /// What counts as worse than no compensation: more than the f/2 renders' own sampling
@@ -83,9 +89,10 @@ impl Scores {
 
     fn print(&self, name: &str) {
         println!(
-            "{name:<9} bands: pinhole {:.2}, off {:.2}, eq. 15 {:.2} (R {:+.2}), unmix {:.2} (R {:+.2}; true α {:.2}) dB; WS-PSNR off {:.2}, eq. 15 {:.2}, unmix {:.2} dB; {:.2} % of the band worse than off",
+            "{name:<9} bands: pinhole {:.2}, off {:.2}, eq. 15 {:.2} (R {:+.2}), unmix {:.2} (R {:+.2}; true α {:.2}) dB; WS-PSNR off {:.2}, eq. 15 {:.2}, unmix {:.2} dB; {:.2} % of the band worse than off ({:.2} % with the true α; {:.2} % by more than the pinhole stitch's own error)",
             self.pinhole, self.off, self.paper, self.r(self.paper), self.unmix, self.r(self.unmix),
-            self.unmix_true_alpha, self.ws_off, self.ws_paper, self.ws_unmix, 100.0 * self.worse
+            self.unmix_true_alpha, self.ws_off, self.ws_paper, self.ws_unmix, 100.0 * self.worse, 100.0 * self.worse_true_alpha,
+            100.0 * self.worse_beyond_pinhole
         );
     }
 }
@@ -161,6 +168,26 @@ fn score(rig: &Rig, scene: &Scene, maps: &Maps, settings: &UnmixSettings) -> Sco
         stitch(&unmix_with(&true_alpha)),
         stitch(&pinhole),
     );
+    let band = hemicam_stitch::quality::band_mask(&table, &true_alpha);
+    let worse_than = |method: &[u8], beyond_pinhole: bool| {
+        let n = band.iter().filter(|&&b| b).count().max(1);
+        let worse = (0..band.len())
+            .filter(|&i| band[i])
+            .filter(|&i| {
+                (0..3).any(|c| {
+                    let j = 3 * i + c;
+                    let t = truth[j] as i32;
+                    let floor = if beyond_pinhole {
+                        (pin[j] as i32 - t).abs()
+                    } else {
+                        0
+                    };
+                    (method[j] as i32 - t).abs() > (off[j] as i32 - t).abs() + floor + WORSE_CODES
+                })
+            })
+            .count();
+        worse as f64 / n as f64
+    };
     Scores {
         pinhole: score.band(&pin),
         off: score.band(&off),
@@ -170,21 +197,9 @@ fn score(rig: &Rig, scene: &Scene, maps: &Maps, settings: &UnmixSettings) -> Sco
         ws_off: score.ws(&off),
         ws_paper: score.ws(&paper),
         ws_unmix: score.ws(&unmix),
-        worse: {
-            let band = hemicam_stitch::quality::band_mask(&table, &true_alpha);
-            let n = band.iter().filter(|&&b| b).count().max(1);
-            let worse = (0..band.len())
-                .filter(|&i| band[i])
-                .filter(|&i| {
-                    (0..3).any(|c| {
-                        let t = truth[3 * i + c] as i32;
-                        (unmix[3 * i + c] as i32 - t).abs()
-                            > (off[3 * i + c] as i32 - t).abs() + WORSE_CODES
-                    })
-                })
-                .count();
-            worse as f64 / n as f64
-        },
+        worse: worse_than(&unmix, false),
+        worse_true_alpha: worse_than(&unmix_t, false),
+        worse_beyond_pinhole: worse_than(&unmix, true),
     }
 }
 
