@@ -327,6 +327,11 @@ impl<'a> AgainstTruth<'a> {
         psnr(img, self.truth, &|i| self.seams[i])
     }
 
+    /// Which output pixels are in the bands.
+    pub fn band_mask(&self) -> &[bool] {
+        &self.band
+    }
+
     /// Output pixels in the bands.
     pub fn band_pixels(&self) -> usize {
         self.band.iter().filter(|&&b| b).count()

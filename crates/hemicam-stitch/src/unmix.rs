@@ -97,6 +97,33 @@ const MATTE_SAMPLES: usize = 4096;
 /// A tap that reads a raw frame rather than another band pixel's estimate.
 const RAW: u32 = 1 << 31;
 
+/// The raw (not unmixed) pixels the unmixing reads, each given a place in one list
+/// ([`Unmixer::raw_reads`]) when it is first read.
+#[derive(Default)]
+struct RawPlaces {
+    place: std::collections::HashMap<(u8, u32), u32>,
+    reads: Vec<(u8, u32)>,
+}
+
+impl RawPlaces {
+    /// The place of pixel `i` of camera `k`.
+    fn place(&mut self, k: usize, i: u32) -> u32 {
+        *self.place.entry((k as u8, i)).or_insert_with(|| {
+            self.reads.push((k as u8, i));
+            self.reads.len() as u32 - 1
+        })
+    }
+
+    /// The four bilinear taps of camera `j` from its pixel `base`: a band pixel's slot,
+    /// or [`RAW`] | a raw pixel's place.
+    fn taps(&mut self, slot: &[Vec<u32>], width: u32, j: usize, base: u32) -> [u32; 4] {
+        [base, base + 1, base + width, base + width + 1].map(|t| match slot[j][t as usize] {
+            u32::MAX => RAW | self.place(j, t),
+            s => s,
+        })
+    }
+}
+
 #[derive(Clone, Copy, Debug)]
 struct BandPixel {
     /// Camera and pixel index in its frame.
@@ -483,6 +510,9 @@ impl Unmixer {
             frame_offsets.push(total);
             total += m.alpha.data.len();
         }
+        // The raw pixels read get their places in the order first read: by the
+        // predictions, the cross rows, then the ties.
+        let mut raw = RawPlaces::default();
         let pixels: Vec<BandPixel> = order
             .iter()
             .map(|&(k, i)| {
@@ -491,13 +521,7 @@ impl Unmixer {
                 let pred = per_camera[k][position[k][i as usize] as usize].1;
                 let (predicted, taps, weights, inv_alpha) = match pred {
                     Some((j, base, weights)) => {
-                        let w = maps[j].alpha.width;
-                        let taps = [base, base + 1, base + w, base + w + 1].map(|t| {
-                            match slot[j][t as usize] {
-                                u32::MAX => RAW | (frame_offsets[j] as u32 + t),
-                                s => s,
-                            }
-                        });
+                        let taps = raw.taps(&slot, maps[j].alpha.width, j, base);
                         (true, taps, weights, 1.0 / alpha)
                     }
                     None => (false, [0; 4], [0.0; 4], 1.0 / (alpha + beta)),
@@ -524,13 +548,6 @@ impl Unmixer {
                 body.into_iter().step_by(step).collect()
             })
             .collect();
-        let encode_taps = |j: usize, base: u32| {
-            let w = maps[j].alpha.width;
-            [base, base + 1, base + w, base + w + 1].map(|t| match slot[j][t as usize] {
-                u32::MAX => RAW | (frame_offsets[j] as u32 + t),
-                s => s,
-            })
-        };
         let cross: Vec<Vec<CrossTie>> = order
             .iter()
             .map(|&(k, i)| {
@@ -540,46 +557,16 @@ impl Unmixer {
                     .map(|&(j, base, w)| {
                         // The weights carry the tie's α² (they sum to it times 1/ρ_j).
                         let scale = w.iter().sum::<f32>() / gain(j);
-                        (encode_taps(j, base), w, gain(k) * scale)
+                        (
+                            raw.taps(&slot, maps[j].alpha.width, j, base),
+                            w,
+                            gain(k) * scale,
+                        )
                     })
                     .collect()
             })
             .collect();
-        let (mut rows, entries, mut cross_rows) =
-            Self::system(maps, &pixels, &slot, &frame_offsets, &cross, s);
-        // The raw pixels read, by their offsets in the concatenated frames, renamed to
-        // their places in one list (in the order first read).
-        let mut pixels = pixels;
-        let mut raw_reads: Vec<(u8, u32)> = Vec::new();
-        let mut place: std::collections::HashMap<u32, u32> = Default::default();
-        let mut rename = |g: u32| -> u32 {
-            *place.entry(g).or_insert_with(|| {
-                let k = frame_offsets.partition_point(|&o| o <= g as usize) - 1;
-                raw_reads.push((k as u8, g - frame_offsets[k] as u32));
-                raw_reads.len() as u32 - 1
-            })
-        };
-        for p in &mut pixels {
-            if p.predicted {
-                for t in &mut p.taps {
-                    if *t & RAW != 0 {
-                        *t = RAW | rename(*t & !RAW);
-                    }
-                }
-            }
-        }
-        for (taps, _) in &mut cross_rows {
-            for t in taps {
-                if *t & RAW != 0 {
-                    *t = RAW | rename(*t & !RAW);
-                }
-            }
-        }
-        for r in &mut rows {
-            if let Rhs::Tie(px, si) = r.rhs {
-                r.rhs = Rhs::Tie(rename(px), si);
-            }
-        }
+        let (rows, entries, cross_rows) = Self::system(maps, &pixels, &slot, &mut raw, &cross, s);
         let unknown: Vec<bool> = pixels
             .iter()
             .map(|p| !p.predicted && p.direct > DIRECT_UNKNOWN)
@@ -596,7 +583,7 @@ impl Unmixer {
         let mut unmixer = Unmixer {
             coupled,
             unknown,
-            raw_reads,
+            raw_reads: raw.reads,
             usual: Usual::default(),
             frame_pixels: total,
             rows,
@@ -709,7 +696,7 @@ impl Unmixer {
         maps: &[CameraMaps<'_>],
         pixels: &[BandPixel],
         slot: &[Vec<u32>],
-        frame_offsets: &[usize],
+        raw: &mut RawPlaces,
         cross: &[Vec<CrossTie>],
         s: &UnmixSettings,
     ) -> System {
@@ -770,7 +757,7 @@ impl Unmixer {
                 match slot[k][ni] {
                     u32::MAX if a.data[ni] >= s.alpha_max => push(
                         &[(si, mu)],
-                        Rhs::Tie((frame_offsets[k] + ni) as u32, si),
+                        Rhs::Tie(raw.place(k, ni as u32), si),
                         &mut rows,
                     ),
                     u32::MAX => {}

@@ -78,8 +78,8 @@ struct Scores {
     worse_beyond_pinhole: f64,
 }
 
-/// What counts as worse than no compensation: more than the f/2 renders' own sampling
-/// noise at 16 samples per pixel (a few codes) allows.
+/// What counts as worse than no compensation: further from the truth by more than this
+/// margin (codes) for the f/2 renders' own sampling noise (16 samples per pixel).
 const WORSE_CODES: i32 = 6;
 
 impl Scores {
@@ -168,9 +168,9 @@ fn score(rig: &Rig, scene: &Scene, maps: &Maps, settings: &UnmixSettings) -> Sco
         stitch(&unmix_with(&true_alpha)),
         stitch(&pinhole),
     );
-    let band = hemicam_stitch::quality::band_mask(&table, &true_alpha);
+    let band = score.band_mask();
     let worse_than = |method: &[u8], beyond_pinhole: bool| {
-        let n = band.iter().filter(|&&b| b).count().max(1);
+        let n = score.band_pixels().max(1);
         let worse = (0..band.len())
             .filter(|&i| band[i])
             .filter(|&i| {
